@@ -1,0 +1,125 @@
+"""Command line: arguments -> config -> library calls -> files. No logic lives here."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+from tqdm import tqdm
+
+from nnpid.config import Config, load_config
+from nnpid.experiment import CONTROLLERS, Reproduction, run_experiment
+from nnpid.report.outputs import check_out_dir, staged, write_outputs
+from nnpid.trajectory.points import read_points
+
+SUMMARY_KEYS = (
+    ("max δ [mm]", "max_position_error_m", 1e3),
+    ("RMS δ [mm]", "rms_position_error_m", 1e3),
+    ("max|eθ| [rad]", "max_heading_error_rad", 1.0),
+    ("max|δV| [m/s]", "max_linear_velocity_error_mps", 1.0),
+    ("max|δΩ| [rad/s]", "max_angular_velocity_error_radps", 1.0),
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        """One line, exit status 2 (argparse would print the whole usage first)."""
+        self.exit(2, f"error: {message} (see 'nnpid --help')\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="nnpid", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    common = _Parser(add_help=False)
+    common.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    common.add_argument("--config", type=Path, help="TOML file; defaults are the paper's")
+    common.add_argument("--seed", type=int, help="seed of the network initialisation")
+    common.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    common.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    sub.add_parser("reproduce", parents=[common], help="the paper's experiment, figures and table")
+    track = sub.add_parser("track", parents=[common], help="track any path with any controller")
+    track.add_argument("--points", type=Path, required=True, help="CSV with x,y columns in metres")
+    track.add_argument(
+        "--controller", required=True, help=f"one of {', '.join(CONTROLLERS)}, or a comma list"
+    )
+    return parser
+
+
+class _Progress:
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.bar: tqdm | None = None
+        self.name = ""
+
+    def __call__(self, name: str, k: int, total: int) -> None:
+        if not self.enabled:
+            return
+        if name != self.name:
+            self.close()
+            self.name = name
+            self.bar = tqdm(total=total, desc=f"{name:<13}", unit="step", leave=False)
+        if self.bar is not None and k % 50 == 0:
+            self.bar.n = k
+            self.bar.refresh()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _summary(repro: Reproduction) -> str:
+    head = f"{'run':<24}" + "".join(f"{label:>17}" for label, _, _ in SUMMARY_KEYS)
+    rows = [head, "-" * len(head)]
+    for name, ev in repro.evaluations.items():
+        values = ev.metrics.as_dict()
+        rows.append(
+            f"{name:<24}" + "".join(f"{values[key] * f:>17.4g}" for _, key, f in SUMMARY_KEYS)
+        )
+    ref = repro.reference
+    rows.append(
+        f"path: {ref.n_samples} samples per lap (paper: 892), {ref.length:.3f} m, "
+        f"{ref.duration:.1f} s"
+    )
+    return "\n".join(rows)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        config: Config = load_config(args.config)
+        if args.seed is not None:
+            config = replace(config, seed=args.seed)
+        points = None
+        controllers = CONTROLLERS
+        if args.command == "track":
+            points = read_points(args.points, config.path.degree)
+            controllers = tuple(c.strip() for c in args.controller.split(",") if c.strip())
+            unknown = [c for c in controllers if c not in CONTROLLERS]
+            if unknown or not controllers:
+                raise ValueError(
+                    f"--controller: unknown {', '.join(unknown) or 'empty'} "
+                    f"(one of {', '.join(CONTROLLERS)})"
+                )
+        check_out_dir(args.out, args.overwrite)
+        curve = config.curve(points if points is not None else config.points())
+        config.reference(curve)  # timing errors surface here, before any simulation
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    progress = _Progress(not args.quiet)
+    repro = run_experiment(config, controllers, points, progress)
+    progress.close()
+    with staged(args.out) as tmp:
+        write_outputs(repro, tmp)
+    if not args.quiet:
+        print(_summary(repro))
+        print(f"wrote {args.out}/ (report.html, metrics.json, figures, CSVs)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,193 @@
+"""One typed, validated configuration: TOML in, defaults = the paper (§4).
+
+Sections mirror the dataclasses they fill: [robot], [path], [timing], [pid_tv], [kanayama],
+[nn_pid], [nn_pid_paper]; top-level keys `seed` and `laps`. An unknown key, a wrong type or an
+out-of-range value raises ValueError naming the file and the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from nnpid.controllers.kanayama import KanayamaGains
+from nnpid.controllers.nn_pid import NnPidConfig, paper_variant
+from nnpid.controllers.pid_tv import PidTvGains
+from nnpid.robot import Robot
+from nnpid.trajectory.nurbs import Nurbs, interpolate
+from nnpid.trajectory.points import PAPER_POINTS, check_points
+from nnpid.trajectory.reference import Reference
+from nnpid.trajectory.timing import paper_timing, profile_timing
+
+
+@dataclass(frozen=True)
+class PathConfig:
+    """points: way-points [[x, y], ...] in metres (default: Table 2); a closed list (first =
+    last) gives a C²-closed curve. parametrization: "chord" (A9.1 default) or "centripetal"."""
+
+    points: tuple[tuple[float, float], ...] | None = None
+    degree: int = 3
+    parametrization: Literal["chord", "centripetal"] = "chord"
+
+    def __post_init__(self) -> None:
+        if self.degree < 1:
+            raise ValueError(f"path.degree must be >= 1, got {self.degree}")
+        if self.parametrization not in ("chord", "centripetal"):
+            raise ValueError(
+                f"path.parametrization must be chord or centripetal, got {self.parametrization!r}"
+            )
+
+
+@dataclass(frozen=True)
+class TimingConfig:
+    """law: "paper" (eq. 13, uniform parameter steps) or "profile" (arc-length velocity profile
+    with a_max, omega_max and the robot's wheel-speed limit). dt: control period Δt in s."""
+
+    law: Literal["paper", "profile"] = "paper"
+    dt: float = 0.1
+    v_max: float = 0.3
+    a_max: float = 0.5
+    omega_max: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.law not in ("paper", "profile"):
+            raise ValueError(f"timing.law must be paper or profile, got {self.law!r}")
+        for name in ("dt", "v_max", "a_max"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"timing.{name} must be a positive number, got {value!r}")
+        if self.omega_max is not None and not (
+            math.isfinite(self.omega_max) and self.omega_max > 0
+        ):
+            raise ValueError(f"timing.omega_max must be positive, got {self.omega_max!r}")
+
+
+@dataclass(frozen=True)
+class Config:
+    seed: int = 0
+    laps: int = 2
+    cost_threshold: float = 1e-6
+    robot: Robot = field(default_factory=Robot)
+    path: PathConfig = field(default_factory=PathConfig)
+    timing: TimingConfig = field(default_factory=TimingConfig)
+    pid_tv: PidTvGains = field(default_factory=PidTvGains)
+    kanayama: KanayamaGains = field(default_factory=KanayamaGains)
+    nn_pid: NnPidConfig = field(default_factory=NnPidConfig)
+    nn_pid_paper: NnPidConfig = field(default_factory=paper_variant)
+
+    def __post_init__(self) -> None:
+        if self.laps < 2:
+            raise ValueError(
+                f"laps must be >= 2 (a training lap and a measured lap), got {self.laps}"
+            )
+        if not self.cost_threshold > 0:
+            raise ValueError(f"cost_threshold must be positive, got {self.cost_threshold}")
+        # The network's teacher is the PID-TV of [pid_tv]: one sample controller, not two.
+        object.__setattr__(self, "nn_pid", replace(self.nn_pid, teacher=self.pid_tv))
+        object.__setattr__(self, "nn_pid_paper", replace(self.nn_pid_paper, teacher=self.pid_tv))
+
+    def points(self) -> np.ndarray:
+        pts = PAPER_POINTS if self.path.points is None else np.array(self.path.points, dtype=float)
+        return check_points(pts, self.path.degree, "path.points")
+
+    def curve(self, points: np.ndarray | None = None) -> Nurbs:
+        pts = self.points() if points is None else points
+        return interpolate(pts, self.path.degree, self.path.parametrization)
+
+    def reference(self, curve: Nurbs) -> Reference:
+        """One lap (or the whole open path) of the configured time parametrisation."""
+        t = self.timing
+        if t.law == "paper":
+            return paper_timing(curve, t.dt, t.v_max)
+        return profile_timing(curve, t.dt, t.v_max, t.a_max, t.omega_max, self.robot)
+
+
+def _convert(value: Any, hint: Any, where: str) -> Any:
+    """Check/convert a TOML value against a type hint (dataclass, tuple, Literal, scalars)."""
+    origin = typing.get_origin(hint)
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(value, dict):
+            raise ValueError(f"{where} must be a table")
+        return _build(hint, value, where)  # type: ignore[arg-type]
+    if origin in (typing.Union, types.UnionType):
+        options = [a for a in typing.get_args(hint) if a is not type(None)]
+        if value is False and len(options) == 1:
+            return None  # `key = false` switches an optional feature off
+        return _convert(value, options[0], where)
+    if origin is Literal:
+        if value not in typing.get_args(hint):
+            raise ValueError(f"{where} must be one of {list(typing.get_args(hint))}, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise ValueError(f"{where} must be a list")
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ValueError(f"{where} must have {len(args)} entries, got {len(value)}")
+        pairs = enumerate(zip(value, args, strict=True))
+        return tuple(_convert(v, a, f"{where}[{i}]") for i, (v, a) in pairs)
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"{where} must be a number, got {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{where} must be an integer, got {value!r}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{where} must be true or false, got {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ValueError(f"{where} must be a string, got {value!r}")
+        return value
+    raise ValueError(f"{where}: unsupported setting")
+
+
+def _build(cls: type, table: dict[str, Any], where: str, base: Any = None) -> Any:
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    values = {}
+    for key, value in table.items():
+        path = f"{where}.{key}" if where else key
+        if key not in names or key == "teacher":
+            raise ValueError(f"unknown key {path!r}")
+        values[key] = _convert(value, hints[key], path)
+    if base is not None:
+        return replace(base, **values)
+    return cls(**values)
+
+
+def load_config(path: Path | None = None) -> Config:
+    """Read a TOML file into a validated :class:`Config` (None: the paper's defaults)."""
+    if path is None:
+        return Config()
+    try:
+        table = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    try:
+        paper = table.pop("nn_pid_paper", {})
+        config = _build(Config, table, "")
+        if paper:
+            if not isinstance(paper, dict):
+                raise ValueError("nn_pid_paper must be a table")
+            config = replace(
+                config, nn_pid_paper=_build(NnPidConfig, paper, "nn_pid_paper", paper_variant())
+            )
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    return config

@@ -1,0 +1,1 @@
+"""Trajectory-tracking controllers; all share the contract of :mod:`nnpid.controllers.base`."""

@@ -1,0 +1,52 @@
+"""Kanayama, Kimura, Miyazaki, Noguchi (1990), "A stable tracking control method for an
+autonomous mobile robot", ICRA: the Lyapunov-based baseline
+
+    V = V_d cos e_θ + K_x e_x,     Ω = Ω_d + V_d (K_y e_y + K_θ sin e_θ),
+
+with (e_x, e_y, e_θ) the robot-frame error of eq. (4). Defaults are tuned for Δt = 0.1 s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from nnpid.errors import robot_frame_error
+from nnpid.trajectory.reference import Reference
+
+
+@dataclass(frozen=True)
+class KanayamaGains:
+    """K_x in 1/s, K_y in 1/m², K_θ in 1/m."""
+
+    k_x: float = 2.0
+    k_y: float = 30.0
+    k_theta: float = 8.0
+
+    def __post_init__(self) -> None:
+        for name in ("k_x", "k_y", "k_theta"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"kanayama.{name} must be positive, got {value!r}")
+
+
+class Kanayama:
+    name = "kanayama"
+
+    def __init__(self, gains: KanayamaGains | None = None) -> None:
+        self.gains = gains or KanayamaGains()
+
+    def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
+        """Stateless: nothing to clear."""
+
+    def command(self, k: int, pose: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
+        e = robot_frame_error(ref.pose[k], pose)
+        g, v_d = self.gains, ref.v[k]
+        v = v_d * np.cos(e[:, 2]) + g.k_x * e[:, 0]
+        omega = ref.omega[k] + v_d * (g.k_y * e[:, 1] + g.k_theta * np.sin(e[:, 2]))
+        return v, omega
+
+    def telemetry(self) -> dict[str, np.ndarray]:
+        return {}

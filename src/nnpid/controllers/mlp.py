@@ -1,0 +1,124 @@
+"""The perceptron of Table 1 (3-4-4-2), its forward pass (eq. 8) and back-propagation (eq. 10).
+
+Everything is batched over M independent networks: weights W_m have shape (M, s_m, s_{m-1}) and
+biases b_m shape (M, s_m), so M robots each learn their own network in lock-step.
+
+Activations (Table 1): f1(n) = (1 - e^-n)/(1 + e^-n) = tanh(n/2) (not MATLAB's tansig, which is
+tanh(n)), f2 the logistic function, f3(n) = n.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import expit
+
+Activation = tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]
+
+
+def _bipolar(n: np.ndarray) -> np.ndarray:
+    return np.tanh(0.5 * n)
+
+
+# Each entry: (f, f') with f' written in terms of the output a = f(n), as back-propagation uses it.
+ACTIVATIONS: dict[str, Activation] = {
+    "bipolar": (_bipolar, lambda a: 0.5 * (1.0 - a * a)),
+    "logistic": (expit, lambda a: a * (1.0 - a)),
+    "linear": (lambda n: n, np.ones_like),
+    "tanh": (np.tanh, lambda a: 1.0 - a * a),
+}
+
+
+@dataclass(frozen=True)
+class Mlp:
+    """Layer sizes (inputs first) and one activation name per non-input layer."""
+
+    sizes: tuple[int, ...] = (3, 4, 4, 2)
+    activations: tuple[str, ...] = ("bipolar", "logistic", "linear")
+
+    def __post_init__(self) -> None:
+        if len(self.sizes) < 2 or any(s < 1 for s in self.sizes):
+            raise ValueError(f"network.sizes must be >= 2 positive layer sizes, got {self.sizes}")
+        if len(self.activations) != len(self.sizes) - 1:
+            raise ValueError(
+                f"network.activations needs {len(self.sizes) - 1} names, "
+                f"got {len(self.activations)}"
+            )
+        for name in self.activations:
+            if name not in ACTIVATIONS:
+                raise ValueError(
+                    f"network.activations: unknown {name!r} (one of {sorted(ACTIVATIONS)})"
+                )
+
+    def init(self, rng: np.random.Generator, n: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Glorot-uniform weights and zero biases for n independent networks."""
+        weights, biases = [], []
+        for fan_in, fan_out in zip(self.sizes[:-1], self.sizes[1:], strict=True):
+            limit = np.sqrt(6.0 / (fan_in + fan_out))
+            weights.append(rng.uniform(-limit, limit, size=(n, fan_out, fan_in)))
+            biases.append(np.zeros((n, fan_out)))
+        return weights, biases
+
+    def forward(
+        self, weights: Sequence[np.ndarray], biases: Sequence[np.ndarray], x: np.ndarray
+    ) -> list[np.ndarray]:
+        """Eq. (8): a_0 = x, a_m = f_m(W_m a_{m-1} + b_m). Returns [a_0, ..., a_N]."""
+        out = [x]
+        for w, b, name in zip(weights, biases, self.activations, strict=True):
+            n = np.einsum("mij,mj->mi", w, out[-1]) + b
+            out.append(ACTIVATIONS[name][0](n))
+        return out
+
+    def sensitivities(
+        self, weights: Sequence[np.ndarray], acts: Sequence[np.ndarray], target: np.ndarray
+    ) -> list[np.ndarray]:
+        """Eq. (10)'s s_m = ∂E/∂n_m for E = ½‖target - a_N‖² (eq. 11), from the last layer back.
+
+        s_N = -F'_N(n_N)(target - a_N);  s_m = F'_m(n_m) W_{m+1}ᵀ s_{m+1}.
+        """
+        n_layers = len(weights)
+        s: list[np.ndarray] = [np.empty(0)] * n_layers
+        derivative = ACTIVATIONS[self.activations[-1]][1]
+        s[-1] = -derivative(acts[-1]) * (target - acts[-1])
+        for m in range(n_layers - 2, -1, -1):
+            derivative = ACTIVATIONS[self.activations[m]][1]
+            back = np.einsum("mji,mj->mi", weights[m + 1], s[m + 1])
+            s[m] = derivative(acts[m + 1]) * back
+        return s
+
+    def gradients(
+        self,
+        weights: Sequence[np.ndarray],
+        biases: Sequence[np.ndarray],
+        x: np.ndarray,
+        target: np.ndarray,
+    ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
+        """(∂E/∂W_m, ∂E/∂b_m, E) per network: ∂E/∂W_m = s_m a_{m-1}ᵀ, ∂E/∂b_m = s_m."""
+        acts = self.forward(weights, biases, x)
+        s = self.sensitivities(weights, acts, target)
+        grad_w = [np.einsum("mi,mj->mij", sm, a) for sm, a in zip(s, acts[:-1], strict=True)]
+        cost = 0.5 * np.sum((target - acts[-1]) ** 2, axis=1)
+        return grad_w, s, cost
+
+    def n_parameters(self) -> int:
+        return sum(i * o + o for i, o in zip(self.sizes[:-1], self.sizes[1:], strict=True))
+
+
+def flatten(weights: Sequence[np.ndarray], biases: Sequence[np.ndarray]) -> np.ndarray:
+    """All parameters of each network as one row: (M, P), W_1, b_1, W_2, b_2, ..."""
+    m = weights[0].shape[0]
+    parts: list[np.ndarray] = []
+    for w, b in zip(weights, biases, strict=True):
+        parts += [w.reshape(m, -1), b]
+    return np.concatenate(parts, axis=1)
+
+
+def parameter_names(sizes: Sequence[int]) -> list[str]:
+    """Column names matching :func:`flatten`: W1[i,j] (layer 1, neuron i, input j), b1[i], ..."""
+    names: list[str] = []
+    for layer, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True), start=1):
+        names += [f"W{layer}[{i},{j}]" for i in range(fan_out) for j in range(fan_in)]
+        names += [f"b{layer}[{i}]" for i in range(fan_out)]
+    return names

@@ -1,0 +1,110 @@
+"""PID controller with time-varying parameters: the paper's sample controller (§3, ref. [7]).
+
+Linearising eq. (5) around the desired motion (e_r -> 0, V -> V_d, Ω -> Ω_d) with the input
+u = q̇_dR - q̇ = (V_d - V, Ω_d - Ω) gives the linear time-varying error equation
+    ė_x =  Ω_d e_y - u_1,    ė_y = -Ω_d e_x + V_d e_θ,    ė_θ = -u_2.
+The proportional part is the classic time-varying-gain law (De Luca, Oriolo, Vendittelli;
+Klančar et al.):  u_1 = -k_x e_x,  u_2 = -(k_y e_y + k_θ e_θ) with
+    k_x = k_θ = 2ζ a(t),   k_y = g V_d(t),   a(t) = sqrt(Ω_d(t)^2 + g V_d(t)^2),
+which places the poles of the frozen-time linear system at -2ζa and -ζa ± a sqrt(ζ^2 - 1).
+Integral (with clamping and conditional-integration anti-windup) and filtered derivative terms
+act on the same channels, scaled by the same scheduled gains. The output is the paper's sample
+signal u_m = q̇_dR - q̇_m of eq. (12). docs/pid_tv.md gives the derivation and defaults.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from nnpid.errors import robot_frame_error
+from nnpid.trajectory.reference import Reference
+
+
+@dataclass(frozen=True)
+class PidTvGains:
+    """Parameters of the time-varying PID (defaults in docs/pid_tv.md).
+
+    zeta: damping ζ of the scheduled poles.  g: lateral gain g in 1/m² (k_y = g V_d).
+    a_min: floor on a(t) in 1/s so that a robot at rest still corrects its error.
+    t_i: integral time in s (None: no integral).  t_d: derivative time in s (0: none).
+    tau_d: time constant in s of the derivative's first-order filter.
+    u_max: limits on |u_1| (m/s) and |u_2| (rad/s); integration stops while they clip.
+    i_max: clamp on each integrated error (m, m, rad).
+    """
+
+    zeta: float = 0.9
+    g: float = 30.0
+    a_min: float = 0.2
+    t_i: float | None = 10.0
+    t_d: float = 0.02
+    tau_d: float = 0.2
+    u_max: tuple[float, float] = (0.3, 2.0)
+    i_max: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in ("zeta", "g", "a_min", "tau_d", "i_max"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"pid_tv.{name} must be positive, got {value!r}")
+        if self.t_i is not None and not (math.isfinite(self.t_i) and self.t_i > 0):
+            raise ValueError(f"pid_tv.t_i must be positive or absent, got {self.t_i!r}")
+        if not (math.isfinite(self.t_d) and self.t_d >= 0):
+            raise ValueError(f"pid_tv.t_d must be >= 0, got {self.t_d!r}")
+        if len(self.u_max) != 2 or not all(math.isfinite(u) and u > 0 for u in self.u_max):
+            raise ValueError(f"pid_tv.u_max must be two positive numbers, got {self.u_max!r}")
+
+    def scheduled(self, v_d: np.ndarray, omega_d: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(k_x, k_y, k_θ) at the desired velocities (V_d, Ω_d)."""
+        a = np.maximum(np.sqrt(omega_d**2 + self.g * v_d**2), self.a_min)
+        k = 2 * self.zeta * a
+        return k, self.g * v_d, k
+
+
+class PidTv:
+    """Time-varying PID tracking controller; also the NN-PID's teacher (:meth:`sample`)."""
+
+    name = "pid_tv"
+
+    def __init__(self, gains: PidTvGains | None = None) -> None:
+        self.gains = gains or PidTvGains()
+        self.reset()
+
+    def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
+        self._integral = np.zeros((n_robots, 3))
+        self._previous: np.ndarray | None = None
+        self._derivative = np.zeros((n_robots, 3))
+        self._last_u = np.zeros((n_robots, 2))
+
+    def sample(self, e_r: np.ndarray, v_d: float, omega_d: float, dt: float) -> np.ndarray:
+        """u_m of eq. (12) for robot-frame errors e_r (M, 3); advances the I and D states."""
+        gains = self.gains
+        kx, ky, kth = gains.scheduled(np.asarray(v_d), np.asarray(omega_d))
+        if self._previous is None:
+            rate = np.zeros_like(e_r)
+        else:
+            rate = (e_r - self._previous) / dt
+        self._previous = e_r.copy()
+        self._derivative += dt / (gains.tau_d + dt) * (rate - self._derivative)
+        blend = e_r + gains.t_d * self._derivative
+        if gains.t_i is not None:
+            blend = blend + self._integral / gains.t_i
+        u = -np.stack([kx * blend[:, 0], ky * blend[:, 1] + kth * blend[:, 2]], axis=1)
+        u_max = np.asarray(gains.u_max)
+        clipped = np.clip(u, -u_max, u_max)
+        if gains.t_i is not None:
+            free = np.all(clipped == u, axis=1, keepdims=True)
+            self._integral = np.where(
+                free, np.clip(self._integral + e_r * dt, -gains.i_max, gains.i_max), self._integral
+            )
+        self._last_u = clipped
+        return clipped
+
+    def command(self, k: int, pose: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
+        u = self.sample(robot_frame_error(ref.pose[k], pose), ref.v[k], ref.omega[k], ref.dt)
+        return ref.v[k] - u[:, 0], ref.omega[k] - u[:, 1]
+
+    def telemetry(self) -> dict[str, np.ndarray]:
+        return {"u_m": self._last_u}

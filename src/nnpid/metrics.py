@@ -1,0 +1,64 @@
+"""Pure functions of a finished single-robot :class:`~nnpid.sim.Run` (never re-simulating).
+
+Position error δ = sqrt(e_x² + e_y²) (Table 3), heading error |e_θ| (wrapped), velocity errors
+|V - V_d| and |Ω - Ω_d| (Figure 11), wheel-speed error (Figure 12).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from nnpid.sim import Run
+
+
+@dataclass(frozen=True)
+class Metrics:
+    max_position_error_m: float
+    rms_position_error_m: float
+    max_heading_error_rad: float
+    max_linear_velocity_error_mps: float
+    max_angular_velocity_error_radps: float
+    max_wheel_speed_error_radps: float
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def position_error(run: Run) -> np.ndarray:
+    """δ_k = sqrt(e_x² + e_y²) in metres."""
+    return np.hypot(run.e[..., 0], run.e[..., 1])
+
+
+def summarize(run: Run) -> Metrics:
+    delta = position_error(run)
+    return Metrics(
+        max_position_error_m=float(delta.max()),
+        rms_position_error_m=float(np.sqrt(np.mean(delta**2))),
+        max_heading_error_rad=float(np.abs(run.e[..., 2]).max()),
+        max_linear_velocity_error_mps=float(np.abs(run.v - run.v_d).max()),
+        max_angular_velocity_error_radps=float(np.abs(run.omega - run.omega_d).max()),
+        max_wheel_speed_error_radps=float(np.abs(run.wheel - run.wheel_d).max()),
+    )
+
+
+def direction_change_table(run: Run, indices: np.ndarray) -> np.ndarray:
+    """Table 3: rows (sample index, t, e_x, e_y, δ) with errors in millimetres.
+
+    `indices` are the samples where the path changes turning direction; the first and last
+    samples of the run are added as the table's first and last points, as in the paper.
+    """
+    idx = np.unique(np.concatenate([[0], np.asarray(indices, dtype=int), [len(run.t) - 1]]))
+    ex, ey = run.e[idx, 0] * 1e3, run.e[idx, 1] * 1e3
+    return np.column_stack([idx, run.t[idx], ex, ey, np.hypot(ex, ey)])
+
+
+def settling_time(t: np.ndarray, signal: np.ndarray, threshold: float) -> float | None:
+    """First time after which |signal| stays below `threshold` (None if it never settles)."""
+    above = np.flatnonzero(np.abs(signal) >= threshold)
+    if len(above) == 0:
+        return float(t[0])
+    if above[-1] == len(t) - 1:
+        return None
+    return float(t[above[-1] + 1])

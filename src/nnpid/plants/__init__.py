@@ -1,0 +1,1 @@
+"""Plants: what the controller's commands act on (kinematic model now, physics engines later)."""

@@ -1,0 +1,26 @@
+"""The plant contract: M robots that take (V, Ω) for one control period and report their pose."""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+
+@runtime_checkable
+class Plant(Protocol):
+    def reset(self, pose: np.ndarray, *, seed: int | None = None) -> None:
+        """Place M robots at `pose` (M, 3) and clear all internal state."""
+        ...
+
+    def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> None:
+        """Apply the commands (M,) for dt seconds (zero-order hold)."""
+        ...
+
+    def pose(self) -> np.ndarray:
+        """The pose (M, 3) the controller is given: true or measured, θ unwrapped."""
+        ...
+
+    def wheel_speeds(self) -> np.ndarray:
+        """The wheel speeds (M, 2) as (left, right) in rad/s realised during the last step."""
+        ...

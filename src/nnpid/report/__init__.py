@@ -1,0 +1,10 @@
+"""Reporting layer: the paper's figures (3-12), Table 3, metrics tables, CSV exports and the report.
+
+- :mod:`nnpid.report.figures` draws Figures 3-12 of the paper from a
+  :class:`~nnpid.experiment.Reproduction` (matplotlib ``Figure`` objects, no pyplot) and writes
+  them as deterministic PNGs with :func:`~nnpid.report.figures.write_figures`.
+- :mod:`nnpid.report.tables` renders Table 3 and the metrics beside the paper's numbers (markdown)
+  and exports runs, references and Table 3 as CSV with exact, deterministic float formatting.
+- :mod:`nnpid.report.html` assembles ``report.md`` and a self-contained ``report.html``
+  (:func:`~nnpid.report.html.write_report`).
+"""

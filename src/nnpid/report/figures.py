@@ -1,0 +1,396 @@
+"""Figures 3-12 of the paper drawn from a :class:`~nnpid.experiment.Reproduction`.
+
+Each ``figNN`` function returns a fresh :class:`matplotlib.figure.Figure` (no pyplot, no global
+state). Figures 4-7 (training) use the full NN simulations in ``repro.runs`` so learning over
+every lap is visible; Figures 8-12 use the reported evaluations (``repro.evaluations``), plotted
+against the time into the reported lap. A figure whose data is missing is drawn as a labelled
+placeholder so a report always has all eleven. :func:`write_figures` saves them as PNGs with no
+metadata, so the same data gives byte-identical files.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+
+from nnpid.experiment import PAPER, Evaluation, Reproduction
+from nnpid.report.tables import primary_name
+from nnpid.sim import Run
+
+DPI = 110
+# NN simulations (all laps) used for the training figures, in order of preference.
+NN_RUNS = ("nn_pid", "nn_pid_paper")
+# Evaluations drawn faintly behind the primary one in Figure 9.
+COMPARED = ("pid_tv", "kanayama", "nn_pid_paper")
+COST_FLOOR = 1e-12  # Figure 4's log axis: E = 0 is drawn at this value
+COINCIDENT_M = 1e-6  # points closer than this share one label (A1 = A14 of a closed path)
+ZOOM_MIN_HALF_WIDTH_M = 0.05
+DESIRED, ACTUAL = "tab:red", "tab:blue"  # Figures 10-12: desired red, actual blue (paper §5.2)
+SMALL = 7  # legend font size for many-line figures
+
+Maker = Callable[[Reproduction], Figure]
+LegendLoc = Literal["upper right", "upper center"]
+
+
+# --- helpers -------------------------------------------------------------------------------------
+
+
+def _new(size: tuple[float, float] = (8.0, 4.5)) -> Figure:
+    return Figure(figsize=size, layout="constrained")
+
+
+def _axes(fig: Figure, nrows: int = 1, ncols: int = 1, sharex: bool = False) -> list[Axes]:
+    grid = fig.subplots(nrows, ncols, squeeze=False, sharex=sharex)
+    return [ax for row in grid for ax in row]
+
+
+def _text(label: str) -> str:
+    """A run name safe for matplotlib text (no accidental mathtext)."""
+    return label.replace("$", r"\$")
+
+
+def _finish(
+    ax: Axes, xlabel: str, ylabel: str, legend_loc: LegendLoc | None = "upper right"
+) -> None:
+    """Labels, grid and (unless legend_loc is None) a legend of the labelled artists."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.4)
+    if legend_loc is not None and ax.get_legend_handles_labels()[0]:
+        ax.legend(loc=legend_loc, fontsize=SMALL, ncol=2)
+
+
+def _placeholder(title: str, message: str) -> Figure:
+    fig = _new(size=(8.0, 3.0))
+    ax = _axes(fig)[0]
+    ax.set_axis_off()
+    ax.text(0.5, 0.5, message, ha="center", va="center", transform=ax.transAxes)
+    fig.suptitle(title)
+    return fig
+
+
+def _groups(xy: np.ndarray) -> list[tuple[np.ndarray, list[int]]]:
+    """Points grouped by position: (position, indices) for each distinct location, in order."""
+    groups: list[tuple[np.ndarray, list[int]]] = []
+    for i, p in enumerate(xy):
+        match = next((g for g in groups if np.hypot(*(p - g[0])) <= COINCIDENT_M), None)
+        if match is None:
+            groups.append((p, [i]))
+        else:
+            match[1].append(i)
+    return groups
+
+
+def _lap_starts(run: Run) -> np.ndarray:
+    return run.t[1:][np.diff(run.lap) != 0]
+
+
+def _mark_laps(ax: Axes, run: Run) -> None:
+    for i, t in enumerate(_lap_starts(run)):
+        ax.axvline(t, color="0.3", ls=":", lw=1.0, label="lap boundary" if i == 0 else None)
+
+
+def _lap_time(run: Run) -> np.ndarray:
+    """Time into the reported lap (s): the evaluation's first sample is t = 0."""
+    return run.t - run.t[0]
+
+
+def _mark_points(axes: Sequence[Axes], ev: Evaluation) -> None:
+    """Vertical lines at the Table 3 points of `ev`, numbered on the first axes."""
+    times = ev.table3[:, 1] - ev.run.t[0]
+    for ax in axes:
+        for t in times:
+            ax.axvline(t, color="0.5", ls="--", lw=0.7)
+    top = axes[0]
+    for i, t in enumerate(times):
+        top.text(t, 1.01, str(i + 1), transform=top.get_xaxis_transform(), ha="center", fontsize=8)
+
+
+def _nn_run_name(repro: Reproduction) -> str | None:
+    """The NN simulation whose parameter history Figures 5-7 show."""
+    return next((n for n in NN_RUNS if n in repro.runs and "params" in repro.runs[n].extra), None)
+
+
+# --- Figure 3 ------------------------------------------------------------------------------------
+
+
+def _label_groups(ax: Axes, xy: np.ndarray, names: Sequence[str], **style: Any) -> None:
+    """Annotate each distinct location once, joining the names of coincident points."""
+    for position, members in _groups(xy):
+        text = "/".join(names[i] for i in members)
+        ax.annotate(text, tuple(position), textcoords="offset points", **style)
+
+
+def fig03(repro: Reproduction) -> Figure:
+    """Figure 3: the desired trajectory ξ with the Table 2 points A_i and the Table 3 points."""
+    ref = repro.reference
+    fig = _new(size=(8.0, 5.0))
+    ax = _axes(fig)[0]
+    ax.plot(ref.pose[:, 0], ref.pose[:, 1], color=DESIRED, lw=2, label="desired trajectory ξ")
+    points = np.asarray(repro.points, dtype=float)[:, :2]
+    ax.plot(points[:, 0], points[:, 1], "ks", ms=5, label="interpolation points (Table 2)")
+    _label_groups(ax, points, [f"A{i + 1}" for i in range(len(points))], xytext=(5, 5))
+    idx = np.unique(np.concatenate([[0], ref.direction_changes(), [ref.n_samples - 1]]))
+    marks = ref.pose[idx, :2]
+    ax.plot(marks[:, 0], marks[:, 1], "o", color=ACTUAL, ms=6, label="direction changes (Table 3)")
+    box = {"boxstyle": "circle,pad=0.2", "fc": "white", "ec": ACTUAL}
+    names = [str(i + 1) for i in range(len(idx))]
+    _label_groups(ax, marks, names, xytext=(-14, -14), fontsize=8, color=ACTUAL, bbox=box)
+    ax.set_aspect("equal", adjustable="datalim")
+    _finish(ax, "x (m)", "y (m)", legend_loc="upper center")
+    fig.suptitle("Figure 3 — desired trajectory of the DDMR (3rd-order NURBS through A1–A14)")
+    return fig
+
+
+# --- Figures 4-7: training -----------------------------------------------------------------------
+
+
+def fig04(repro: Reproduction) -> Figure:
+    """Figure 4: the cost E = ½‖u_m − u_n‖² (eq. 11) of every NN run over time, log scale."""
+    title = "Figure 4 — cost function E of the online training"
+    names = [n for n in NN_RUNS if n in repro.runs and "cost" in repro.runs[n].extra]
+    if not names:
+        return _placeholder(title, "no NN-PID run in this reproduction")
+    fig = _new()
+    ax = _axes(fig)[0]
+    for name in names:
+        run = repro.runs[name]
+        cost = np.maximum(np.asarray(run.extra["cost"], dtype=float), COST_FLOOR)
+        ax.plot(run.t, cost, lw=0.8, label=_text(name))
+    _mark_laps(ax, repro.runs[names[0]])
+    ax.set_yscale("log")
+    _finish(ax, "t (s)", f"E (clipped at {COST_FLOOR:g})")
+    fig.suptitle(title)
+    return fig
+
+
+def _parameter_figure(repro: Reproduction, title: str, panels: Sequence[tuple[str, str]]) -> Figure:
+    """Parameters whose names start with each prefix (e.g. 'b1['), one panel per prefix."""
+    run_name = _nn_run_name(repro)
+    names = repro.parameter_names
+    if run_name is None or repro.runs[run_name].extra["params"].shape[1] != len(names):
+        return _placeholder(title, "no NN-PID parameter history in this reproduction")
+    run = repro.runs[run_name]
+    params = run.extra["params"]
+    fig = _new(size=(8.0, 2.0 + 2.4 * len(panels)))
+    axes = _axes(fig, len(panels), sharex=True)
+    for ax, (prefix, panel_title) in zip(axes, panels, strict=True):
+        for col in (i for i, n in enumerate(names) if n.startswith(prefix + "[")):
+            ax.plot(run.t, params[:, col], lw=0.9, label=names[col])
+        _mark_laps(ax, run)
+        ax.set_title(panel_title, fontsize=10)
+        _finish(ax, "t (s)" if ax is axes[-1] else "", "value (–)")
+    fig.suptitle(f"{title} ({_text(run_name)})")
+    return fig
+
+
+def fig05(repro: Reproduction) -> Figure:
+    """Figure 5: biases b of (a) hidden layer 1, (b) hidden layer 2, (c) hidden layer 3."""
+    panels = [
+        ("b1", "(a) hidden layer 1: b1"),
+        ("b2", "(b) hidden layer 2: b2"),
+        ("b3", "(c) hidden layer 3 (output): b3"),
+    ]
+    return _parameter_figure(repro, "Figure 5 — bias vectors b updated online", panels)
+
+
+def fig06(repro: Reproduction) -> Figure:
+    """Figure 6: weights W of hidden layer 3 (the output layer) over time."""
+    panels = [("W3", "hidden layer 3 (output): W3[neuron, input]")]
+    return _parameter_figure(repro, "Figure 6 — weights W of hidden layer 3", panels)
+
+
+def fig07a(repro: Reproduction) -> Figure:
+    """Figure 7a: weights W of hidden layer 1 over time."""
+    panels = [("W1", "hidden layer 1: W1[neuron, input]")]
+    return _parameter_figure(repro, "Figure 7a — weights W of hidden layer 1", panels)
+
+
+def fig07b(repro: Reproduction) -> Figure:
+    """Figure 7b: weights W of hidden layer 2 over time."""
+    panels = [("W2", "hidden layer 2: W2[neuron, input]")]
+    return _parameter_figure(repro, "Figure 7b — weights W of hidden layer 2", panels)
+
+
+# --- Figures 8-12: tracking ----------------------------------------------------------------------
+
+
+def _draw_paths(ax: Axes, repro: Reproduction, primary: str | None) -> None:
+    """The desired path (orange, as the paper) and every evaluation; `primary` bold blue."""
+    ref = repro.reference
+    ax.plot(ref.pose[:, 0], ref.pose[:, 1], color="tab:orange", lw=3, label="desired")
+    others = [name for name in repro.evaluations if name != primary]
+    colors = [f"C{i}" for i in range(2, 10)]
+    for i, name in enumerate(others):
+        xy = repro.evaluations[name].run.pose
+        ax.plot(xy[:, 0], xy[:, 1], color=colors[i % len(colors)], lw=0.8, label=_text(name))
+    if primary is not None:
+        xy = repro.evaluations[primary].run.pose
+        ax.plot(xy[:, 0], xy[:, 1], color=ACTUAL, lw=1.6, zorder=3, label=_text(primary))
+
+
+def _zoom(ax: Axes, full: Axes, repro: Reproduction, name: str) -> None:
+    """Zoom `ax` on the largest position error of evaluation `name`; box the zoom on `full`."""
+    ev = repro.evaluations[name]
+    delta = np.hypot(ev.run.e[:, 0], ev.run.e[:, 1])
+    k = int(np.argmax(delta))
+    desired, actual = ev.run.pose_d[k, :2], ev.run.pose[k, :2]
+    half = max(4 * delta[k], ZOOM_MIN_HALF_WIDTH_M)
+    _draw_paths(ax, repro, name)
+    ax.plot(*np.column_stack([desired, actual]), "k-", marker="o", ms=3, lw=1.2, zorder=4)
+    label = f"max δ = {delta[k] * 1e3:.1f} mm\nat t = {ev.run.t[k]:.1f} s"
+    ax.annotate(label, tuple(actual), xytext=(8, -24), textcoords="offset points", fontsize=8)
+    ax.set_xlim(desired[0] - half, desired[0] + half)
+    ax.set_ylim(desired[1] - half, desired[1] + half)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_title(f"zoom on the largest error of {_text(name)}", fontsize=10)
+    _finish(ax, "x (m)", "y (m)", legend_loc=None)
+    corner = (desired[0] - half, desired[1] - half)
+    full.add_patch(Rectangle(corner, 2 * half, 2 * half, fill=False, ec="k", lw=1, zorder=5))
+
+
+def fig08(repro: Reproduction) -> Figure:
+    """Figure 8: the desired trajectory against the trajectory of every evaluated controller."""
+    primary = primary_name(repro)
+    fig = _new(size=(11.0, 5.0))
+    axes = _axes(fig, 1, 2 if primary is not None else 1)
+    _draw_paths(axes[0], repro, primary)
+    axes[0].set_aspect("equal", adjustable="datalim")
+    axes[0].set_title("whole path", fontsize=10)
+    _finish(axes[0], "x (m)", "y (m)", legend_loc=None)
+    if primary is not None:
+        _zoom(axes[1], axes[0], repro, primary)
+    handles, labels = axes[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncol=5, fontsize=SMALL)
+    fig.suptitle("Figure 8 — trajectory tracking of the DDMR: desired vs actual")
+    return fig
+
+
+def _tracking_figure(
+    repro: Reproduction,
+    title: str,
+    panels: Sequence[tuple[str, Callable[[Run], Sequence[tuple[str, np.ndarray, str]]]]],
+    compared: Sequence[str] = (),
+    bounds: Sequence[float | None] = (),
+) -> Figure:
+    """Panels of signals of the primary evaluation against the time into the reported lap.
+
+    Each panel is (y label, signals) with signals(run) -> [(label, values, color)]; evaluations
+    named in `compared` are drawn faintly behind; bounds[i] adds ± the paper's bound to panel i.
+    """
+    name = primary_name(repro)
+    if name is None:
+        return _placeholder(title, "no evaluation in this reproduction")
+    primary = repro.evaluations[name]
+    fig = _new(size=(8.0, 1.5 + 2.3 * len(panels)))
+    axes = _axes(fig, len(panels), sharex=True)
+    faint = [n for n in compared if n in repro.evaluations and n != name]
+    for i, (ax, (ylabel, signals)) in enumerate(zip(axes, panels, strict=True)):
+        for other in faint:
+            run = repro.evaluations[other].run
+            for label, values, _ in signals(run):
+                ax.plot(_lap_time(run), values, lw=0.6, alpha=0.5, label=f"{_text(other)}: {label}")
+        for label, values, color in signals(primary.run):
+            ax.plot(_lap_time(primary.run), values, color=color, lw=1.0, label=label)
+        bound = bounds[i] if i < len(bounds) else None
+        if bound is not None:
+            for sign in (1, -1):
+                ax.axhline(
+                    sign * bound,
+                    color="k",
+                    ls="-.",
+                    lw=0.8,
+                    label="paper bound" if sign > 0 else None,
+                )
+        _finish(ax, "time into the reported lap (s)" if ax is axes[-1] else "", ylabel)
+    _mark_points(axes, primary)
+    fig.suptitle(f"{title} ({_text(name)})")
+    return fig
+
+
+def fig09(repro: Reproduction) -> Figure:
+    """Figure 9: position errors e_x, e_y (mm) and posture error e_θ (rad), eq. (3)."""
+    panels = [
+        ("$e_x$ (mm)", lambda r: [("$e_x$", r.e[:, 0] * 1e3, ACTUAL)]),
+        ("$e_y$ (mm)", lambda r: [("$e_y$", r.e[:, 1] * 1e3, ACTUAL)]),
+        (r"$e_\theta$ (rad)", lambda r: [(r"$e_\theta$", r.e[:, 2], ACTUAL)]),
+    ]
+    title = "Figure 9 — position and posture error of the DDMR"
+    return _tracking_figure(repro, title, panels, compared=COMPARED)
+
+
+def fig10(repro: Reproduction) -> Figure:
+    """Figure 10: linear velocity V against V_d and angular velocity Ω against Ω_d."""
+    panels = [
+        ("V (m/s)", lambda r: [("$V_d$", r.v_d, DESIRED), ("$V$", r.v, ACTUAL)]),
+        (
+            r"$\Omega$ (rad/s)",
+            lambda r: [(r"$\Omega_d$", r.omega_d, DESIRED), (r"$\Omega$", r.omega, ACTUAL)],
+        ),
+    ]
+    return _tracking_figure(repro, "Figure 10 — linear and angular velocities of the DDMR", panels)
+
+
+def fig11(repro: Reproduction) -> Figure:
+    """Figure 11: velocity errors V − V_d (m/s) and Ω − Ω_d (rad/s), with the paper's bounds."""
+    panels = [
+        ("$V - V_d$ (m/s)", lambda r: [("$V - V_d$", r.v - r.v_d, ACTUAL)]),
+        (
+            r"$\Omega - \Omega_d$ (rad/s)",
+            lambda r: [(r"$\Omega - \Omega_d$", r.omega - r.omega_d, ACTUAL)],
+        ),
+    ]
+    bounds = [PAPER["max_linear_velocity_error_mps"], PAPER["max_angular_velocity_error_radps"]]
+    title = "Figure 11 — errors in linear and angular velocity"
+    return _tracking_figure(repro, title, panels, bounds=bounds)
+
+
+def fig12(repro: Reproduction) -> Figure:
+    """Figure 12: desired (red) and realised (blue) angular speeds of the left and right wheels."""
+    panels = [
+        (
+            r"$\omega_{left}$ (rad/s)",
+            lambda r: [("desired", r.wheel_d[:, 0], DESIRED), ("actual", r.wheel[:, 0], ACTUAL)],
+        ),
+        (
+            r"$\omega_{right}$ (rad/s)",
+            lambda r: [("desired", r.wheel_d[:, 1], DESIRED), ("actual", r.wheel[:, 1], ACTUAL)],
+        ),
+    ]
+    return _tracking_figure(repro, "Figure 12 — angular velocities of the two wheels", panels)
+
+
+# --- output --------------------------------------------------------------------------------------
+
+FIGURES: dict[str, Maker] = {
+    "fig03_desired_trajectory": fig03,
+    "fig04_cost": fig04,
+    "fig05_biases": fig05,
+    "fig06_weights_layer3": fig06,
+    "fig07a_weights_layer1": fig07a,
+    "fig07b_weights_layer2": fig07b,
+    "fig08_tracking": fig08,
+    "fig09_errors": fig09,
+    "fig10_velocities": fig10,
+    "fig11_velocity_errors": fig11,
+    "fig12_wheel_speeds": fig12,
+}
+
+
+def write_figures(repro: Reproduction, out_dir: Path) -> dict[str, Path]:
+    """Write Figures 3-12 as ``<stem>.png`` into `out_dir`; returns {stem: path} in paper order."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written: dict[str, Path] = {}
+    for stem, make in FIGURES.items():
+        path = out_dir / f"{stem}.png"
+        make(repro).savefig(path, dpi=DPI, metadata={"Software": None})
+        written[stem] = path
+    return written

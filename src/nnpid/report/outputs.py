@@ -1,0 +1,136 @@
+"""Everything `nnpid reproduce` / `nnpid track` write into their output folder.
+
+Files are written into a temporary sibling of the target folder and moved into place only when
+complete, so an interrupted or failed run never leaves a half-written folder behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from nnpid.experiment import PAPER, Reproduction
+from nnpid.report.figures import write_figures
+from nnpid.report.html import write_report
+from nnpid.report.tables import (
+    table3_markdown,
+    write_table3_csv,
+    write_timeseries_csv,
+    write_trajectory_csv,
+)
+
+
+def check_out_dir(out: Path, overwrite: bool) -> None:
+    """Refuse (ValueError) to write into an existing non-empty folder without --overwrite."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise ValueError(f"{out}: folder is not empty (pass --overwrite to replace it)")
+    if not out.parent.exists():
+        raise ValueError(f"{out.parent}: no such folder")
+
+
+@contextmanager
+def staged(out: Path) -> Iterator[Path]:
+    """Yield a temporary sibling folder; on success replace `out` with it, on failure delete it."""
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = None
+    if out.exists():
+        old = out.with_name(f".{out.name}.old.{os.getpid()}")
+        out.rename(old)
+    tmp.rename(out)
+    if old is not None:
+        shutil.rmtree(old)
+
+
+def metrics_document(repro: Reproduction) -> dict[str, Any]:
+    """The content of metrics.json (plain floats, insertion-ordered: deterministic)."""
+    ref = repro.reference
+    return {
+        "trajectory": {
+            "n_points": ref.n_samples,
+            "duration_s": ref.duration,
+            "length_m": ref.length,
+            "max_speed_mps": float(ref.v.max()),
+            "closed": ref.closed,
+            "direction_changes": [int(i) for i in ref.direction_changes()],
+        },
+        "runs": {name: ev.metrics.as_dict() for name, ev in repro.evaluations.items()},
+        "nn": {
+            name: {
+                "cost_settling_s": ev.cost_settling_s,
+                "supervised_fraction": ev.supervised_fraction,
+            }
+            for name, ev in repro.evaluations.items()
+            if ev.cost_settling_s is not None or ev.supervised_fraction is not None
+        },
+        "paper": PAPER,
+    }
+
+
+def write_outputs(repro: Reproduction, out: Path) -> None:
+    """Write metrics.json, CSVs, Table 3, figures and the reports into the folder `out`."""
+    (out / "metrics.json").write_text(json.dumps(metrics_document(repro), indent=2) + "\n")
+    write_trajectory_csv(repro.reference, out / "trajectory.csv")
+    for name, run in repro.runs.items():
+        write_timeseries_csv(run, out / f"run_{name}.csv")
+    for name, ev in repro.evaluations.items():
+        if name.endswith("_frozen"):
+            write_timeseries_csv(ev.run, out / f"run_{name}.csv")
+    write_table3_csv(repro, out / "table3.csv")
+    (out / "table3.md").write_text(table3_markdown(repro) + "\n")
+    figures = write_figures(repro, out)
+    write_report(repro, figures, out, differences(repro))
+
+
+def _mm(value: float) -> str:
+    return f"{value * 1e3:.3f} mm"
+
+
+def differences(repro: Reproduction) -> str:
+    """The report's 'where and why we differ from the paper' section, from the measured numbers."""
+    ev, ref = repro.evaluations, repro.reference
+    lines = [
+        "## Where and why nnpid differs from the paper",
+        "",
+        f"- **Sample count.** One lap has {ref.n_samples} samples ({ref.duration:.1f} s, "
+        f"{ref.length:.3f} m) against the paper's {PAPER['n_points']}. We sample the NURBS at "
+        "equal parameter steps, one per Δt = 0.1 s, and take the fewest steps for which eq. (13) "
+        "keeps V_d <= 0.3 m/s; the paper does not say how its 892 points were placed. 892 points "
+        "on this path would mean a mean speed of "
+        f"{ref.length / (PAPER['n_points'] * ref.dt):.3f} m/s.",
+        "- **Feedforward.** Our (V_d, Ω_d) are consistent with the exact zero-order-hold step of "
+        "eq. (2) (docs/reference.md), so a robot on the path stays within micrometres of it; "
+        "the paper's errors of centimetres include its own discretisation and start-up.",
+    ]
+    if "pid_tv" in ev:
+        lines.append(
+            f"- **Sample controller.** Our PID-TV tracks with max δ = "
+            f"{_mm(ev['pid_tv'].metrics.max_position_error_m)}; [7]'s gains are not published, "
+            "so ours are the scheduled law of docs/pid_tv.md."
+        )
+    for name in ("nn_pid", "nn_pid_paper"):
+        if name not in ev:
+            continue
+        first, trained, frozen = ev[f"{name}_first_lap"], ev[name], ev[f"{name}_frozen"]
+        lines.append(
+            f"- **{name}.** First lap from fresh weights: max δ = "
+            f"{_mm(first.metrics.max_position_error_m)}; after one lap of online training: "
+            f"{_mm(trained.metrics.max_position_error_m)} (paper: 21.7 mm). With the weights "
+            "frozen and no teacher, one more lap gives "
+            f"{_mm(frozen.metrics.max_position_error_m)}: "
+            "online, the network follows its teacher step by step; what it keeps when learning "
+            "stops is what the errors it saw could teach it (docs/nn_pid.md)."
+        )
+    return "\n".join(lines)

@@ -1,0 +1,280 @@
+"""Table 3 and the metrics beside the paper's numbers (markdown), and CSV exports.
+
+Every float written to a CSV uses ``repr`` (the shortest string that reads back to the same
+float), so the files are exact and byte-for-byte deterministic.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from nnpid.experiment import PAPER, PAPER_TABLE3, Evaluation, Reproduction
+from nnpid.sim import Run
+from nnpid.trajectory.reference import Reference
+
+# The evaluation the paper's headline numbers, Table 3 and Figures 8-12 are compared with, in
+# order of preference: the trained lap of our NN-PID, else the paper-faithful variant.
+PRIMARY = ("nn_pid", "nn_pid_paper")
+# Evaluations exported to the Table 3 CSV (those present).
+TABLE3_RUNS = ("nn_pid", "nn_pid_paper", "pid_tv")
+TABLE3_COLUMNS = ("run", "point", "sample", "t_s", "e_x_mm", "e_y_mm", "delta_mm")
+# Controller telemetry written to the time-series CSV: key of Run.extra -> column names.
+EXTRA_COLUMNS = {
+    "cost": ("cost",),
+    "u_m": ("u_m_v", "u_m_omega"),
+    "u_n": ("u_n_v", "u_n_omega"),
+    "supervised": ("supervised",),
+}
+# A paper Table 3 row whose δ differs from sqrt(e_x² + e_y²) by more than this (mm) is flagged.
+PAPER_DELTA_TOLERANCE_MM = 0.01
+MISSING = "—"
+
+Cell = str | int | float
+
+
+def primary_name(repro: Reproduction) -> str | None:
+    """The evaluation compared with the paper: nn_pid, else nn_pid_paper, else the first one."""
+    for name in PRIMARY:
+        if name in repro.evaluations:
+            return name
+    return next(iter(repro.evaluations), None)
+
+
+def format_cell(value: object) -> str:
+    """Exact, deterministic text of a CSV cell: bools as 0/1, ints as digits, floats by repr."""
+    if isinstance(value, bool | np.bool_):
+        return "1" if value else "0"
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    if isinstance(value, float | np.floating):
+        return repr(float(value))
+    return str(value)
+
+
+def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(header)
+        writer.writerows([format_cell(v) for v in row] for row in rows)
+    return path
+
+
+def _write_columns(path: Path, columns: Sequence[tuple[str, np.ndarray]]) -> Path:
+    """One CSV row per sample from named 1-D arrays of equal length."""
+    header = [name for name, _ in columns]
+    arrays = [np.asarray(values) for _, values in columns]
+    rows = zip(*(a.tolist() for a in arrays), strict=True)
+    return _write_csv(path, header, rows)
+
+
+# --- Table 3 -------------------------------------------------------------------------------------
+
+
+def table3_rows(ev: Evaluation, name: str | None = None) -> list[dict[str, Cell]]:
+    """Table 3 of one evaluation: point (1-based), sample, t (s), e_x, e_y, δ (mm).
+
+    name: the run column (default ``ev.name``; pass the key in ``Reproduction.evaluations``,
+    which tells NAME_first_lap from NAME).
+    """
+    return [
+        {
+            "run": ev.name if name is None else name,
+            "point": i + 1,
+            "sample": int(row[0]),
+            "t_s": float(row[1]),
+            "e_x_mm": float(row[2]),
+            "e_y_mm": float(row[3]),
+            "delta_mm": float(row[4]),
+        }
+        for i, row in enumerate(ev.table3)
+    ]
+
+
+def write_table3_csv(repro: Reproduction, path: Path) -> Path:
+    """Table 3 (paper §5.2) as CSV, one block of rows per evaluation in :data:`TABLE3_RUNS`."""
+    rows = [
+        [row[c] for c in TABLE3_COLUMNS]
+        for name in TABLE3_RUNS
+        if name in repro.evaluations
+        for row in table3_rows(repro.evaluations[name], name)
+    ]
+    return _write_csv(path, TABLE3_COLUMNS, rows)
+
+
+def _md_text(text: str) -> str:
+    """Text safe inside a markdown pipe-table cell."""
+    return text.replace("|", r"\|").replace("\n", " ")
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return MISSING if value is None else format(value, spec)
+
+
+def _md_table(header: Sequence[str], align: str, rows: Iterable[Sequence[str]]) -> str:
+    """A pipe table; `align` has one letter per column: l(eft) or r(ight)."""
+    rule = ["---:" if a == "r" else ":---" for a in align]
+    lines = [header, rule, *rows]
+    return "\n".join("| " + " | ".join(cells) + " |" for cells in lines)
+
+
+def _paper_table3_cells(row: np.ndarray) -> list[str]:
+    point, ex, ey, delta = row
+    flag = " (sic)" if abs(np.hypot(ex, ey) - delta) > PAPER_DELTA_TOLERANCE_MM else ""
+    return [f"{ex:.3f}", f"{ey:.3f}", f"{delta:.3f}{flag}"]
+
+
+def _our_table3_cells(row: np.ndarray) -> list[str]:
+    _, t, ex, ey, delta = row
+    return [f"{t:.1f}", f"{ex:.3f}", f"{ey:.3f}", f"{delta:.3f}"]
+
+
+def _table3_notes(name: str | None, ev: Evaluation | None) -> list[str]:
+    ours = "no evaluation" if ev is None else f"{len(ev.table3)} points for `{name}`"
+    notes = [
+        f"Point counts may differ: the paper lists {len(PAPER_TABLE3)} points, ours has {ours} "
+        "(first sample, every sign change of the path curvature κ, last sample).",
+        "The paper's e_x, e_y are magnitudes; ours are signed, e = q_d − q_f (eq. 3).",
+    ]
+    sic = [
+        f"{int(r[0])} (√({r[1]:.3f}² + {r[2]:.3f}²) = {np.hypot(r[1], r[2]):.3f})"
+        for r in PAPER_TABLE3
+        if abs(np.hypot(r[1], r[2]) - r[3]) > PAPER_DELTA_TOLERANCE_MM
+    ]
+    if sic:
+        notes.append(
+            "(sic): the paper's δ disagrees with its own e_x, e_y at point " + "; ".join(sic)
+        )
+    return notes
+
+
+def table3_markdown(repro: Reproduction) -> str:
+    """Table 3 (paper §5.2): ours for the primary evaluation beside the paper's, row by row."""
+    name = primary_name(repro)
+    ev = None if name is None else repro.evaluations[name]
+    ours = [] if ev is None else [_our_table3_cells(r) for r in ev.table3]
+    paper = [_paper_table3_cells(r) for r in PAPER_TABLE3]
+    n = max(len(ours), len(paper))
+    rows = [
+        [str(i + 1)]
+        + (paper[i] if i < len(paper) else [MISSING] * 3)
+        + (ours[i] if i < len(ours) else [MISSING] * 4)
+        for i in range(n)
+    ]
+    header = [
+        "point",
+        "paper e_x (mm)",
+        "paper e_y (mm)",
+        "paper δ (mm)",
+        "ours t (s)",
+        "ours e_x (mm)",
+        "ours e_y (mm)",
+        "ours δ (mm)",
+    ]
+    table = _md_table(header, "l" + "r" * 7, rows)
+    return table + "\n\n" + "\n".join(f"- {note}" for note in _table3_notes(name, ev)) + "\n"
+
+
+# --- metrics -------------------------------------------------------------------------------------
+
+METRICS_HEADER = (
+    "run",
+    "max δ (mm)",
+    "RMS δ (mm)",
+    r"max \|e_θ\| (rad)",
+    r"max \|V − V_d\| (m/s)",
+    r"max \|Ω − Ω_d\| (rad/s)",
+    "max wheel error (rad/s)",
+    "NN cost settling (s)",
+    "supervisor-clipped",
+)
+
+
+def _metrics_cells(name: str, ev: Evaluation) -> list[str]:
+    m = ev.metrics
+    clipped = None if ev.supervised_fraction is None else 100 * ev.supervised_fraction
+    return [
+        _md_text(name),
+        f"{m.max_position_error_m * 1e3:.3f}",
+        f"{m.rms_position_error_m * 1e3:.3f}",
+        f"{m.max_heading_error_rad:.4g}",
+        f"{m.max_linear_velocity_error_mps:.4g}",
+        f"{m.max_angular_velocity_error_radps:.4g}",
+        f"{m.max_wheel_speed_error_radps:.4g}",
+        _fmt(ev.cost_settling_s, ".1f"),
+        MISSING if clipped is None else f"{clipped:.1f} %",
+    ]
+
+
+def _paper_metrics_cells() -> list[str]:
+    return [
+        "paper",
+        f"{PAPER['max_position_error_m'] * 1e3:.1f}",
+        MISSING,
+        f"{PAPER['max_heading_error_rad']:.4g}",
+        f"{PAPER['max_linear_velocity_error_mps']:.4g}",
+        f"{PAPER['max_angular_velocity_error_radps']:.4g}",
+        f"{PAPER['wheel_speed_error_radps']:.4g}",
+        MISSING,
+        MISSING,
+    ]
+
+
+def metrics_markdown(repro: Reproduction) -> str:
+    """One row per evaluation (§5: δ, e_θ, Figure 11's δV, δΩ, Figure 12's wheel error) + paper."""
+    rows = [_metrics_cells(name, ev) for name, ev in repro.evaluations.items()]
+    rows.append(_paper_metrics_cells())
+    return _md_table(METRICS_HEADER, "l" + "r" * (len(METRICS_HEADER) - 1), rows) + "\n"
+
+
+# --- time series ---------------------------------------------------------------------------------
+
+
+def timeseries_columns(run: Run) -> list[tuple[str, np.ndarray]]:
+    """The named per-sample columns of a single-robot run (see :func:`write_timeseries_csv`)."""
+    if run.pose.ndim != 2:
+        raise ValueError(f"run {run.name!r} is a batch of {run.n_robots} robots; pick one")
+    columns = [("t", run.t), ("lap", run.lap)]
+    for prefix, pose in (("", run.pose), ("_d", run.pose_d)):
+        columns += [(f"{axis}{prefix}", pose[:, i]) for i, axis in enumerate(("x", "y", "theta"))]
+    for suffix, err in (("", run.e), ("r", run.e_r)):
+        columns += [(f"e_{axis}{suffix}", err[:, i]) for i, axis in enumerate(("x", "y", "theta"))]
+    columns += [("v", run.v), ("omega", run.omega), ("v_d", run.v_d), ("omega_d", run.omega_d)]
+    for suffix, wheel in (("", run.wheel), ("_d", run.wheel_d)):
+        columns += [
+            (f"wheel_{side}{suffix}", wheel[:, i]) for i, side in enumerate(("left", "right"))
+        ]
+    for key, names in EXTRA_COLUMNS.items():
+        if key in run.extra:
+            values = np.asarray(run.extra[key]).reshape(len(run.t), -1)
+            columns += [(name, values[:, i]) for i, name in enumerate(names)]
+    return columns
+
+
+def write_timeseries_csv(run: Run, path: Path) -> Path:
+    """Every recorded signal of a single-robot run, one row per sample (Figures 8-12's data).
+
+    Columns: t, lap, x, y, theta, x_d, y_d, theta_d, e_x, e_y, e_theta (eq. 3), e_xr, e_yr,
+    e_thetar (eq. 4), v, omega, v_d, omega_d, wheel_left, wheel_right, wheel_left_d,
+    wheel_right_d, then cost, u_m_v, u_m_omega, u_n_v, u_n_omega, supervised when recorded.
+    """
+    return _write_columns(path, timeseries_columns(run))
+
+
+def write_trajectory_csv(reference: Reference, path: Path) -> Path:
+    """The sampled desired trajectory (Figure 3) with its feedforward: eqs. (13)-(15)."""
+    columns = [
+        ("t", reference.t),
+        ("x_d", reference.pose[:, 0]),
+        ("y_d", reference.pose[:, 1]),
+        ("theta_d", reference.pose[:, 2]),
+        ("v_d", reference.v),
+        ("omega_d", reference.omega),
+        ("kappa", reference.kappa),
+    ]
+    return _write_columns(path, columns)

@@ -1,0 +1,154 @@
+"""The closed loop at the control period, with zero-order hold, recording every signal -> Run.
+
+The loop is vectorised over M robots in lock-step; a single robot is the M = 1 case.
+At each sample k the controller sees the plant's pose and the reference sample k and returns
+(V_k, Ω_k), which the plant holds for Δt. Arrays of a :class:`Run` have one row per sample.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from nnpid.controllers.base import Controller
+from nnpid.errors import global_error, to_robot_frame
+from nnpid.plants.base import Plant
+from nnpid.robot import Robot
+from nnpid.trajectory.reference import Reference
+
+
+@dataclass(frozen=True)
+class Run:
+    """Every recorded signal of one simulation. Leading axes: (M, K) for a batch, (K,) for one.
+
+    pose, pose_d: actual and desired (x, y, θ); e, e_r: error in the global (eq. 3) and robot
+    (eq. 4) frames; v, omega: commanded; v_d, omega_d: feedforward; wheel_d: wheel speeds of the
+    feedforward; wheel: realised wheel speeds; extra: controller telemetry (NN cost, weights, ...).
+    """
+
+    name: str
+    t: np.ndarray
+    lap: np.ndarray
+    pose: np.ndarray
+    pose_d: np.ndarray
+    e: np.ndarray
+    e_r: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+    v_d: np.ndarray
+    omega_d: np.ndarray
+    wheel: np.ndarray
+    wheel_d: np.ndarray
+    kappa: np.ndarray
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n_robots(self) -> int:
+        return 1 if self.pose.ndim == 2 else self.pose.shape[0]
+
+    def robot(self, i: int) -> Run:
+        """The single-robot Run of robot i of a batch."""
+        if self.pose.ndim == 2:
+            if i != 0:
+                raise IndexError(f"a single-robot run has no robot {i}")
+            return self
+        per_robot = {"pose", "e", "e_r", "v", "omega", "wheel"}
+        changes: dict[str, object] = {n: getattr(self, n)[i] for n in per_robot}
+        changes["extra"] = {k: v[i] for k, v in self.extra.items()}
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+    def select(self, mask: np.ndarray, name: str | None = None) -> Run:
+        """The samples where `mask` (over K) is true, e.g. ``run.select(run.lap == 1)``."""
+        axis_k = self.pose.ndim - 2  # 0 for one robot, 1 for a batch
+        changes: dict[str, object] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in ("t", "lap", "pose_d", "v_d", "omega_d", "wheel_d", "kappa"):
+                changes[f.name] = value[mask]
+            elif f.name in ("pose", "e", "e_r", "v", "omega", "wheel"):
+                changes[f.name] = np.compress(mask, value, axis=axis_k)
+        changes["extra"] = {k: np.compress(mask, v, axis=axis_k) for k, v in self.extra.items()}
+        changes["name"] = name or self.name
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+Progress = Callable[[int], None]
+
+
+def simulate(
+    controller: Controller,
+    plant: Plant,
+    ref: Reference,
+    *,
+    robot: Robot | None = None,
+    initial_pose: np.ndarray | None = None,
+    n_robots: int = 1,
+    seed: int | None = None,
+    reset: bool = True,
+    name: str | None = None,
+    progress: Progress | None = None,
+) -> Run:
+    """Run the closed loop over every sample of `ref` for `n_robots` robots.
+
+    initial_pose: (3,) or (M, 3); default the first desired pose (the robot starts on the path).
+    reset: reset the controller (fresh state and, for learning controllers, fresh weights from
+        `seed`); pass False to continue with a controller's learned state.
+    Returns a Run with (K, ...) arrays when n_robots == 1, (M, K, ...) otherwise.
+    """
+    robot = robot or Robot()
+    start = ref.pose[0] if initial_pose is None else np.asarray(initial_pose, dtype=float)
+    start = np.broadcast_to(start, (n_robots, 3)).copy()
+    if reset:
+        controller.reset(n_robots, seed=seed)
+    plant.reset(start, seed=seed)
+    n = ref.n_samples
+    pose = np.empty((n, n_robots, 3))
+    cmd = np.empty((n, 2, n_robots))
+    wheel = np.empty((n, n_robots, 2))
+    extra: dict[str, list[np.ndarray]] = {}
+    for k in range(n):
+        pose[k] = plant.pose()
+        v, omega = controller.command(k, pose[k], ref)
+        cmd[k, 0], cmd[k, 1] = v, omega
+        for key, value in controller.telemetry().items():
+            extra.setdefault(key, []).append(np.array(value, copy=True))
+        if k < n - 1:
+            plant.step(v, omega, ref.dt)
+            wheel[k] = plant.wheel_speeds()
+        else:
+            wheel[k] = robot.wheel_speeds(*robot.saturate(v, omega))
+        if progress is not None:
+            progress(k)
+    e = global_error(ref.pose[:, None, :], pose)
+    run = Run(
+        name=name or controller.name,
+        t=ref.t,
+        lap=ref.lap,
+        pose=np.swapaxes(pose, 0, 1),
+        pose_d=ref.pose,
+        e=np.swapaxes(e, 0, 1),
+        e_r=np.swapaxes(to_robot_frame(e, pose[..., 2]), 0, 1),
+        v=cmd[:, 0].T,
+        omega=cmd[:, 1].T,
+        v_d=ref.v,
+        omega_d=ref.omega,
+        wheel=np.swapaxes(wheel, 0, 1),
+        wheel_d=robot.wheel_speeds(ref.v, ref.omega),
+        kappa=ref.kappa,
+        extra={key: np.swapaxes(np.stack(vals), 0, 1) for key, vals in extra.items()},
+    )
+    return run.robot(0) if n_robots == 1 else run
+
+
+def concat_runs(runs: list[Run]) -> Run:
+    """Join single-robot runs one after the other (e.g. several passes of an open path)."""
+    first = runs[0]
+    changes: dict[str, object] = {
+        f.name: np.concatenate([getattr(r, f.name) for r in runs])
+        for f in fields(first)
+        if f.name not in ("name", "extra")
+    }
+    changes["extra"] = {k: np.concatenate([r.extra[k] for r in runs]) for k in first.extra}
+    return replace(first, **changes)  # type: ignore[arg-type]

@@ -1,0 +1,132 @@
+"""Time parametrisations of a NURBS path (paper §4, eqs. 13-15) -> :class:`Reference`.
+
+Two laws are offered:
+
+* :func:`paper_timing` — the paper's: the curve is sampled at N+1 equally spaced parameter values
+  u_k, one per control period Δt, so V_d = ΔS/Δt (eq. 13) varies with the parametric speed; N is
+  the smallest count for which every V_d <= V_dmax. Ω_d = V_d/ρ (eqs. 14-15).
+* :func:`profile_timing` — an arc-length velocity profile: the speed limit at each point is the
+  least of V_max, Ω_max/|κ| and the wheel-speed limit r ω_max/(1 + |κ| L/2); a forward and a
+  backward pass bound the acceleration; the curve is then sampled every Δt along that profile.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from nnpid.robot import Robot
+from nnpid.trajectory.nurbs import Nurbs
+from nnpid.trajectory.reference import Reference, from_samples
+
+
+def _check_positive(**values: float) -> None:
+    for name, value in values.items():
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+
+
+def _closed(curve: Nurbs) -> bool:
+    a, b = curve.domain
+    return bool(np.allclose(curve.point(a), curve.point(b), atol=1e-9))
+
+
+def sample_curve(curve: Nurbs, u: np.ndarray, dt: float) -> Reference:
+    """Sample `curve` at parameters u_k taken Δt apart in time; headings are tangent angles."""
+    d = curve.derivatives(u, order=1)
+    theta = np.unwrap(np.arctan2(d[1][:, 1], d[1][:, 0]))
+    s = curve.arc_length_table(u)
+    return from_samples(d[0], theta, curve.curvature(u), s, dt, _closed(curve))
+
+
+def paper_timing(curve: Nurbs, dt: float = 0.1, v_max: float = 0.3) -> Reference:
+    """Eq. (13): equal parameter steps, one per Δt; the fewest steps that keep V_d <= V_dmax."""
+    _check_positive(dt=dt, v_max=v_max)
+    a, b = curve.domain
+    n = max(2, math.ceil(curve.arc_length() / (v_max * dt)))
+    while True:
+        u = np.linspace(a, b, n + 1)
+        chord = np.linalg.norm(np.diff(curve.point(u), axis=0), axis=1)
+        worst = float(chord.max()) / dt
+        if worst <= v_max * (1 + 1e-12):
+            return sample_curve(curve, u, dt)
+        n = max(n + 1, math.ceil(n * worst / v_max))
+
+
+def speed_limit(
+    kappa: np.ndarray,
+    v_max: float,
+    omega_max: float | None = None,
+    robot: Robot | None = None,
+) -> np.ndarray:
+    """Pointwise speed bound from V_max, Ω_max = V|κ| and the wheel-speed limit of the robot."""
+    limit = np.full_like(kappa, v_max, dtype=float)
+    ak = np.abs(kappa)
+    if omega_max is not None:
+        limit = np.minimum(limit, omega_max / np.maximum(ak, 1e-300))
+    if robot is not None and robot.max_wheel_speed is not None:
+        wheel = robot.max_wheel_speed * robot.wheel_radius / (1 + 0.5 * robot.track_width * ak)
+        limit = np.minimum(limit, wheel)
+    return limit
+
+
+def _bound_acceleration(
+    limit: np.ndarray, ds: np.ndarray, a_max: float, periodic: bool
+) -> np.ndarray:
+    """Forward/backward passes: v_{i+1}^2 <= v_i^2 + 2 a_max ds (both directions)."""
+    v = limit.copy()
+    rounds = 2 if periodic else 1
+    n = len(v)
+    for _ in range(rounds):
+        for i in range(n - 1):
+            v[i + 1] = min(v[i + 1], math.sqrt(v[i] ** 2 + 2 * a_max * ds[i]))
+        if periodic:
+            v[0] = min(v[0], v[-1])
+    for _ in range(rounds):
+        for i in range(n - 2, -1, -1):
+            v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2 * a_max * ds[i]))
+        if periodic:
+            v[-1] = min(v[-1], v[0])
+    return v
+
+
+def profile_timing(
+    curve: Nurbs,
+    dt: float = 0.1,
+    v_max: float = 0.3,
+    a_max: float = 0.5,
+    omega_max: float | None = None,
+    robot: Robot | None = None,
+    v_start: float | None = None,
+    v_end: float | None = None,
+    resolution: float = 1e-3,
+) -> Reference:
+    """Arc-length velocity profile with speed, acceleration, Ω and wheel-speed limits.
+
+    A closed curve is driven periodically (no stop at the seam) unless v_start/v_end are given;
+    an open one starts and ends at rest by default. The duration is rounded up to a whole number
+    of control periods by slowing the whole profile uniformly, so no limit is exceeded.
+    """
+    _check_positive(dt=dt, v_max=v_max, a_max=a_max, resolution=resolution)
+    if omega_max is not None:
+        _check_positive(omega_max=omega_max)
+    a, b = curve.domain
+    length = curve.arc_length()
+    m = max(64, math.ceil(length / resolution))
+    u = np.linspace(a, b, m + 1)
+    s = curve.arc_length_table(u)
+    limit = speed_limit(curve.curvature(u), v_max, omega_max, robot)
+    periodic = _closed(curve) and v_start is None and v_end is None
+    if not periodic:
+        limit[0] = min(limit[0], 0.0 if v_start is None else v_start)
+        limit[-1] = min(limit[-1], 0.0 if v_end is None else v_end)
+    v = _bound_acceleration(limit, np.diff(s), a_max, periodic)
+    mean_v = 0.5 * (v[1:] + v[:-1])
+    if np.any(mean_v <= 0):
+        raise ValueError("the velocity profile stalls: a speed limit is zero somewhere on the path")
+    t = np.concatenate([[0.0], np.cumsum(np.diff(s) / mean_v)])
+    n = max(2, math.ceil(t[-1] / dt - 1e-9))
+    tk = np.linspace(0.0, t[-1], n + 1)
+    uk = np.interp(tk, t, u)
+    return sample_curve(curve, uk, dt)

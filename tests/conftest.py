@@ -1,0 +1,30 @@
+"""Shared fixtures: the paper's path and reference, and an exact circle reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nnpid.trajectory.nurbs import interpolate
+from nnpid.trajectory.points import PAPER_POINTS
+from nnpid.trajectory.reference import Reference, from_samples
+from nnpid.trajectory.timing import paper_timing
+
+
+@pytest.fixture(scope="session")
+def paper_reference() -> Reference:
+    return paper_timing(interpolate(PAPER_POINTS), 0.1, 0.3)
+
+
+def circle_reference(radius: float = 1.0, speed: float = 0.3, dt: float = 0.1, laps: float = 1.0):
+    """Closed-form samples of a counter-clockwise circle centred at the origin."""
+    n = int(round(laps * 2 * np.pi * radius / (speed * dt)))
+    phi = np.arange(n + 1) * speed * dt / radius
+    xy = radius * np.column_stack([np.cos(phi), np.sin(phi)])
+    theta = phi + np.pi / 2
+    return from_samples(xy, theta, np.full(n + 1, 1 / radius), radius * phi, dt, closed=False)
+
+
+@pytest.fixture(scope="session")
+def circle() -> Reference:
+    return circle_reference()

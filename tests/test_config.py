@@ -1,0 +1,68 @@
+"""TOML configuration: defaults are the paper's; unknown keys and bad values name the field."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from nnpid.config import Config, load_config
+
+
+def test_defaults_are_the_papers() -> None:
+    c = Config()
+    assert (c.robot.wheel_radius, c.robot.track_width) == (0.0475, 0.3)
+    assert (c.timing.dt, c.timing.v_max, c.timing.law) == (0.1, 0.3, "paper")
+    assert c.nn_pid.network.sizes == (3, 4, 4, 2)
+    assert c.nn_pid_paper.inputs == "paper"
+    assert c.path.degree == 3 and c.points().shape == (14, 2)
+
+
+def test_toml_sets_nested_fields_and_the_teacher_follows_pid_tv(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(
+        "seed = 7\nlaps = 3\n[robot]\nwheel_radius = 0.05\nmax_wheel_speed = 12\n"
+        "[timing]\nlaw = 'profile'\na_max = 0.2\n[pid_tv]\nzeta = 0.7\nu_max = [0.2, 1.0]\n"
+        "[nn_pid]\ninputs = 'robot_ff'\ntrust_region = false\n"
+        "[nn_pid_paper]\nlearning_rate = 0.1\n"
+        "[path]\npoints = [[0, 0], [1, 0], [2, 1], [3, 0]]\nparametrization = 'centripetal'\n"
+    )
+    c = load_config(path)
+    assert (c.seed, c.laps, c.robot.wheel_radius, c.robot.max_wheel_speed) == (7, 3, 0.05, 12.0)
+    assert c.timing.law == "profile" and c.timing.a_max == 0.2
+    assert c.pid_tv.u_max == (0.2, 1.0)
+    assert c.nn_pid.teacher.zeta == 0.7 and c.nn_pid_paper.teacher.zeta == 0.7
+    assert c.nn_pid.trust_region is None and c.nn_pid.network.sizes == (5, 4, 4, 2)
+    assert c.nn_pid_paper.learning_rate == 0.1 and c.nn_pid_paper.inputs == "paper"
+    assert c.points().shape == (4, 2)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("speed = 1\n", "unknown key 'speed'"),
+        ("[robot]\nradius = 1\n", "unknown key 'robot.radius'"),
+        ("[nn_pid]\nteacher = {}\n", "unknown key 'nn_pid.teacher'"),
+        ("[robot]\nwheel_radius = 0\n", "robot.wheel_radius must be a positive"),
+        ("[robot]\ntrack_width = -0.3\n", "robot.track_width must be a positive"),
+        ("[timing]\ndt = 0\n", "timing.dt must be a positive"),
+        ("[timing]\nv_max = -1\n", "timing.v_max must be a positive"),
+        ("[timing]\ndt = 'fast'\n", "timing.dt must be a number"),
+        ("[timing]\nlaw = 'magic'\n", "timing.law must be one of"),
+        ("[pid_tv]\nu_max = [1]\n", "pid_tv.u_max must have 2 entries"),
+        ("laps = 1\n", "laps must be >= 2"),
+        ("robot = 3\n", "robot must be a table"),
+        ("[robot\n", "Expected"),
+    ],
+)
+def test_bad_config_names_file_and_field(tmp_path: Path, text: str, match: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=match) as info:
+        load_config(path)
+    assert str(path) in str(info.value)
+
+
+def test_missing_config_file(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="no such file"):
+        load_config(tmp_path / "none.toml")

@@ -1,0 +1,149 @@
+"""The controller contract (every controller), PID-TV's pole placement and NN-PID's modes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nnpid.controllers.base import Controller
+from nnpid.controllers.kanayama import Kanayama, KanayamaGains
+from nnpid.controllers.nn_pid import NnPid, NnPidConfig, paper_variant
+from nnpid.controllers.pid_tv import PidTv, PidTvGains
+from nnpid.metrics import summarize
+from nnpid.plants.kinematic import KinematicPlant
+from nnpid.sim import simulate
+
+FACTORIES = {
+    "pid_tv": PidTv,
+    "kanayama": Kanayama,
+    "nn_pid": NnPid,
+    "nn_pid_paper": lambda: NnPid(paper_variant(), name="nn_pid_paper"),
+    "nn_pid_teacher": lambda: NnPid(NnPidConfig(mode="teacher")),
+}
+
+
+@pytest.fixture(params=sorted(FACTORIES))
+def controller(request: pytest.FixtureRequest) -> Controller:
+    return FACTORIES[request.param]()
+
+
+def test_contract_finite_bounded_deterministic_and_pure(
+    controller: Controller, paper_reference
+) -> None:
+    assert isinstance(controller, Controller)
+    ref = paper_reference
+    start = np.array([[ref.pose[0, 0], ref.pose[0, 1] + 0.05, ref.pose[0, 2] + 0.2]])
+    runs = []
+    for _ in range(2):
+        pose_d_before = ref.pose.copy()
+        run = simulate(controller, KinematicPlant(), ref, initial_pose=start, seed=11)
+        np.testing.assert_array_equal(ref.pose, pose_d_before)  # the reference is not mutated
+        runs.append(run)
+    a, b = runs
+    assert np.all(np.isfinite(a.v)) and np.all(np.isfinite(a.omega))
+    assert np.abs(a.v).max() < 1.0 and np.abs(a.omega).max() < 5.0
+    np.testing.assert_array_equal(a.v, b.v)  # same seed, same rollout
+    np.testing.assert_array_equal(a.pose, b.pose)
+    pose = start.copy()
+    controller.reset(1, seed=0)
+    controller.command(0, pose, ref)
+    np.testing.assert_array_equal(pose, start)  # the pose handed in is not mutated
+
+
+@pytest.mark.parametrize(("v_d", "omega_d"), [(0.3, 0.0), (0.2, 0.5), (0.1, -2.0), (-0.2, 0.3)])
+def test_pid_tv_places_the_linearised_poles(v_d: float, omega_d: float) -> None:
+    """Frozen-time closed loop of the linearised eq. (5) with u = -K_P e_r (docs/pid_tv.md)."""
+    gains = PidTvGains(zeta=0.7)
+    kx, ky, kth = gains.scheduled(np.array(v_d), np.array(omega_d))
+    a_matrix = np.array([[-kx, omega_d, 0.0], [-omega_d, 0.0, v_d], [0.0, -ky, -kth]])
+    a = max(np.hypot(omega_d, np.sqrt(gains.g) * abs(v_d)), gains.a_min)
+    expected = np.roots(np.polymul([1, 2 * gains.zeta * a], [1, 2 * gains.zeta * a, a * a]))
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(a_matrix)),
+                               np.sort_complex(expected), rtol=1e-9, atol=1e-12)  # fmt: skip
+
+
+def test_pid_tv_zero_error_gives_zero_correction() -> None:
+    pid = PidTv()
+    pid.reset(2)
+    u = pid.sample(np.zeros((2, 3)), 0.3, 0.2, 0.1)
+    np.testing.assert_array_equal(u, 0.0)
+
+
+def test_pid_tv_anti_windup_stops_integration_while_saturated() -> None:
+    pid = PidTv(PidTvGains(u_max=(0.01, 0.01)))
+    pid.reset(1)
+    for _ in range(50):
+        u = pid.sample(np.array([[0.5, 0.5, 0.5]]), 0.3, 0.0, 0.1)
+    np.testing.assert_allclose(np.abs(u), 0.01)
+    np.testing.assert_array_equal(pid._integral, 0.0)
+
+
+def test_pid_tv_integral_removes_a_constant_velocity_bias(circle) -> None:
+    """A plant that always drives 5 % slow: the integral term removes the along-track offset."""
+
+    class SlowPlant(KinematicPlant):
+        def step(self, v, omega, dt):
+            super().step(0.95 * v, omega, dt)
+
+    with_i = summarize(simulate(PidTv(), SlowPlant(), circle).select(circle.t > 15))
+    without_i = summarize(
+        simulate(PidTv(PidTvGains(t_i=None)), SlowPlant(), circle).select(circle.t > 15)
+    )
+    assert with_i.max_position_error_m < 0.5 * without_i.max_position_error_m
+
+
+@pytest.mark.parametrize(
+    "make", [lambda: PidTvGains(zeta=0), lambda: PidTvGains(g=-1.0), lambda: PidTvGains(t_i=0.0),
+             lambda: KanayamaGains(k_y=0), lambda: NnPidConfig(learning_rate=0),
+             lambda: NnPidConfig(inputs="pixels"), lambda: NnPidConfig(trust_region=(0.1, -1))],
+)  # fmt: skip
+def test_bad_gains_fail_at_construction(make) -> None:
+    with pytest.raises(ValueError):
+        make()
+
+
+def test_nn_pid_teacher_mode_drives_exactly_like_pid_tv(paper_reference) -> None:
+    start = paper_reference.pose[0] + np.array([0.0, 0.05, 0.1])
+    teacher = simulate(NnPid(NnPidConfig(mode="teacher")), KinematicPlant(), paper_reference,
+                       initial_pose=start, seed=1)  # fmt: skip
+    pid = simulate(PidTv(), KinematicPlant(), paper_reference, initial_pose=start)
+    np.testing.assert_array_equal(teacher.v, pid.v)
+    np.testing.assert_array_equal(teacher.omega, pid.omega)
+    assert teacher.extra["cost"][-1] < teacher.extra["cost"][0]  # it learned meanwhile
+
+
+def test_nn_pid_frozen_mode_never_changes_weights(paper_reference) -> None:
+    nn = NnPid(NnPidConfig(mode="frozen"))
+    run = simulate(nn, KinematicPlant(), paper_reference, seed=4)
+    params = run.extra["params"]
+    np.testing.assert_array_equal(params, np.broadcast_to(params[0], params.shape))
+    assert nn.n_updates_ == 0
+
+
+def test_nn_pid_online_updates_every_step_and_learns(paper_reference) -> None:
+    nn = NnPid()
+    run = simulate(nn, KinematicPlant(), paper_reference.laps(2), seed=0)
+    assert nn.n_updates_ == paper_reference.laps(2).n_samples  # one eq. (10) step per sample
+    cost = run.extra["cost"]
+    assert cost[run.lap == 1].mean() < 1e-3 * cost[:20].mean()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_fresh_network_never_loses_the_path(seed: int, paper_reference) -> None:
+    """From fresh weights the supervised hand-over keeps lap 1 within 21.7 mm (the paper's δ)."""
+    for config in (NnPidConfig(), paper_variant()):
+        run = simulate(NnPid(config), KinematicPlant(), paper_reference, seed=seed)
+        assert summarize(run).max_position_error_m <= 0.0217
+
+
+def test_supervisor_bounds_a_bad_network(paper_reference) -> None:
+    """An absurdly wrong network (huge output bias) stays within ε of the teacher's command."""
+    nn = NnPid(NnPidConfig(learning_rate=1e-9))
+    nn.reset(1, seed=0)
+    nn.biases_[-1][:] = 100.0
+    run = simulate(nn, KinematicPlant(), paper_reference, reset=False)
+    u_applied = np.column_stack([run.v_d - run.v, run.omega_d - run.omega])
+    eps = np.asarray(nn.config.trust_region)
+    assert np.all(np.abs(u_applied - run.extra["u_m"]) <= eps + 1e-12)
+    assert run.extra["supervised"].all()
+    assert summarize(run).max_position_error_m < 0.1
