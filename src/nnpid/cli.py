@@ -60,7 +60,7 @@ class _Progress:
         if name != self.name:
             self.close()
             self.name = name
-            self.bar = tqdm(total=total, desc=f"{name:<13}", unit="step", leave=False)
+            self.bar = tqdm(total=total, desc=f"{name:<13}", unit="step", leave=False, disable=None)
         if self.bar is not None and k % 50 == 0:
             self.bar.n = k
             self.bar.refresh()

@@ -7,7 +7,8 @@ import numpy as np
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
     """Wrap angles to [-π, π)."""
-    return (np.asarray(angle, dtype=float) + np.pi) % (2 * np.pi) - np.pi
+    wrapped = (np.asarray(angle, dtype=float) + np.pi) % (2 * np.pi) - np.pi
+    return np.where(wrapped >= np.pi, wrapped - 2 * np.pi, wrapped)  # % can round up to 2π
 
 
 def global_error(pose_d: np.ndarray, pose: np.ndarray) -> np.ndarray:

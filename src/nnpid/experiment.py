@@ -140,19 +140,18 @@ def run_experiment(
         if not isinstance(controller, NnPid):
             evaluations[name] = evaluate(name, run, changes, config.cost_threshold)
             continue
-        per_lap = [run.select(run.lap == i) for i in (0, config.laps - 1)]
-        evaluations[f"{name}_first_lap"] = evaluate(
-            name, per_lap[0], changes, config.cost_threshold
-        )
-        evaluations[name] = evaluate(name, per_lap[1], changes, config.cost_threshold)
         frozen = controller.with_config(mode="frozen", trust_region=None)
         frozen_run = simulate(
             frozen, KinematicPlant(config.robot), lap, robot=config.robot, reset=False,
             name=f"{name}_frozen",
         )  # fmt: skip
-        evaluations[f"{name}_frozen"] = evaluate(
-            f"{name}_frozen", frozen_run, changes, config.cost_threshold
-        )
+        parts = {
+            f"{name}_first_lap": run.select(run.lap == 0),
+            name: run.select(run.lap == config.laps - 1),
+            f"{name}_frozen": frozen_run,
+        }
+        for label, part in parts.items():
+            evaluations[label] = evaluate(label, part, changes, config.cost_threshold)
     names = parameter_names(config.nn_pid.network.sizes)
     return Reproduction(pts, lap, runs, evaluations, names)
 

@@ -2,7 +2,7 @@
 
 Linearising eq. (5) around the desired motion (e_r -> 0, V -> V_d, Ω -> Ω_d) with the input
 u = q̇_dR - q̇ = (V_d - V, Ω_d - Ω) gives the linear time-varying error equation
-    ė_x =  Ω_d e_y - u_1,    ė_y = -Ω_d e_x + V_d e_θ,    ė_θ = -u_2.
+    ė_x =  Ω_d e_y + u_1,    ė_y = -Ω_d e_x + V_d e_θ,    ė_θ = u_2.
 The proportional part is the classic time-varying-gain law (De Luca, Oriolo, Vendittelli;
 Klančar et al.):  u_1 = -k_x e_x,  u_2 = -(k_y e_y + k_θ e_θ) with
     k_x = k_θ = 2ζ a(t),   k_y = g V_d(t),   a(t) = sqrt(Ω_d(t)^2 + g V_d(t)^2),

@@ -7,4 +7,5 @@
   and exports runs, references and Table 3 as CSV with exact, deterministic float formatting.
 - :mod:`nnpid.report.html` assembles ``report.md`` and a self-contained ``report.html``
   (:func:`~nnpid.report.html.write_report`).
+- :mod:`nnpid.report.outputs` writes all of the above into one output folder.
 """

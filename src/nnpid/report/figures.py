@@ -30,12 +30,16 @@ NN_RUNS = ("nn_pid", "nn_pid_paper")
 COMPARED = ("pid_tv", "kanayama", "nn_pid_paper")
 COST_FLOOR = 1e-12  # Figure 4's log axis: E = 0 is drawn at this value
 COINCIDENT_M = 1e-6  # points closer than this share one label (A1 = A14 of a closed path)
-ZOOM_MIN_HALF_WIDTH_M = 0.05
+BOUND_SCALE = 10  # Figure 11: a paper bound this many times beyond the data is off scale
+ZOOM_FACTOR = 6  # Figure 8's zoom shows ± this many times the largest error ...
+ZOOM_MIN_HALF_WIDTH_M = 1e-3  # ... but at least ± 1 mm
+OTHER_COLORS = [f"C{i}" for i in range(2, 10)]  # C0 (blue) and C1 (orange) are taken
 DESIRED, ACTUAL = "tab:red", "tab:blue"  # Figures 10-12: desired red, actual blue (paper §5.2)
 SMALL = 7  # legend font size for many-line figures
 
 Maker = Callable[[Reproduction], Figure]
-LegendLoc = Literal["upper right", "upper center"]
+LegendLoc = Literal["upper right", "outside"]
+Signal = tuple[str, np.ndarray, str]  # (label, values, colour)
 
 
 # --- helpers -------------------------------------------------------------------------------------
@@ -62,7 +66,11 @@ def _finish(
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.4)
-    if legend_loc is not None and ax.get_legend_handles_labels()[0]:
+    if legend_loc is None or not ax.get_legend_handles_labels()[0]:
+        return
+    if legend_loc == "outside":
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=SMALL)
+    else:
         ax.legend(loc=legend_loc, fontsize=SMALL, ncol=2)
 
 
@@ -143,7 +151,9 @@ def fig03(repro: Reproduction) -> Figure:
     names = [str(i + 1) for i in range(len(idx))]
     _label_groups(ax, marks, names, xytext=(-14, -14), fontsize=8, color=ACTUAL, bbox=box)
     ax.set_aspect("equal", adjustable="datalim")
-    _finish(ax, "x (m)", "y (m)", legend_loc="upper center")
+    _finish(ax, "x (m)", "y (m)", legend_loc=None)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=SMALL)
     fig.suptitle("Figure 3 — desired trajectory of the DDMR (3rd-order NURBS through A1–A14)")
     return fig
 
@@ -185,7 +195,7 @@ def _parameter_figure(repro: Reproduction, title: str, panels: Sequence[tuple[st
             ax.plot(run.t, params[:, col], lw=0.9, label=names[col])
         _mark_laps(ax, run)
         ax.set_title(panel_title, fontsize=10)
-        _finish(ax, "t (s)" if ax is axes[-1] else "", "value (–)")
+        _finish(ax, "t (s)" if ax is axes[-1] else "", "value (–)", legend_loc="outside")
     fig.suptitle(f"{title} ({_text(run_name)})")
     return fig
 
@@ -221,18 +231,42 @@ def fig07b(repro: Reproduction) -> Figure:
 # --- Figures 8-12: tracking ----------------------------------------------------------------------
 
 
-def _draw_paths(ax: Axes, repro: Reproduction, primary: str | None) -> None:
-    """The desired path (orange, as the paper) and every evaluation; `primary` bold blue."""
-    ref = repro.reference
-    ax.plot(ref.pose[:, 0], ref.pose[:, 1], color="tab:orange", lw=3, label="desired")
+def _draw_paths(
+    ax: Axes,
+    repro: Reproduction,
+    primary: str | None,
+    origin: np.ndarray | None = None,
+    scale: float = 1.0,
+) -> None:
+    """The desired path (orange, as the paper) and every evaluation, `primary` in bold blue.
+
+    Positions are drawn as (xy - origin) * scale (the zoom panel uses millimetres).
+    """
+    shift = np.zeros(2) if origin is None else origin
+
+    def draw(pose: np.ndarray, **style: Any) -> None:
+        xy = (pose[:, :2] - shift) * scale
+        ax.plot(xy[:, 0], xy[:, 1], **style)
+
+    draw(repro.reference.pose, color="tab:orange", lw=3 if origin is None else 2, label="desired")
     others = [name for name in repro.evaluations if name != primary]
-    colors = [f"C{i}" for i in range(2, 10)]
     for i, name in enumerate(others):
-        xy = repro.evaluations[name].run.pose
-        ax.plot(xy[:, 0], xy[:, 1], color=colors[i % len(colors)], lw=0.8, label=_text(name))
+        color = OTHER_COLORS[i % len(OTHER_COLORS)]
+        draw(repro.evaluations[name].run.pose, color=color, lw=0.8, label=_text(name))
     if primary is not None:
-        xy = repro.evaluations[primary].run.pose
-        ax.plot(xy[:, 0], xy[:, 1], color=ACTUAL, lw=1.6, zorder=3, label=_text(primary))
+        draw(
+            repro.evaluations[primary].run.pose,
+            color=ACTUAL,
+            lw=1.6,
+            zorder=3,
+            label=_text(primary),
+        )
+
+
+def _relative_label(axis: str, origin: float) -> str:
+    """Axis label of a zoom drawn in millimetres relative to `origin` (m)."""
+    sign = "−" if origin >= 0 else "+"
+    return f"{axis} {sign} {abs(origin):.3f} m (mm)"
 
 
 def _zoom(ax: Axes, full: Axes, repro: Reproduction, name: str) -> None:
@@ -241,16 +275,18 @@ def _zoom(ax: Axes, full: Axes, repro: Reproduction, name: str) -> None:
     delta = np.hypot(ev.run.e[:, 0], ev.run.e[:, 1])
     k = int(np.argmax(delta))
     desired, actual = ev.run.pose_d[k, :2], ev.run.pose[k, :2]
-    half = max(4 * delta[k], ZOOM_MIN_HALF_WIDTH_M)
-    _draw_paths(ax, repro, name)
-    ax.plot(*np.column_stack([desired, actual]), "k-", marker="o", ms=3, lw=1.2, zorder=4)
-    label = f"max δ = {delta[k] * 1e3:.1f} mm\nat t = {ev.run.t[k]:.1f} s"
-    ax.annotate(label, tuple(actual), xytext=(8, -24), textcoords="offset points", fontsize=8)
-    ax.set_xlim(desired[0] - half, desired[0] + half)
-    ax.set_ylim(desired[1] - half, desired[1] + half)
+    half = max(ZOOM_FACTOR * delta[k], ZOOM_MIN_HALF_WIDTH_M)
+    _draw_paths(ax, repro, name, origin=desired, scale=1e3)
+    segment = (np.vstack([desired, actual]) - desired) * 1e3
+    ax.plot(segment[:, 0], segment[:, 1], "k-", marker="o", ms=3, lw=1.2, zorder=4)
+    label = f"max δ = {delta[k] * 1e3:.3g} mm,\n{_lap_time(ev.run)[k]:.1f} s into the lap"
+    box = {"fc": "white", "ec": "0.7"}
+    ax.text(0.03, 0.03, label, transform=ax.transAxes, fontsize=8, bbox=box)
+    ax.set_xlim(-half * 1e3, half * 1e3)
+    ax.set_ylim(-half * 1e3, half * 1e3)
     ax.set_aspect("equal", adjustable="box")
     ax.set_title(f"zoom on the largest error of {_text(name)}", fontsize=10)
-    _finish(ax, "x (m)", "y (m)", legend_loc=None)
+    _finish(ax, _relative_label("x", desired[0]), _relative_label("y", desired[1]), None)
     corner = (desired[0] - half, desired[1] - half)
     full.add_patch(Rectangle(corner, 2 * half, 2 * half, fill=False, ec="k", lw=1, zorder=5))
 
@@ -258,7 +294,7 @@ def _zoom(ax: Axes, full: Axes, repro: Reproduction, name: str) -> None:
 def fig08(repro: Reproduction) -> Figure:
     """Figure 8: the desired trajectory against the trajectory of every evaluated controller."""
     primary = primary_name(repro)
-    fig = _new(size=(11.0, 5.0))
+    fig = _new(size=(11.0, 5.5))
     axes = _axes(fig, 1, 2 if primary is not None else 1)
     _draw_paths(axes[0], repro, primary)
     axes[0].set_aspect("equal", adjustable="datalim")
@@ -273,17 +309,43 @@ def fig08(repro: Reproduction) -> Figure:
     return fig
 
 
+def _same_laps(run: Run, like: Run) -> Run:
+    """The samples of `run` in the laps `like` covers (all of `run` if it has none of them)."""
+    mask = np.isin(run.lap, np.unique(like.lap))
+    return run.select(mask) if mask.any() else run
+
+
+def _draw_bound(ax: Axes, bound: float) -> None:
+    """± the paper's bound; one more than ten times the data's range is noted, not drawn."""
+    low, high = ax.get_ylim()
+    visible = max(abs(low), abs(high)) * BOUND_SCALE >= bound
+    for sign in (1, -1):
+        label = f"paper bound ±{bound:g}" if sign > 0 else None
+        ax.axhline(sign * bound, color="k", ls="-.", lw=0.8, label=label)
+    if not visible:
+        ax.set_ylim(low, high)
+        ax.text(
+            0.01,
+            0.97,
+            f"paper bound ±{bound:g} is off scale",
+            transform=ax.transAxes,
+            va="top",
+            fontsize=SMALL,
+        )
+
+
 def _tracking_figure(
     repro: Reproduction,
     title: str,
-    panels: Sequence[tuple[str, Callable[[Run], Sequence[tuple[str, np.ndarray, str]]]]],
+    panels: Sequence[tuple[str, Callable[[Run], Sequence[Signal]]]],
     compared: Sequence[str] = (),
-    bounds: Sequence[float | None] = (),
+    bounds: Sequence[float] = (),
 ) -> Figure:
     """Panels of signals of the primary evaluation against the time into the reported lap.
 
     Each panel is (y label, signals) with signals(run) -> [(label, values, color)]; evaluations
-    named in `compared` are drawn faintly behind; bounds[i] adds ± the paper's bound to panel i.
+    named in `compared` are drawn faintly behind over the same laps; bounds[i] adds ± the
+    paper's bound to panel i.
     """
     name = primary_name(repro)
     if name is None:
@@ -291,24 +353,22 @@ def _tracking_figure(
     primary = repro.evaluations[name]
     fig = _new(size=(8.0, 1.5 + 2.3 * len(panels)))
     axes = _axes(fig, len(panels), sharex=True)
-    faint = [n for n in compared if n in repro.evaluations and n != name]
+    faint = [
+        (other, _same_laps(repro.evaluations[other].run, primary.run))
+        for other in compared
+        if other in repro.evaluations and other != name
+    ]
     for i, (ax, (ylabel, signals)) in enumerate(zip(axes, panels, strict=True)):
-        for other in faint:
-            run = repro.evaluations[other].run
+        for j, (other, run) in enumerate(faint):
+            color = OTHER_COLORS[j % len(OTHER_COLORS)]
             for label, values, _ in signals(run):
-                ax.plot(_lap_time(run), values, lw=0.6, alpha=0.5, label=f"{_text(other)}: {label}")
+                line = f"{_text(other)}: {label}"
+                ax.plot(_lap_time(run), values, color=color, lw=0.6, alpha=0.6, label=line)
         for label, values, color in signals(primary.run):
-            ax.plot(_lap_time(primary.run), values, color=color, lw=1.0, label=label)
-        bound = bounds[i] if i < len(bounds) else None
-        if bound is not None:
-            for sign in (1, -1):
-                ax.axhline(
-                    sign * bound,
-                    color="k",
-                    ls="-.",
-                    lw=0.8,
-                    label="paper bound" if sign > 0 else None,
-                )
+            lw = 2.2 if color == DESIRED else 1.0
+            ax.plot(_lap_time(primary.run), values, color=color, lw=lw, label=label)
+        if i < len(bounds):
+            _draw_bound(ax, bounds[i])
         _finish(ax, "time into the reported lap (s)" if ax is axes[-1] else "", ylabel)
     _mark_points(axes, primary)
     fig.suptitle(f"{title} ({_text(name)})")

@@ -107,7 +107,7 @@ def write_table3_csv(repro: Reproduction, path: Path) -> Path:
     return _write_csv(path, TABLE3_COLUMNS, rows)
 
 
-def _md_text(text: str) -> str:
+def md_text(text: str) -> str:
     """Text safe inside a markdown pipe-table cell."""
     return text.replace("|", r"\|").replace("\n", " ")
 
@@ -116,7 +116,7 @@ def _fmt(value: float | None, spec: str) -> str:
     return MISSING if value is None else format(value, spec)
 
 
-def _md_table(header: Sequence[str], align: str, rows: Iterable[Sequence[str]]) -> str:
+def md_table(header: Sequence[str], align: str, rows: Iterable[Sequence[str]]) -> str:
     """A pipe table; `align` has one letter per column: l(eft) or r(ight)."""
     rule = ["---:" if a == "r" else ":---" for a in align]
     lines = [header, rule, *rows]
@@ -176,8 +176,8 @@ def table3_markdown(repro: Reproduction) -> str:
         "ours e_y (mm)",
         "ours δ (mm)",
     ]
-    table = _md_table(header, "l" + "r" * 7, rows)
-    return table + "\n\n" + "\n".join(f"- {note}" for note in _table3_notes(name, ev)) + "\n"
+    table = md_table(header, "l" + "r" * 7, rows)
+    return table + "\n\n" + "\n".join(f"- {note}" for note in _table3_notes(name, ev))
 
 
 # --- metrics -------------------------------------------------------------------------------------
@@ -199,7 +199,7 @@ def _metrics_cells(name: str, ev: Evaluation) -> list[str]:
     m = ev.metrics
     clipped = None if ev.supervised_fraction is None else 100 * ev.supervised_fraction
     return [
-        _md_text(name),
+        md_text(name),
         f"{m.max_position_error_m * 1e3:.3f}",
         f"{m.rms_position_error_m * 1e3:.3f}",
         f"{m.max_heading_error_rad:.4g}",
@@ -229,7 +229,7 @@ def metrics_markdown(repro: Reproduction) -> str:
     """One row per evaluation (§5: δ, e_θ, Figure 11's δV, δΩ, Figure 12's wheel error) + paper."""
     rows = [_metrics_cells(name, ev) for name, ev in repro.evaluations.items()]
     rows.append(_paper_metrics_cells())
-    return _md_table(METRICS_HEADER, "l" + "r" * (len(METRICS_HEADER) - 1), rows) + "\n"
+    return md_table(METRICS_HEADER, "l" + "r" * (len(METRICS_HEADER) - 1), rows)
 
 
 # --- time series ---------------------------------------------------------------------------------

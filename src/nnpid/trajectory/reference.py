@@ -108,6 +108,8 @@ def from_samples(
     xy: np.ndarray, theta: np.ndarray, kappa: np.ndarray, s: np.ndarray, dt: float, closed: bool
 ) -> Reference:
     """Build a one-lap :class:`Reference` from path samples taken every Δt seconds."""
+    if len(xy) < 2 or len(theta) != len(xy):
+        raise ValueError(f"reference needs at least two samples, one heading each; got {len(xy)}")
     v, omega = consistent_feedforward(xy, theta, dt)
     n = len(xy)
     return Reference(

@@ -41,16 +41,18 @@ def sample_curve(curve: Nurbs, u: np.ndarray, dt: float) -> Reference:
 
 
 def paper_timing(curve: Nurbs, dt: float = 0.1, v_max: float = 0.3) -> Reference:
-    """Eq. (13): equal parameter steps, one per Δt; the fewest steps that keep V_d <= V_dmax."""
+    """Eq. (13): equal parameter steps, one per Δt; the fewest steps that keep V_d <= V_dmax.
+
+    V_d is the consistent feedforward of the reference (the arc of each step, not its chord).
+    """
     _check_positive(dt=dt, v_max=v_max)
     a, b = curve.domain
     n = max(2, math.ceil(curve.arc_length() / (v_max * dt)))
     while True:
-        u = np.linspace(a, b, n + 1)
-        chord = np.linalg.norm(np.diff(curve.point(u), axis=0), axis=1)
-        worst = float(chord.max()) / dt
+        ref = sample_curve(curve, np.linspace(a, b, n + 1), dt)
+        worst = float(ref.v.max())
         if worst <= v_max * (1 + 1e-12):
-            return sample_curve(curve, u, dt)
+            return ref
         n = max(n + 1, math.ceil(n * worst / v_max))
 
 
@@ -125,8 +127,13 @@ def profile_timing(
     mean_v = 0.5 * (v[1:] + v[:-1])
     if np.any(mean_v <= 0):
         raise ValueError("the velocity profile stalls: a speed limit is zero somewhere on the path")
-    t = np.concatenate([[0.0], np.cumsum(np.diff(s) / mean_v)])
+    ds = np.diff(s)
+    t = np.concatenate([[0.0], np.cumsum(ds / mean_v)])
     n = max(2, math.ceil(t[-1] / dt - 1e-9))
     tk = np.linspace(0.0, t[-1], n + 1)
-    uk = np.interp(tk, t, u)
-    return sample_curve(curve, uk, dt)
+    # constant acceleration within each grid cell: s = s_i + v_i τ + a_i τ²/2
+    i = np.clip(np.searchsorted(t, tk, side="right") - 1, 0, len(ds) - 1)
+    tau = tk - t[i]
+    accel = (v[i + 1] ** 2 - v[i] ** 2) / (2 * ds[i])
+    sk = np.minimum(s[i] + v[i] * tau + 0.5 * accel * tau**2, s[i + 1])
+    return sample_curve(curve, np.interp(sk, s, u), dt)

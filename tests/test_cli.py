@@ -1,0 +1,166 @@
+"""End to end: `nnpid reproduce` and `nnpid track`, and every bad input of the core issue."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nnpid.cli import main
+
+FILES = {
+    "metrics.json", "trajectory.csv", "table3.csv", "table3.md", "report.html", "report.md",
+    "fig03_desired_trajectory.png", "fig04_cost.png", "fig05_biases.png",
+    "fig06_weights_layer3.png", "fig07a_weights_layer1.png", "fig07b_weights_layer2.png",
+    "fig08_tracking.png", "fig09_errors.png", "fig10_velocities.png",
+    "fig11_velocity_errors.png", "fig12_wheel_speeds.png",
+}  # fmt: skip
+RUN_KEYS = {
+    "max_position_error_m", "rms_position_error_m", "max_heading_error_rad",
+    "max_linear_velocity_error_mps", "max_angular_velocity_error_radps",
+    "max_wheel_speed_error_radps",
+}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("repro") / "paper"
+    assert main(["reproduce", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_reproduce_writes_every_output(reproduced: Path) -> None:
+    names = {p.name for p in reproduced.iterdir()}
+    assert FILES <= names
+    for run in ("pid_tv", "kanayama", "nn_pid", "nn_pid_paper"):
+        assert f"run_{run}.csv" in names
+    doc = json.loads((reproduced / "metrics.json").read_text())
+    assert set(doc["trajectory"]) >= {"n_points", "duration_s", "length_m", "max_speed_mps"}
+    assert doc["trajectory"]["max_speed_mps"] <= 0.3 + 1e-9
+    required = {"pid_tv", "kanayama", "nn_pid", "nn_pid_first_lap", "nn_pid_paper"}
+    assert required <= set(doc["runs"])
+    for metrics in doc["runs"].values():
+        assert set(metrics) == RUN_KEYS
+    assert not list(reproduced.parent.glob(".*partial"))  # no staging folder left behind
+
+
+def test_reproduce_meets_the_papers_bounds(reproduced: Path) -> None:
+    """The paper's headline: δ <= 21.7 mm, |e_θ| <= 0.021 rad, δV <= 0.004, δΩ <= 0.0007."""
+    runs = json.loads((reproduced / "metrics.json").read_text())["runs"]
+    assert runs["nn_pid_first_lap"]["max_position_error_m"] <= 0.0217
+    for name in ("nn_pid", "pid_tv"):
+        assert runs[name]["max_position_error_m"] <= 0.002
+        assert runs[name]["max_linear_velocity_error_mps"] <= 0.004
+    assert runs["nn_pid"]["max_heading_error_rad"] <= 0.007
+    assert runs["nn_pid"]["max_angular_velocity_error_radps"] <= 0.0007
+
+
+def test_same_seed_gives_byte_identical_outputs(reproduced: Path, tmp_path: Path) -> None:
+    again = tmp_path / "again"
+    assert main(["reproduce", "--out", str(again), "--quiet"]) == 0
+    for name in ("metrics.json", "run_nn_pid.csv", "fig04_cost.png", "report.html"):
+        assert (again / name).read_bytes() == (reproduced / name).read_bytes(), name
+
+
+def test_another_seed_changes_the_network_only(reproduced: Path, tmp_path: Path) -> None:
+    other = tmp_path / "seed1"
+    assert main(["reproduce", "--out", str(other), "--seed", "1", "--quiet"]) == 0
+    a = json.loads((reproduced / "metrics.json").read_text())["runs"]
+    b = json.loads((other / "metrics.json").read_text())["runs"]
+    assert a["pid_tv"] == b["pid_tv"]
+    assert a["nn_pid_first_lap"] != b["nn_pid_first_lap"]
+
+
+def test_track_open_path_with_nn_reports_both_laps(tmp_path: Path) -> None:
+    csv = tmp_path / "s.csv"
+    xs = np.linspace(0, 3, 7)
+    csv.write_text("x,y\n" + "".join(f"{x},{0.4 * np.sin(2 * x)}\n" for x in xs))
+    out = tmp_path / "out"
+    assert main(["track", "--points", str(csv), "--controller", "nn_pid", "--out", str(out),
+                 "--quiet"]) == 0  # fmt: skip
+    runs = json.loads((out / "metrics.json").read_text())["runs"]
+    assert {"nn_pid", "nn_pid_first_lap"} <= set(runs)
+    assert runs["nn_pid"]["max_position_error_m"] < 0.01
+
+
+def test_overwrite_replaces_and_refusal_keeps(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep me")
+    assert main(["reproduce", "--out", str(out), "--quiet"]) == 2
+    assert "not empty" in capsys.readouterr().err
+    assert (out / "mine.txt").read_text() == "keep me"
+    assert main(["reproduce", "--out", str(out), "--quiet", "--overwrite"]) == 0
+    assert (out / "metrics.json").exists() and not (out / "mine.txt").exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+
+
+GOOD_CSV = "x,y\n0,0\n1,1\n2,0\n3,1\n"
+BAD_INPUTS = [
+    ("too_few", "x,y\n0,0\n1,1\n2,0\n", [], "needs 4"),
+    ("duplicate", "x,y\n0,0\n1,1\n1,1\n2,0\n3,1\n", [], "same point"),
+    ("nan", "x,y\n0,0\n1,nan\n2,0\n3,1\n", [], "not finite"),
+    ("inf", "x,y\n0,0\n1,inf\n2,0\n3,1\n", [], "not finite"),
+    ("text", "x,y\n0,0\n1,one\n2,0\n3,1\n", [], "not a number"),
+    ("no_y", "x,z\n0,0\n1,1\n2,0\n3,1\n", [], "missing column"),
+    ("empty", "", [], "empty"),
+    ("bad_r", GOOD_CSV, ["[robot]", "wheel_radius = 0"], "robot.wheel_radius"),
+    ("neg_l", GOOD_CSV, ["[robot]", "track_width = -0.3"], "robot.track_width"),
+    ("zero_dt", GOOD_CSV, ["[timing]", "dt = 0"], "timing.dt"),
+    ("neg_v", GOOD_CSV, ["[timing]", "v_max = -0.3"], "timing.v_max"),
+    ("unknown_key", GOOD_CSV, ["colour = 'red'"], "unknown key 'colour'"),
+]
+
+
+@pytest.mark.parametrize(("label", "csv", "toml", "match"), BAD_INPUTS)
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(
+    tmp_path: Path, capsys, label: str, csv: str, toml: list[str], match: str
+) -> None:
+    points = tmp_path / "p.csv"
+    points.write_text(csv)
+    args = [
+        "track",
+        "--points",
+        str(points),
+        "--controller",
+        "pid_tv",
+        "--out",
+        str(tmp_path / "o"),
+    ]
+    if toml:
+        (tmp_path / "c.toml").write_text("\n".join(toml) + "\n")
+        args += ["--config", str(tmp_path / "c.toml")]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and match in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_missing_file_unknown_controller_and_bad_arguments(tmp_path: Path, capsys) -> None:
+    out = str(tmp_path / "o")
+    assert main(["track", "--points", str(tmp_path / "none.csv"), "--controller", "pid_tv",
+                 "--out", out]) == 2  # fmt: skip
+    assert "no such file" in capsys.readouterr().err
+    (tmp_path / "p.csv").write_text(GOOD_CSV)
+    assert main(["track", "--points", str(tmp_path / "p.csv"), "--controller", "lqr",
+                 "--out", out]) == 2  # fmt: skip
+    assert "unknown lqr" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        main(["reproduce"])
+    assert info.value.code == 2
+    assert capsys.readouterr().err.startswith("error: ")
+    assert not (tmp_path / "o").exists()
+
+
+def test_console_script_has_no_traceback_on_bad_input(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "nnpid.cli", "track", "--points", str(tmp_path / "x.csv"),
+         "--controller", "nn_pid", "--out", str(tmp_path / "o")],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert proc.stderr.strip().startswith("error:") and "Traceback" not in proc.stderr

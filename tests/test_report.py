@@ -1,0 +1,321 @@
+"""The reporting layer on small hand-built runs with known errors (no simulation)."""
+
+from __future__ import annotations
+
+import csv
+import re
+import struct
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+from matplotlib.image import imread
+
+from nnpid.controllers.mlp import parameter_names
+from nnpid.errors import global_error, to_robot_frame
+from nnpid.experiment import PAPER_TABLE3, Reproduction, evaluate
+from nnpid.report import figures, html, tables
+from nnpid.robot import Robot
+from nnpid.sim import Run
+from nnpid.trajectory.reference import Reference, from_samples
+
+SIZES = (3, 4, 4, 2)
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+ODD_NAME = "pid<tv>&co"
+# Known errors: lap 0 of the NN runs has δ = 10 mm, lap 1 (the reported one) δ = 5 mm.
+LAP_ERRORS = (np.array([0.006, 0.008, 0.02]), np.array([0.003, -0.004, -0.01]))
+
+
+def _figure_eight(n: int = 161, dt: float = 0.1) -> Reference:
+    """Gerono's lemniscate, closed: its curvature changes sign, so Table 3 has interior points."""
+    u = np.linspace(0.0, 2 * np.pi, n)
+    xy = np.column_stack([2 * np.sin(u), 2 * np.sin(u) * np.cos(u)])
+    d1 = np.column_stack([2 * np.cos(u), 2 * np.cos(2 * u)])
+    d2 = np.column_stack([-2 * np.sin(u), -4 * np.sin(2 * u)])
+    theta = np.unwrap(np.arctan2(d1[:, 1], d1[:, 0]))
+    kappa = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / np.hypot(d1[:, 0], d1[:, 1]) ** 3
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    return from_samples(xy, theta, kappa, s, dt, closed=True)
+
+
+def _run(ref: Reference, name: str, nn: bool, seed: int = 0) -> Run:
+    """A run whose global error is LAP_ERRORS[lap], with NN telemetry if `nn`."""
+    rng = np.random.default_rng(seed)
+    k = ref.n_samples
+    pose = ref.pose - np.stack([LAP_ERRORS[lap] for lap in ref.lap])
+    v, omega = ref.v + 1e-3 * np.sin(ref.t), ref.omega - 2e-4 * np.cos(ref.t)
+    extra: dict[str, np.ndarray] = {}
+    if nn:
+        cost = np.abs(rng.normal(size=k)) * 1e-3
+        cost[::7] = 0.0  # Figure 4's log axis must cope with E = 0
+        extra = {
+            "cost": cost,
+            "u_m": rng.normal(size=(k, 2)),
+            "u_n": rng.normal(size=(k, 2)),
+            "supervised": rng.random(k) < 0.25,
+            "params": np.cumsum(rng.normal(size=(k, len(parameter_names(SIZES)))), axis=0),
+        }
+    e = global_error(ref.pose, pose)
+    robot = Robot()
+    return Run(
+        name=name,
+        t=ref.t,
+        lap=ref.lap,
+        pose=pose,
+        pose_d=ref.pose,
+        e=e,
+        e_r=to_robot_frame(e, pose[:, 2]),
+        v=v,
+        omega=omega,
+        v_d=ref.v,
+        omega_d=ref.omega,
+        wheel=robot.wheel_speeds(v, omega),
+        wheel_d=robot.wheel_speeds(ref.v, ref.omega),
+        kappa=ref.kappa,
+        extra=extra,
+    )
+
+
+def _reproduction() -> Reproduction:
+    lap = _figure_eight()
+    two = lap.laps(2)
+    changes = lap.direction_changes()
+    runs = {
+        "pid_tv": _run(two, "pid_tv", nn=False),
+        "nn_pid": _run(two, "nn_pid", nn=True, seed=1),
+        "nn_pid_paper": _run(two, "nn_pid_paper", nn=True, seed=2),
+    }
+    evaluations = {
+        "pid_tv": evaluate("pid_tv", runs["pid_tv"], changes, 1e-4),
+        ODD_NAME: evaluate(ODD_NAME, runs["pid_tv"].select(two.lap == 0), changes, 1e-4),
+    }
+    for name in ("nn_pid", "nn_pid_paper"):
+        run = runs[name]
+        first = evaluate(name, run.select(run.lap == 0), changes, 1e-4)
+        evaluations[f"{name}_first_lap"] = first
+        evaluations[name] = evaluate(name, run.select(run.lap == 1), changes, 1e-4)
+    points = np.vstack([lap.pose[5:-1:20, :2], lap.pose[5:6, :2]])  # last point repeats the first
+    return Reproduction(points, lap, runs, evaluations, parameter_names(SIZES))
+
+
+@pytest.fixture(scope="module")
+def repro() -> Reproduction:
+    return _reproduction()
+
+
+@pytest.fixture(scope="module")
+def figure_dirs(repro: Reproduction, tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """The figures written twice, into two folders."""
+    dirs = [tmp_path_factory.mktemp(f"figures{i}") for i in range(2)]
+    for d in dirs:
+        figures.write_figures(repro, d)
+    return dirs
+
+
+def _read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
+    with path.open(newline="", encoding="utf-8") as f:
+        rows = list(csv.reader(f))
+    return rows[0], rows[1:]
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == PNG_SIGNATURE, path
+    assert data[12:16] == b"IHDR", path
+    width, height = struct.unpack(">II", data[16:24])
+    return width, height
+
+
+# --- Table 3 and metrics -------------------------------------------------------------------------
+
+
+def test_table3_markdown_puts_the_known_error_beside_the_papers(repro: Reproduction) -> None:
+    text = tables.table3_markdown(repro)
+    assert "21.705" in text  # the paper's largest δ, point 3
+    rows = [line for line in text.splitlines() if re.match(r"\| \d+ \|", line)]
+    ours = repro.evaluations["nn_pid"].table3
+    assert len(rows) == max(len(ours), len(PAPER_TABLE3))
+    # every Table 3 point of the reported (second) lap has δ = 5 mm, none the first lap's 10 mm
+    for i, row in enumerate(rows[: len(ours)]):
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[-3:] == ["3.000", "-4.000", "5.000"], i
+    assert "10.000" not in text
+    assert "(sic)" in text  # the paper's point 4: δ = 13.963 but √(1.330² + 4.247²) = 4.450
+    assert "Point counts may differ" in text
+
+
+def test_table3_rows_and_csv(repro: Reproduction, tmp_path: Path) -> None:
+    ev = repro.evaluations["nn_pid"]
+    rows = tables.table3_rows(ev)
+    assert [r["point"] for r in rows] == list(range(1, len(ev.table3) + 1))
+    assert rows[0]["sample"] == 0 and rows[-1]["sample"] == len(ev.run.t) - 1
+    header, body = _read_csv(tables.write_table3_csv(repro, tmp_path / "t3.csv"))
+    assert header == list(tables.TABLE3_COLUMNS)
+    blocks = [r[0] for r in body]
+    expected = ["nn_pid", "nn_pid_paper", "pid_tv"]
+    assert sorted(set(blocks), key=blocks.index) == expected
+    mine = [r for r in body if r[0] == "nn_pid"]
+    assert [[float(c) for c in r[3:]] for r in mine] == ev.table3[:, 1:].tolist()
+    assert [int(r[2]) for r in mine] == ev.table3[:, 0].astype(int).tolist()
+
+
+def test_metrics_markdown_has_every_evaluation_and_the_paper(repro: Reproduction) -> None:
+    text = tables.metrics_markdown(repro)
+    lines = {line.split("|")[1].strip(): line for line in text.splitlines()[2:]}
+    assert set(lines) == set(repro.evaluations) | {"paper"}
+    assert "| 5.000 | 5.000 |" in lines["nn_pid"]  # max and RMS δ in mm
+    assert "| 10.000 | 10.000 |" in lines["nn_pid_first_lap"]
+    assert lines["paper"].startswith("| paper | 21.7 | — | 0.021 | 0.004 | 0.0007 | 0.07 |")
+    clipped = 100 * np.mean(repro.evaluations["nn_pid"].run.extra["supervised"])
+    assert f"{clipped:.1f} %" in lines["nn_pid"]
+    assert lines["pid_tv"].rstrip().endswith("| — | — |")
+
+
+# --- CSV exports ---------------------------------------------------------------------------------
+
+
+def test_timeseries_csv_round_trips_exactly(repro: Reproduction, tmp_path: Path) -> None:
+    run = repro.runs["nn_pid"]
+    header, body = _read_csv(tables.write_timeseries_csv(run, tmp_path / "run.csv"))
+    assert header[:4] == ["t", "lap", "x", "y"] and header[-1] == "supervised"
+    assert len(body) == len(run.t)
+    cols = {name: [row[i] for row in body] for i, name in enumerate(header)}
+    expected = {
+        "t": run.t,
+        "lap": run.lap,
+        "theta_d": run.pose_d[:, 2],
+        "e_y": run.e[:, 1],
+        "e_thetar": run.e_r[:, 2],
+        "omega": run.omega,
+        "wheel_right_d": run.wheel_d[:, 1],
+        "cost": run.extra["cost"],
+        "u_n_omega": run.extra["u_n"][:, 1],
+        "supervised": run.extra["supervised"],
+    }
+    for name, values in expected.items():
+        read = np.array([float(c) for c in cols[name]])
+        np.testing.assert_array_equal(read, np.asarray(values, dtype=float), err_msg=name)
+    assert set(cols["lap"]) == {"0", "1"} and set(cols["supervised"]) <= {"0", "1"}
+    again = tables.write_timeseries_csv(run, tmp_path / "again.csv")
+    assert again.read_bytes() == (tmp_path / "run.csv").read_bytes()
+
+
+def test_timeseries_csv_without_telemetry_and_batches(repro: Reproduction, tmp_path: Path) -> None:
+    header, _ = _read_csv(tables.write_timeseries_csv(repro.runs["pid_tv"], tmp_path / "p.csv"))
+    assert header[-1] == "wheel_right_d" and "cost" not in header
+    run = repro.runs["pid_tv"]
+    batch = replace(run, pose=np.stack([run.pose, run.pose]))
+    with pytest.raises(ValueError, match="batch"):
+        tables.write_timeseries_csv(batch, tmp_path / "batch.csv")
+
+
+def test_trajectory_csv_round_trips_exactly(repro: Reproduction, tmp_path: Path) -> None:
+    ref = repro.reference
+    header, body = _read_csv(tables.write_trajectory_csv(ref, tmp_path / "trajectory.csv"))
+    assert header == ["t", "x_d", "y_d", "theta_d", "v_d", "omega_d", "kappa"]
+    read = np.array(body, dtype=float)
+    expected = np.column_stack([ref.t, ref.pose, ref.v, ref.omega, ref.kappa])
+    np.testing.assert_array_equal(read, expected)
+
+
+# --- figures -------------------------------------------------------------------------------------
+
+
+def test_write_figures_writes_eleven_valid_pngs(figure_dirs: list[Path]) -> None:
+    names = sorted(p.name for p in figure_dirs[0].iterdir())
+    assert names == sorted(f"{stem}.png" for stem in figures.FIGURES)
+    assert len(names) == 11
+    for name in names:
+        width, height = _png_size(figure_dirs[0] / name)
+        assert 400 <= width <= 2000 and 250 <= height <= 2000, (name, width, height)
+        assert imread(figure_dirs[0] / name).shape[:2] == (height, width)
+
+
+def test_write_figures_is_byte_identical(figure_dirs: list[Path]) -> None:
+    for path in figure_dirs[0].iterdir():
+        assert path.read_bytes() == (figure_dirs[1] / path.name).read_bytes(), path.name
+
+
+def test_fig03_labels_a_repeated_closing_point_once(repro: Reproduction) -> None:
+    fig = figures.fig03(repro)
+    labels = [t.get_text() for t in fig.axes[0].texts]
+    n = len(repro.points)
+    assert f"A1/A{n}" in labels and f"A{n}" not in labels and "A1" not in labels
+    assert sum(label.startswith("A") for label in labels) == n - 1
+    n_table3 = len(repro.reference.direction_changes()) + 2
+    assert f"1/{n_table3}" in labels  # start and end of the closed lap coincide
+
+
+def test_figures_degrade_gracefully_without_runs(repro: Reproduction, tmp_path: Path) -> None:
+    bare = replace(repro, runs={}, evaluations={})
+    written = figures.write_figures(bare, tmp_path)
+    assert list(written) == list(figures.FIGURES)
+    assert all(_png_size(p)[0] > 0 for p in written.values())
+    only_pid = replace(repro, runs={}, evaluations={"pid_tv": repro.evaluations["pid_tv"]})
+    fig = figures.fig09(only_pid)
+    assert isinstance(fig, Figure) and "pid_tv" in fig.get_suptitle()
+
+
+# --- report --------------------------------------------------------------------------------------
+
+NOTES = """## Where and why we differ
+
+- **Sample count.** ours differs
+  on purpose.
+- The `x<y` check.
+
+| a | b |
+| --- | ---: |
+| 1 \\| 2 | 3 |
+"""
+
+
+def test_report_is_self_contained_and_escaped(
+    repro: Reproduction, figure_dirs: list[Path], tmp_path: Path
+) -> None:
+    figs = {p.stem: p for p in sorted(figure_dirs[0].iterdir())}
+    md_path, html_path = html.write_report(repro, figs, figure_dirs[0], NOTES)
+    text = html_path.read_text(encoding="utf-8")
+    uris = re.findall(r'<img src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
+    assert len(uris) == 11
+    stripped = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", text)
+    assert "http" not in stripped.lower() and "src=" not in stripped.replace('src=""', "")
+    assert "<link" not in stripped and "<script" not in stripped
+    assert "pid&lt;tv&gt;&amp;co" in text and ODD_NAME not in text
+    assert "<code>x&lt;y</code>" in text
+    assert "<td>1 | 2</td>" in text and "<h2>Where and why we differ</h2>" in text
+    assert "<li><strong>Sample count.</strong> ours differs on purpose.</li>" in text
+    md = md_path.read_text(encoding="utf-8")
+    assert all(f"]({stem}.png)" in md for stem in figures.FIGURES)
+    assert "21.705" in md and "| paper | 21.7 |" in md
+    assert re.search(r"\| reference points \(one lap\) \| 892 \| 161 \|", md)
+    first = (md_path.read_bytes(), html_path.read_bytes())
+    html.write_report(repro, figs, figure_dirs[0], NOTES)
+    assert (md_path.read_bytes(), html_path.read_bytes()) == first
+
+
+def test_markdown_to_html_subset() -> None:
+    text = "\n".join(
+        [
+            "# Title <1>",
+            "",
+            "first line",
+            "second *line* with `a|b` and ` an odd backtick",
+            "1. one",
+            "2. two",
+            "",
+            "![missing](elsewhere.png)",
+            "| h1 | h2 |",
+            "| :--- | ---: |",
+            "| x | **y** |",
+        ]
+    )
+    out = html.markdown_to_html(text)
+    assert "<h1>Title &lt;1&gt;</h1>" in out
+    assert "<p>first line second <em>line</em> with <code>a|b</code> and ` an odd" in out
+    assert "<ol>\n<li>one</li>\n<li>two</li>\n</ol>" in out
+    assert "<em>[image: missing]</em>" in out and "elsewhere.png" not in out
+    assert '<th style="text-align:right">h2</th>' in out
+    assert '<td style="text-align:right"><strong>y</strong></td>' in out
