@@ -7,6 +7,10 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 
+class PlantFailure(RuntimeError):
+    """The plant cannot go on (NaN state, unstable physics step): the run has failed."""
+
+
 @runtime_checkable
 class Plant(Protocol):
     def reset(self, pose: np.ndarray, *, seed: int | None = None) -> None:
