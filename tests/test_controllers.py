@@ -147,3 +147,16 @@ def test_supervisor_bounds_a_bad_network(paper_reference) -> None:
     assert np.all(np.abs(u_applied - run.extra["u_m"]) <= eps + 1e-12)
     assert run.extra["supervised"].all()
     assert summarize(run).max_position_error_m < 0.1
+
+
+def test_supervisor_falls_back_to_the_teacher_when_the_network_diverges(paper_reference) -> None:
+    nn = NnPid(NnPidConfig(mode="online"))
+    nn.reset(1, seed=0)
+    for w in nn.weights_:
+        w[:] = np.inf  # a diverged network: every output is non-finite
+    with np.errstate(invalid="ignore", over="ignore"):
+        run = simulate(nn, KinematicPlant(), paper_reference, reset=False)
+    pid = simulate(PidTv(), KinematicPlant(), paper_reference)
+    assert run.extra["supervised"].all()
+    np.testing.assert_array_equal(run.v, pid.v)
+    np.testing.assert_array_equal(run.omega, pid.omega)

@@ -172,7 +172,8 @@ class NnPid:
             u = u_m
         elif c.mode == "online" and c.trust_region is not None:
             eps = np.asarray(c.trust_region)
-            u = u_m + np.clip(u_n - u_m, -eps, eps)
+            deviation = u_n - u_m  # a diverged (non-finite) network falls back to the teacher
+            u = u_m + np.where(np.isfinite(deviation), np.clip(deviation, -eps, eps), 0.0)
         else:
             u = u_n
         self._telemetry = {

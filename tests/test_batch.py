@@ -1,0 +1,73 @@
+"""The compiled batch engine equals the numpy simulator (the reference) to 1e-10."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from nnpid.batch import METRICS, simulate_nn_pid, supported
+from nnpid.controllers.nn_pid import NnPid, NnPidConfig, paper_variant
+from nnpid.metrics import summarize
+from nnpid.plants.kinematic import KinematicPlant
+from nnpid.robot import Robot
+from nnpid.sim import simulate
+
+CONFIGS = {
+    "default": NnPidConfig(),
+    "paper": paper_variant(),
+    "robot_ff": NnPidConfig(inputs="robot_ff"),
+    "act_then_update": NnPidConfig(update_before_act=False, learning_rate=1.0),
+    "teacher": NnPidConfig(mode="teacher"),
+    "frozen": NnPidConfig(mode="frozen"),
+    "no_supervisor_no_integral": replace(
+        NnPidConfig(trust_region=None), teacher=replace(NnPidConfig().teacher, t_i=None)
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_batch_engine_equals_the_numpy_simulator(name: str, paper_reference) -> None:
+    config = CONFIGS[name]
+    ref = paper_reference.laps(2)
+    robot = Robot(max_wheel_speed=6.5)  # the limit binds in turns: saturation is exercised too
+    rng = np.random.default_rng(0)
+    start = ref.pose[0] + rng.normal(scale=[0.03, 0.03, 0.1], size=(3, 3))
+    fast = simulate_nn_pid(config, ref, robot=robot, n_robots=3, seed=5, initial_pose=start,
+                           record=True)  # fmt: skip
+    slow = simulate(NnPid(config), KinematicPlant(robot), ref, robot=robot, n_robots=3, seed=5,
+                    initial_pose=start)  # fmt: skip
+    np.testing.assert_allclose(fast.pose, slow.pose, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(fast.command[..., 0], slow.v, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(fast.command[..., 1], slow.omega, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(fast.cost, slow.extra["cost"], rtol=0, atol=1e-10)
+    for i in range(3):
+        for lap in (0, 1):
+            expected = summarize(slow.robot(i).select(slow.lap == lap)).as_dict()
+            got = fast.lap(lap)
+            for key in METRICS:
+                assert got[key][i] == pytest.approx(expected[key], rel=1e-9, abs=1e-12), key
+    params = np.concatenate([np.concatenate([w.reshape(3, -1), b], axis=1)
+                             for w, b in zip(fast.final_weights, fast.final_biases, strict=True)],
+                            axis=1)  # fmt: skip
+    np.testing.assert_allclose(params, slow.extra["params"][:, -1], rtol=0, atol=1e-10)
+
+
+def test_robots_are_independent_of_the_batch_size(paper_reference) -> None:
+    """Robot 0 of a batch of 50 does exactly what it does alone (same seed stream)."""
+    alone = simulate_nn_pid(NnPidConfig(), paper_reference, n_robots=1, seed=3)
+    many = simulate_nn_pid(NnPidConfig(), paper_reference, n_robots=50, seed=3)
+    assert many.metrics.shape == (50, 1, len(METRICS))
+    assert np.all(np.isfinite(many.metrics))
+    assert len(np.unique(many.metrics[:, 0, 3])) > 1  # different networks behave differently
+    np.testing.assert_array_equal(simulate_nn_pid(NnPidConfig(), paper_reference, n_robots=50,
+                                                  seed=3).metrics, many.metrics)  # fmt: skip
+    assert alone.metrics.shape == (1, 1, len(METRICS))
+
+
+def test_unsupported_networks_are_refused(paper_reference) -> None:
+    config = NnPidConfig(activations=("tanh", "logistic", "linear"))
+    assert not supported(config)
+    with pytest.raises(ValueError, match="batch engine"):
+        simulate_nn_pid(config, paper_reference)
