@@ -1,8 +1,9 @@
 """The closed loop at the control period, with zero-order hold, recording every signal -> Run.
 
 The loop is vectorised over M robots in lock-step; a single robot is the M = 1 case.
-At each sample k the controller sees the plant's pose and the reference sample k and returns
-(V_k, Ω_k), which the plant holds for Δt. Arrays of a :class:`Run` have one row per sample.
+At each sample k the controller sees the plant's (measured) pose and the reference sample k and
+returns (V_k, Ω_k), which the plant holds for Δt. The Run records the true pose, so errors are
+scored without measurement noise. Arrays of a :class:`Run` have one row per sample.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import numpy as np
 
 from nnpid.controllers.base import Controller
 from nnpid.errors import global_error, to_robot_frame
-from nnpid.plants.base import Plant
+from nnpid.plants.base import Plant, true_pose_of
 from nnpid.robot import Robot
 from nnpid.trajectory.reference import Reference
 
@@ -109,8 +110,8 @@ def simulate(
     wheel = np.empty((n, n_robots, 2))
     extra: dict[str, list[np.ndarray]] = {}
     for k in range(n):
-        pose[k] = plant.pose()
-        v, omega = controller.command(k, pose[k], ref)
+        pose[k] = true_pose_of(plant)
+        v, omega = controller.command(k, plant.pose(), ref)
         cmd[k, 0], cmd[k, 1] = v, omega
         for key, value in controller.telemetry().items():
             extra.setdefault(key, []).append(np.array(value, copy=True))

@@ -28,3 +28,16 @@ class Plant(Protocol):
     def wheel_speeds(self) -> np.ndarray:
         """The wheel speeds (M, 2) as (left, right) in rad/s realised during the last step."""
         ...
+
+
+@runtime_checkable
+class _Observed(Protocol):
+    def true_pose(self) -> np.ndarray: ...
+
+
+def true_pose_of(plant: Plant) -> np.ndarray:
+    """The noise-free pose (M, 3) of `plant`: its ``true_pose()`` if it has one, else ``pose()``.
+
+    Controllers see ``pose()`` (what the robot measures); errors are scored on the true pose.
+    """
+    return plant.true_pose() if isinstance(plant, _Observed) else plant.pose()

@@ -1,0 +1,181 @@
+"""Regulated Pure Pursuit (Macenski, Singh, Martín, Ginés 2023, "Regulated Pure Pursuit for Robot
+Path Tracking", Autonomous Robots; the Nav2 `nav2_regulated_pure_pursuit_controller`), adapted to
+track a time-parametrised reference.
+
+Per robot and step, as in Nav2:
+
+1. the path sample closest to the robot, searched in a window ahead of the last one (Nav2 prunes
+   the plan up to the closest pose within `max_robot_pose_search_dist`);
+2. the speed-scaled lookahead ℓ = clamp(|V| t_ℓ, ℓ_min, ℓ_max) with V the last command;
+3. the carrot: the first path point ahead of the closest sample at distance ℓ from the robot
+   (interpolated on the segment that crosses the circle; the window's last sample if none);
+4. the curvature κ = 2 y_c / ℓ² of the arc through the carrot (x_c, y_c) in the robot frame;
+5. the curvature heuristic: the speed is scaled by r / r_min where the arc's radius r is below
+   r_min, never below the regulated minimum speed; the linear acceleration is limited,
+   |V_k - V_k-1| <= a_max Δt; and Ω = V κ.
+
+Added for trajectory tracking (Nav2 follows a path at a constant desired speed): the raw speed
+is the reference's V_d,k plus an along-track correction k_s e_s, with e_s = s_d,k - s the arc
+length from the robot's projection on the path to the time-indexed desired point, so the robot
+keeps the trajectory's timing; the curvature heuristic then scales this raw speed. Ω is clipped to
+±ω_max. Nav2's obstacle-cost and collision heuristics (no costmap here), rotate-to-heading (it
+would stop the clock), approach-to-goal slow-down (V_d already ends the motion) and reversing are
+left out. docs/baselines.md gives the defaults and measurements.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from nnpid.errors import to_robot_frame
+from nnpid.trajectory.reference import Reference
+
+
+@dataclass(frozen=True)
+class RppParams:
+    """Parameters of :class:`RegulatedPurePursuit` (defaults and reasons: docs/baselines.md).
+
+    lookahead_time: t_ℓ in s (Nav2 `lookahead_time`).  min_lookahead, max_lookahead: ℓ_min, ℓ_max
+    in m (`min_lookahead_dist`, `max_lookahead_dist`).  min_radius: r_min in m
+    (`regulated_linear_scaling_min_radius`).  min_speed: the regulated speed's floor in m/s
+    (`regulated_linear_scaling_min_speed`).  along_track_gain: k_s in 1/s (added; 0 gives
+    Nav2's speed law on V_d alone).  v_max: bound on V in m/s.  omega_max: bound on |Ω| in rad/s.
+    accel_max: a_max in m/s².  search_window: path samples searched ahead of the last closest
+    sample, for the closest sample and for the carrot (must span ℓ_max).
+    """
+
+    lookahead_time: float = 0.6
+    min_lookahead: float = 0.15
+    max_lookahead: float = 0.9
+    min_radius: float = 0.3
+    min_speed: float = 0.05
+    along_track_gain: float = 2.0
+    v_max: float = 0.5
+    omega_max: float = 2.0
+    accel_max: float = 1.0
+    search_window: int = 80
+
+    def __post_init__(self) -> None:
+        for name in ("lookahead_time", "min_lookahead", "max_lookahead", "min_radius", "v_max",
+                     "omega_max", "accel_max"):  # fmt: skip
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"rpp.{name} must be positive, got {value!r}")
+        for name in ("min_speed", "along_track_gain"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"rpp.{name} must be >= 0, got {value!r}")
+        if self.max_lookahead < self.min_lookahead:
+            raise ValueError(
+                f"rpp.max_lookahead must be >= min_lookahead, got {self.max_lookahead!r}"
+            )
+        if self.search_window < 2:
+            raise ValueError(f"rpp.search_window must be >= 2, got {self.search_window!r}")
+
+
+def regulated_speed(
+    raw: np.ndarray, curvature: np.ndarray, min_radius: float, min_speed: float
+) -> np.ndarray:
+    """Nav2's curvature heuristic: raw (1 - |r - r_min| / r_min) where r = 1/|κ| < r_min, floored
+    at min_speed and never above raw."""
+    radius = 1.0 / np.maximum(np.abs(curvature), 1e-12)
+    scaled = np.where(radius < min_radius, raw * radius / min_radius, raw)
+    return np.minimum(np.maximum(scaled, min_speed), raw)
+
+
+def arc_curvature(carrot_robot: np.ndarray) -> np.ndarray:
+    """κ = 2 y_c / (x_c² + y_c²) of the arc from the robot through the carrot (robot frame)."""
+    dist2 = np.sum(carrot_robot**2, axis=-1)
+    return np.where(dist2 > 1e-3, 2 * carrot_robot[..., 1] / np.maximum(dist2, 1e-3), 0.0)
+
+
+def circle_exit(start: np.ndarray, direction: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Largest t >= 0 with |start + t direction| = radius (the line leaving a circle at 0)."""
+    a = np.maximum(np.sum(direction**2, axis=-1), 1e-300)
+    b = np.sum(start * direction, axis=-1)
+    c = np.sum(start**2, axis=-1) - radius**2
+    return np.maximum((-b + np.sqrt(np.maximum(b**2 - a * c, 0.0))) / a, 0.0)
+
+
+class RegulatedPurePursuit:
+    """Nav2's Regulated Pure Pursuit with a time-keeping speed law, vectorised over M robots."""
+
+    name = "rpp"
+
+    def __init__(self, params: RppParams | None = None) -> None:
+        self.params = params or RppParams()
+        self.reset()
+
+    def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
+        """Start the path search at sample 0; the last command is set on the first call."""
+        self._index = np.zeros(n_robots, dtype=int)
+        self._last_v: np.ndarray | None = None
+        self._telemetry: dict[str, np.ndarray] = {}
+
+    def command(self, k: int, pose: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
+        p = self.params
+        pose = np.asarray(pose, dtype=float)
+        if self._last_v is None:  # before its first command the robot drives the feedforward
+            self._last_v = np.full(len(pose), min(max(float(ref.v[k]), 0.0), p.v_max))
+        self._index = self._closest(pose, ref)
+        lookahead = np.clip(np.abs(self._last_v) * p.lookahead_time, p.min_lookahead,
+                            p.max_lookahead)  # fmt: skip
+        carrot = self._carrot(pose, ref, lookahead)
+        rel = np.column_stack([carrot - pose[:, :2], np.zeros(len(pose))])
+        curvature = arc_curvature(to_robot_frame(rel, pose[:, 2])[:, :2])
+        along = self._along_track_error(k, pose, ref)
+        raw = np.clip(ref.v[k] + p.along_track_gain * along, 0.0, p.v_max)
+        v = regulated_speed(raw, curvature, p.min_radius, p.min_speed)
+        step = p.accel_max * ref.dt
+        v = np.clip(v, self._last_v - step, self._last_v + step)
+        omega = np.clip(v * curvature, -p.omega_max, p.omega_max)
+        self._last_v = v
+        self._telemetry = {"index": self._index.copy(), "lookahead": lookahead,
+                           "curvature": curvature, "along_track_error": along,
+                           "carrot": carrot}  # fmt: skip
+        return v.copy(), omega
+
+    def telemetry(self) -> dict[str, np.ndarray]:
+        return self._telemetry
+
+    def _window(self, start: np.ndarray, ref: Reference) -> np.ndarray:
+        """(M, W) sample indices from each robot's start, held at the last sample."""
+        return np.minimum(start[:, None] + np.arange(self.params.search_window), ref.n_samples - 1)
+
+    def _closest(self, pose: np.ndarray, ref: Reference) -> np.ndarray:
+        """Closest path sample to each robot, searched forward from the last one."""
+        window = self._window(self._index, ref)
+        d2 = np.sum((ref.pose[window, :2] - pose[:, None, :2]) ** 2, axis=-1)
+        return window[np.arange(len(pose)), np.argmin(d2, axis=1)]
+
+    def _carrot(self, pose: np.ndarray, ref: Reference, lookahead: np.ndarray) -> np.ndarray:
+        """The first point at distance ℓ from the robot on the path ahead of its closest sample.
+
+        Interpolated on the segment that leaves the circle of radius ℓ; the closest sample itself
+        if it is already outside; past the window's last sample (the path's end) the path is
+        extended along that sample's heading, as Nav2's `interpolate_curvature_after_goal` does.
+        """
+        window = self._window(self._index, ref)
+        pts, rows = ref.pose[window, :2], np.arange(len(pose))
+        beyond = np.linalg.norm(pts - pose[:, None, :2], axis=-1) >= lookahead[:, None]
+        found = beyond.any(axis=1)
+        first = np.argmax(beyond, axis=1)
+        inside = pts[rows, np.maximum(first - 1, 0)]
+        segment = pts[rows, first] - inside
+        heading = ref.pose[window[:, -1], 2]
+        ray = np.column_stack([np.cos(heading), np.sin(heading)])
+        start = np.where(found[:, None], inside, pts[:, -1])
+        direction = np.where(found[:, None], segment, ray)
+        t = circle_exit(start - pose[:, :2], direction, lookahead)
+        t = np.where(found, np.where(first > 0, np.minimum(t, 1.0), 1.0), t)
+        return start + t[:, None] * direction
+
+    def _along_track_error(self, k: int, pose: np.ndarray, ref: Reference) -> np.ndarray:
+        """e_s = s_d,k - s: arc length from the robot's projection to the desired point at k."""
+        near = ref.pose[self._index]
+        tangent = np.column_stack([np.cos(near[:, 2]), np.sin(near[:, 2])])
+        s_robot = ref.s[self._index] + np.sum((pose[:, :2] - near[:, :2]) * tangent, axis=1)
+        return ref.s[k] - s_robot

@@ -1,0 +1,184 @@
+"""The DDMR as a MuJoCo model: physical parameters and the MJCF generated from a :class:`Robot`.
+
+Frames follow REP-103 and :mod:`nnpid.robot`: the chassis body's origin is the midpoint of the
+wheel axle at axle height r, x forward, y left, z up. The driven wheels sit at y = ±L/2 (left =
++y) on hinge joints about the chassis y axis, so that a positive wheel angle rolls the robot
+forward and eq. (1) holds with the joint velocities as (ω_left, ω_right). A passive caster (a
+low-friction sphere fixed to the chassis) carries the rest of the weight behind the axle.
+docs/mujoco.md explains every default.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from nnpid.robot import Robot
+
+# Names shared with nnpid.plants.mujoco (the plant looks its joints and actuators up by name).
+CHASSIS = "chassis"
+ROOT_JOINT = "root"
+WHEELS = ("left_wheel", "right_wheel")
+
+_NON_NEGATIVE = ("payload_mass", "caster_friction")
+
+
+@dataclass(frozen=True)
+class PhysicsParams:
+    """Physical parameters of the simulated robot, SI units (defaults in docs/mujoco.md).
+
+    chassis_mass: kg, the chassis body without wheels; its inertia follows from a uniform box.
+    chassis_size: (length, width, height) of that box in m.
+    chassis_offset: x of the box centre (its centre of mass) relative to the axle, in m; it lies
+        between the axle and the caster so that the robot stands on three points.
+    ground_clearance: height of the box's underside above the floor, in m.
+    wheel_mass: kg per driven wheel (a uniform disc).  wheel_width: m.
+    caster_radius: m, the caster sphere.  caster_offset: x of its centre relative to the axle.
+    friction: sliding friction coefficient μ between the driven wheels and the floor.
+    caster_friction: sliding friction coefficient between the caster and the floor.
+    servo_gain: k_v of the wheel velocity servos in N·m·s/rad (torque = k_v (ω_cmd - ω)).
+    servo_force_limit: the servos' torque limit in N·m.
+    timestep: physics step in s (a divisor of the control period).
+    contact_timeconst: time constant of the soft contacts in s (MuJoCo solref), >= 2 timesteps.
+    payload_mass: kg, an extra box on top of the chassis, centred over its centre of mass.
+    """
+
+    chassis_mass: float = 2.5
+    chassis_size: tuple[float, float, float] = (0.30, 0.22, 0.08)
+    chassis_offset: float = -0.03
+    ground_clearance: float = 0.02
+    wheel_mass: float = 0.15
+    wheel_width: float = 0.025
+    caster_radius: float = 0.015
+    caster_offset: float = -0.17
+    friction: float = 1.0
+    caster_friction: float = 0.01
+    servo_gain: float = 0.5
+    servo_force_limit: float = 0.4
+    timestep: float = 0.001
+    contact_timeconst: float = 0.005
+    payload_mass: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            values = value if isinstance(value, tuple) else (value,)
+            if f.name == "chassis_size" and len(values) != 3:
+                raise ValueError(f"physics.chassis_size must be 3 lengths, got {value!r}")
+            if not all(isinstance(x, int | float) and math.isfinite(x) for x in values):
+                raise ValueError(f"physics.{f.name} must be a finite number, got {value!r}")
+            if f.name in ("chassis_offset", "caster_offset"):
+                continue
+            if f.name in _NON_NEGATIVE and min(values) < 0:
+                raise ValueError(f"physics.{f.name} must be >= 0, got {value!r}")
+            if f.name not in _NON_NEGATIVE and min(values) <= 0:
+                raise ValueError(f"physics.{f.name} must be positive, got {value!r}")
+        self._check_layout()
+
+    def _check_layout(self) -> None:
+        if self.timestep > 0.01:
+            raise ValueError(f"physics.timestep must be at most 0.01 s, got {self.timestep!r}")
+        if self.contact_timeconst < 2 * self.timestep:
+            raise ValueError(
+                "physics.contact_timeconst must be at least 2 timesteps "
+                f"({2 * self.timestep!r} s), got {self.contact_timeconst!r}"
+            )
+        com, caster = self.chassis_offset, self.caster_offset
+        if not (caster != 0 and 0 < com / caster < 1):
+            raise ValueError(
+                "physics.chassis_offset must lie strictly between the axle (0) and the caster "
+                f"(caster_offset = {caster!r}), got {com!r}"
+            )
+
+    @property
+    def total_mass(self) -> float:
+        """Mass of the whole robot in kg (chassis, both wheels and payload)."""
+        return self.chassis_mass + 2 * self.wheel_mass + self.payload_mass
+
+
+def _vec(*values: float) -> str:
+    return " ".join(f"{v:.9g}" for v in values)
+
+
+def _contact(friction: float, p: PhysicsParams) -> str:
+    """Attributes of a geom that meets the floor: its friction wins (priority) over the floor's."""
+    return f'friction="{friction:.9g} 0 0" priority="1" solref="{p.contact_timeconst:.9g} 1"'
+
+
+def _wheel(name: str, side: float, robot: Robot, p: PhysicsParams) -> str:
+    """A driven wheel: a disc (inertia, looks) and a sphere of radius r that meets the floor.
+
+    The sphere touches a flat floor at the single point under the axle, the point contact of the
+    kinematic model; a cylinder touches along a line, which MuJoCo resolves into two contacts at
+    its rims that scrub when the robot turns (docs/mujoco.md).
+    """
+    r = robot.wheel_radius
+    return f"""
+      <body name="{name}" pos="{_vec(0, side * robot.track_width / 2, 0)}">
+        <joint name="{name}" type="hinge" axis="0 1 0"/>
+        <geom name="{name}" type="cylinder" size="{_vec(r, p.wheel_width / 2)}" zaxis="0 1 0"
+              mass="{p.wheel_mass:.9g}" contype="0" conaffinity="0" rgba="0.1 0.1 0.1 1"/>
+        <geom name="{name}_tyre" type="sphere" size="{r:.9g}" mass="0" group="3"
+              {_contact(p.friction, p)}/>
+      </body>"""
+
+
+def _caster(robot: Robot, p: PhysicsParams) -> str:
+    pos = _vec(p.caster_offset, 0, -robot.wheel_radius + p.caster_radius)
+    return f"""
+      <geom name="caster" type="sphere" size="{p.caster_radius:.9g}" pos="{pos}" mass="0"
+            {_contact(p.caster_friction, p)}/>"""
+
+
+def _chassis(robot: Robot, p: PhysicsParams) -> str:
+    """The chassis box and, if any, the payload box on top of it, both over chassis_offset."""
+    length, width, height = p.chassis_size
+    bottom = -robot.wheel_radius + p.ground_clearance  # underside, relative to the axle
+    xml = f"""
+      <geom name="{CHASSIS}" type="box" size="{_vec(length / 2, width / 2, height / 2)}"
+            pos="{_vec(p.chassis_offset, 0, bottom + height / 2)}" mass="{p.chassis_mass:.9g}"
+            rgba="0.2 0.4 0.8 1"/>"""
+    if p.payload_mass > 0:
+        half = (length / 4, width / 4, 0.02)
+        xml += f"""
+      <geom name="payload" type="box" size="{_vec(*half)}" mass="{p.payload_mass:.9g}"
+            pos="{_vec(p.chassis_offset, 0, bottom + height + half[2])}"
+            contype="0" conaffinity="0" rgba="0.8 0.5 0.1 1"/>"""
+    return xml
+
+
+def _servo(name: str, p: PhysicsParams) -> str:
+    limit = _vec(-p.servo_force_limit, p.servo_force_limit)
+    return f"""
+    <velocity name="{name}" joint="{name}" kv="{p.servo_gain:.9g}" forcerange="{limit}"/>"""
+
+
+def build_mjcf(robot: Robot, params: PhysicsParams) -> str:
+    """The MJCF of one robot on a flat floor: chassis on a free joint, two velocity-servoed wheels.
+
+    The servos turn the wheel joints at the commanded speeds of eq. (1) (torque k_v (ω_cmd - ω),
+    clipped to ±servo_force_limit); the integrator is implicitfast, which treats the servos'
+    velocity feedback implicitly and stays stable for stiff gains. Contacts between the chassis
+    and the wheels are excluded.
+    """
+    p = params
+    left, right = WHEELS
+    body = _chassis(robot, p) + _caster(robot, p)
+    body += _wheel(left, 1, robot, p) + _wheel(right, -1, robot, p)
+    return f"""<mujoco model="nnpid_ddmr">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{p.timestep:.9g}" integrator="implicitfast"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="0 0 1" friction="0 0 0" rgba="0.85 0.85 0.8 1"/>
+    <body name="{CHASSIS}" pos="{_vec(0, 0, robot.wheel_radius)}">
+      <freejoint name="{ROOT_JOINT}"/>{body}
+    </body>
+  </worldbody>
+  <contact>
+    <exclude body1="{CHASSIS}" body2="{left}"/>
+    <exclude body1="{CHASSIS}" body2="{right}"/>
+  </contact>
+  <actuator>{_servo(left, p)}{_servo(right, p)}
+  </actuator>
+</mujoco>
+"""

@@ -1,0 +1,328 @@
+"""The DDMR in MuJoCo: a physics plant with the contract of :mod:`nnpid.plants.base`.
+
+Each control period the commands (V, Ω) become wheel speeds by eq. (1) (after the robot's
+wheel-speed saturation, as in the kinematic plant), are set as the velocity servos' targets and
+held while the physics advances dt / timestep steps. The pose handed to the controller is the
+chassis' free joint (x, y and the yaw of its quaternion, unwrapped), never the kinematic model;
+with ``odometry=True`` it is dead reckoning from the wheel encoders instead: the exact step of
+eq. (2) with the wheel speeds of eq. (1) measured as encoder increments over the period.
+
+One MjModel is shared by all M robots, each with its own MjData (robots never meet, so there is
+nothing to exclude between them and one robot costs no more than it must). docs/mujoco.md
+describes the model, the validation against the kinematic plant and the scenarios.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+
+from nnpid.errors import wrap_angle
+from nnpid.plants.base import Plant, PlantFailure
+from nnpid.plants.kinematic import KinematicPlant
+from nnpid.plants.mjcf import ROOT_JOINT, WHEELS, PhysicsParams, build_mjcf
+from nnpid.robot import Robot, unicycle_step
+
+SETTLE_TIME = 0.3  # s of physics with the servos holding still before t = 0, in reset()
+MAX_SPEED = 20.0  # m/s: a chassis faster than this has left the physics behind
+MAX_SPIN = 500.0  # rad/s: the same for any angular velocity, chassis or wheel
+MAX_TILT = 0.5  # rad (29°) of roll or pitch: the chassis has tipped over
+MAX_LIFT = 0.02  # m the axle may rise above or sink below its nominal height r
+_DT_TOLERANCE = 1e-6  # relative: dt must be this close to a whole number of physics steps
+_BAD_STATE = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+)
+
+
+@contextmanager
+def _mujoco_warnings() -> Iterator[list[str]]:
+    """Collect MuJoCo's warnings instead of printing them and writing MUJOCO_LOG.TXT.
+
+    The handler is process-wide in MuJoCo, so the previous one is restored on the way out.
+    """
+    messages: list[str] = []
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(messages.append)
+    try:
+        yield messages
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+def _yaw(quat: np.ndarray) -> float:
+    """Yaw of a unit quaternion (w, x, y, z), the z angle of its z-y-x Euler decomposition."""
+    w, x, y, z = quat
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def _yaw_quat(theta: float) -> np.ndarray:
+    return np.array([math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2)])
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.empty(4)
+    mujoco.mju_mulQuat(out, a, b)
+    return out
+
+
+def wheel_slip(
+    before: np.ndarray, after: np.ndarray, turns: np.ndarray, robot: Robot, dt: float
+) -> np.ndarray:
+    """Mean longitudinal slip of each wheel over one step, (M, 2) as (left, right) in m/s.
+
+    Rim travel r Δφ (encoder increment Δφ) minus the ground travel of the wheel's centre along
+    the heading, over dt. The ground travel is exact for a constant-curvature step: with
+    Δp the chassis displacement and h = Δθ/2, the centre of the wheel at y = ±L/2 moves
+    (Δp·f(θ + h) ∓ L sin h) / sinc h, which is (V ∓ Ω L/2) dt for rolling, eqs. (1)-(2).
+    """
+    half = 0.5 * (after[:, 2] - before[:, 2])
+    mid = before[:, 2] + half
+    delta = after[:, :2] - before[:, :2]
+    along = delta[:, 0] * np.cos(mid) + delta[:, 1] * np.sin(mid)
+    side = np.array([1.0, -1.0])
+    arc = (along[:, None] - side * robot.track_width * np.sin(half)[:, None]) / np.sinc(
+        half / np.pi
+    )[:, None]
+    return (robot.wheel_radius * turns - arc) / dt
+
+
+class MujocoPlant:
+    """M differential-drive robots simulated by MuJoCo (see the module docstring).
+
+    true_pose() is always the free joint; pose() is the same unless ``odometry`` is set.
+    wheel_speeds() are the encoder increments of the last step over dt (the mean realised
+    speeds); slip() is :func:`wheel_slip` of the last step.
+    """
+
+    def __init__(
+        self,
+        robot: Robot | None = None,
+        params: PhysicsParams | None = None,
+        odometry: bool = False,
+    ) -> None:
+        self.robot = robot or Robot()
+        self.params = params or PhysicsParams()
+        self.odometry = odometry
+        self.model = mujoco.MjModel.from_xml_string(build_mjcf(self.robot, self.params))
+        # A diverged state must stay diverged (and be reported), not be reset silently.
+        self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
+        self._root = int(self.model.jnt_qposadr[self._id(mujoco.mjtObj.mjOBJ_JOINT, ROOT_JOINT)])
+        self._root_dof = int(self.model.jnt_dofadr[self._id(mujoco.mjtObj.mjOBJ_JOINT, ROOT_JOINT)])
+        joints = [self._id(mujoco.mjtObj.mjOBJ_JOINT, w) for w in WHEELS]
+        self._encoder = self.model.jnt_qposadr[joints].copy()
+        self._servo = np.array([self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, w) for w in WHEELS])
+        self._rest = self._settle()
+        rest_quat = self._rest.qpos[self._root + 3 : self._root + 7]
+        self._tilt = _quat_mul(_yaw_quat(-_yaw(rest_quat)), rest_quat)
+        self.reset(np.zeros((1, 3)))
+
+    def _id(self, kind: mujoco.mjtObj, name: str) -> int:
+        return int(mujoco.mj_name2id(self.model, kind, name))
+
+    def _settle(self) -> mujoco.MjData:
+        """The robot at the origin after SETTLE_TIME at rest: contacts established."""
+        data = mujoco.MjData(self.model)
+        with _mujoco_warnings() as messages:
+            mujoco.mj_step(
+                self.model, data, nstep=max(1, round(SETTLE_TIME / self.params.timestep))
+            )
+        self._check(0, data, messages)
+        return data
+
+    def _placed(self, pose: np.ndarray) -> mujoco.MjData:
+        """A copy of the settled robot moved to (x, y, θ) exactly, at rest, at t = 0."""
+        data = copy.copy(self._rest)
+        q = self._root
+        data.qpos[q : q + 2] = pose[:2]
+        data.qpos[q + 3 : q + 7] = _quat_mul(_yaw_quat(float(pose[2])), self._tilt)
+        data.qvel[:] = 0.0
+        data.ctrl[:] = 0.0
+        data.time = 0.0
+        mujoco.mj_forward(self.model, data)
+        return data
+
+    def reset(self, pose: np.ndarray, *, seed: int | None = None) -> None:
+        """Place M robots at `pose` (M, 3), resting on the floor. The physics is deterministic,
+        so `seed` is unused."""
+        pose = np.array(pose, dtype=float).reshape(-1, 3)
+        if not np.isfinite(pose).all():
+            raise ValueError(f"initial pose must be finite, got {pose.tolist()}")
+        self._data = [self._placed(p) for p in pose]
+        self._true = pose.copy()
+        self._odom = pose.copy()
+        self._angles = self._encoders()
+        self._wheels = np.zeros((len(pose), 2))
+        self._slip = np.zeros((len(pose), 2))
+
+    def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> None:
+        """Hold the wheel-speed targets of eq. (1) for dt (a whole number of physics steps)."""
+        m = len(self._data)
+        v = np.broadcast_to(np.asarray(v, dtype=float), (m,))
+        omega = np.broadcast_to(np.asarray(omega, dtype=float), (m,))
+        if not (np.isfinite(v).all() and np.isfinite(omega).all()):
+            raise PlantFailure(
+                f"MuJoCo plant at t = {self._data[0].time:.3f} s: non-finite command "
+                f"V = {v.tolist()}, Ω = {omega.tolist()}"
+            )
+        n = self._substeps(dt)
+        targets = self.robot.wheel_speeds(*self.robot.saturate(v, omega))
+        for i, data in enumerate(self._data):
+            data.ctrl[self._servo] = targets[i]
+            with _mujoco_warnings() as messages:
+                mujoco.mj_step(self.model, data, nstep=n)
+            self._check(i, data, messages)
+        before = self._true
+        angles = self._encoders()
+        turns = angles - self._angles
+        self._angles = angles
+        self._wheels = turns / dt
+        self._true = self._measured(before)
+        self._slip = wheel_slip(before, self._true, turns, self.robot, dt)
+        if self.odometry:
+            self._odom = unicycle_step(self._odom, *self.robot.body_velocity(self._wheels), dt)
+
+    def _substeps(self, dt: float) -> int:
+        ts = self.params.timestep
+        n = round(dt / ts)
+        if n < 1 or abs(n * ts - dt) > _DT_TOLERANCE * dt:
+            raise ValueError(
+                f"the control period {dt!r} s must be a whole multiple of the physics timestep "
+                f"{ts!r} s"
+            )
+        return n
+
+    def _check(self, i: int, data: mujoco.MjData, messages: list[str]) -> None:
+        """Raise PlantFailure if robot i's state is not finite or not physical any more."""
+        reason = self._failure(data)
+        if reason is not None:
+            detail = f" (MuJoCo: {messages[0]})" if messages else ""
+            raise PlantFailure(f"MuJoCo plant, robot {i}, t = {data.time:.3f} s: {reason}{detail}")
+
+    def _failure(self, data: mujoco.MjData) -> str | None:
+        if any(data.warning[w].number for w in _BAD_STATE) or not (
+            np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()
+        ):
+            return "the physics diverged (NaN or huge state); try a smaller timestep"
+        d, q = self._root_dof, self._root
+        speed = float(np.linalg.norm(data.qvel[d : d + 3]))
+        if speed > MAX_SPEED:
+            return f"unstable step, chassis speed {speed:.3g} m/s"
+        spin = float(np.abs(data.qvel[d + 3 :]).max())
+        if spin > MAX_SPIN:
+            return f"unstable step, angular speed {spin:.3g} rad/s"
+        x, y = data.qpos[q + 4 : q + 6]
+        tilt = math.acos(max(-1.0, 1.0 - 2.0 * (x * x + y * y)))  # chassis z axis vs vertical
+        if tilt > MAX_TILT:
+            return f"the chassis tipped over ({math.degrees(tilt):.0f}° of roll/pitch)"
+        lift = float(data.qpos[q + 2]) - self.robot.wheel_radius
+        if abs(lift) > MAX_LIFT:
+            return f"the chassis left the floor plane (axle {lift * 1e3:+.0f} mm off height r)"
+        return None
+
+    def _encoders(self) -> np.ndarray:
+        return np.array([data.qpos[self._encoder] for data in self._data])
+
+    def _measured(self, previous: np.ndarray) -> np.ndarray:
+        """The free joints' (x, y, yaw), yaw unwrapped against the previous pose."""
+        q = self._root
+        pose = np.array(
+            [[*data.qpos[q : q + 2], _yaw(data.qpos[q + 3 : q + 7])] for data in self._data]
+        )
+        pose[:, 2] = previous[:, 2] + wrap_angle(pose[:, 2] - previous[:, 2])
+        return pose
+
+    def pose(self) -> np.ndarray:
+        return (self._odom if self.odometry else self._true).copy()
+
+    def true_pose(self) -> np.ndarray:
+        """The simulated chassis pose (M, 3) from the free joint, θ unwrapped."""
+        return self._true.copy()
+
+    def wheel_speeds(self) -> np.ndarray:
+        return self._wheels.copy()
+
+    def slip(self) -> np.ndarray:
+        """Mean longitudinal wheel slip (M, 2) in m/s over the last step (:func:`wheel_slip`)."""
+        return self._slip.copy()
+
+
+def _drive(plant: Plant, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
+    """Poses (K + 1, 3) of one robot reset at the origin and fed the K commands (v_k, ω_k)."""
+    plant.reset(np.zeros((1, 3)))
+    poses = [plant.pose()[0]]
+    for vk, wk in zip(v, omega, strict=True):
+        plant.step(np.array([vk]), np.array([wk]), dt)
+        poses.append(plant.pose()[0])
+    return np.array(poses)
+
+
+def validate_against_kinematics(
+    robot: Robot | None = None, params: PhysicsParams | None = None
+) -> dict[str, float]:
+    """Straight at 0.3 m/s and in place at 1 rad/s for 5 s each, MuJoCo vs the kinematic plant.
+
+    The control period is 0.1 s. Speed and yaw rate are measured from the poses between 0.5 s
+    (after the servo transient) and 5 s. Returns the signed relative errors of MuJoCo in percent
+    and, for the straight run, the final position difference in metres (the servo transient
+    included).
+    """
+    robot = robot or Robot()
+    dt, steps, skip = 0.1, 50, 5
+    span = (steps - skip) * dt
+    out: dict[str, float] = {}
+    for name, v, omega in (("straight", 0.3, 0.0), ("turn", 0.0, 1.0)):
+        commands = np.full(steps, v), np.full(steps, omega)
+        physics = _drive(MujocoPlant(robot, params), *commands, dt)
+        kinematic = _drive(KinematicPlant(robot), *commands, dt)
+        if name == "straight":
+            speed = float(np.hypot(*(physics[-1, :2] - physics[skip, :2]))) / span
+            out["straight_speed_error_pct"] = 100 * (speed / v - 1)
+            gap = float(np.hypot(*(physics[-1, :2] - kinematic[-1, :2])))
+            out["straight_final_position_difference_m"] = gap
+        else:
+            rate = float(physics[-1, 2] - physics[skip, 2]) / span
+            out["turn_rate_error_pct"] = 100 * (rate / omega - 1)
+    return out
+
+
+def feedforward_drift(
+    robot: Robot | None = None, params: PhysicsParams | None = None
+) -> dict[str, float]:
+    """The paper's reference fed open loop (V_d, Ω_d only) to both plants for one lap.
+
+    Returns the final and the largest position difference between the MuJoCo and the
+    kinematic plant in metres, and the final heading difference in radians.
+    """
+    from nnpid.trajectory.nurbs import interpolate
+    from nnpid.trajectory.points import PAPER_POINTS
+    from nnpid.trajectory.timing import paper_timing
+
+    robot = robot or Robot()
+    ref = paper_timing(interpolate(PAPER_POINTS))
+    commands = ref.v[:-1], ref.omega[:-1]
+    physics = _drive(MujocoPlant(robot, params), *commands, ref.dt)
+    kinematic = _drive(KinematicPlant(robot), *commands, ref.dt)
+    gap = np.hypot(*(physics[:, :2] - kinematic[:, :2]).T)
+    return {
+        "final_position_difference_m": float(gap[-1]),
+        "max_position_difference_m": float(gap.max()),
+        "final_heading_difference_rad": float(physics[-1, 2] - kinematic[-1, 2]),
+    }
+
+
+_NOMINAL = PhysicsParams()
+SCENARIOS: dict[str, PhysicsParams] = {
+    "nominal": _NOMINAL,
+    "payload": replace(_NOMINAL, payload_mass=_NOMINAL.total_mass),
+    "low_friction": replace(_NOMINAL, friction=0.3),
+    "motor_limit": replace(_NOMINAL, servo_force_limit=0.08),
+}

@@ -1,0 +1,242 @@
+"""LTV-MPC: the discrete error model, the QP, closed-loop accuracy, limits, fallback, contract."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import osqp
+import pytest
+import scipy.linalg
+
+from nnpid.controllers.base import Controller
+from nnpid.controllers.mpc import LtvMpc, MpcParams, _Layout, error_model, reference_residual
+from nnpid.controllers.pid_tv import PidTv
+from nnpid.errors import robot_frame_error
+from nnpid.metrics import position_error, summarize
+from nnpid.plants.kinematic import KinematicPlant
+from nnpid.robot import unicycle_step
+from nnpid.sim import Run, simulate
+from nnpid.trajectory.reference import Reference, from_samples
+
+DT = 0.1
+
+
+def circle_reference(radius: float = 1.0, speed: float = 0.3, laps: float = 1.0) -> Reference:
+    """Closed-form samples of a counter-clockwise circle centred at the origin."""
+    n = int(round(laps * 2 * np.pi * radius / (speed * DT)))
+    phi = np.arange(n + 1) * speed * DT / radius
+    xy = radius * np.column_stack([np.cos(phi), np.sin(phi)])
+    kappa = np.full(n + 1, 1 / radius)
+    return from_samples(xy, phi + np.pi / 2, kappa, radius * phi, DT, closed=False)
+
+
+def offset_start(ref: Reference, lateral: float, heading: float) -> np.ndarray:
+    """The first desired pose moved `lateral` m to the left and turned by `heading` rad."""
+    theta = ref.pose[0, 2]
+    return ref.pose[0] + np.array([-lateral * np.sin(theta), lateral * np.cos(theta), heading])
+
+
+def applied_steps(run: Run, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
+    """|ΔV|, |ΔΩ| of the applied commands; before the first one the robot drives the feedforward."""
+    dv = np.diff(np.concatenate([[ref.v[0]], run.v]))
+    dw = np.diff(np.concatenate([[ref.omega[0]], run.omega]))
+    return np.abs(dv), np.abs(dw)
+
+
+@pytest.mark.parametrize(("v_d", "omega_d"), [(0.3, 0.5), (0.2, 0.0), (0.1, 1e-4), (-0.2, -2.0)])
+def test_error_model_is_the_exact_zoh_discretisation(v_d: float, omega_d: float) -> None:
+    """A = exp(A_c Δt), B = ∫ exp(A_c τ) dτ B_c of ė_x = Ω_d e_y + u_1, ė_y = -Ω_d e_x + V_d e_θ."""
+    a, b = error_model(np.array([v_d]), np.array([omega_d]), DT)
+    augmented = np.zeros((5, 5))
+    augmented[:3, :3] = np.array([[0, omega_d, 0], [-omega_d, 0, v_d], [0, 0, 0]])
+    augmented[0, 3] = augmented[2, 4] = 1.0
+    exact = scipy.linalg.expm(augmented * DT)
+    np.testing.assert_allclose(a[0], exact[:3, :3], atol=1e-15)
+    np.testing.assert_allclose(b[0], exact[:3, 3:], atol=1e-15)
+
+
+def test_error_model_predicts_the_plant_to_second_order() -> None:
+    """The signs match eq. (5) and the plant: e_+ - (A e + B u + c) = O(|e|² + |u|²)."""
+    rng = np.random.default_rng(3)
+    pose_d = np.array([[0.3, -0.2, 0.4]])
+    v_d, omega_d = np.array([0.25]), np.array([0.6])
+    next_d = unicycle_step(pose_d, v_d, omega_d, DT)
+    a, b = error_model(v_d, omega_d, DT)
+    direction_e, direction_u = rng.standard_normal(3), rng.standard_normal(2)
+    misfit = []
+    for scale in (1e-2, 1e-3):
+        e, u = scale * direction_e, scale * direction_u
+        theta = pose_d[0, 2] - e[2]
+        c, s = np.cos(theta), np.sin(theta)
+        pose = pose_d[0] - np.array([c * e[0] - s * e[1], s * e[0] + c * e[1], e[2]])
+        np.testing.assert_allclose(robot_frame_error(pose_d[0], pose), e, atol=1e-15)
+        moved = unicycle_step(pose, v_d - u[0], omega_d - u[1], DT)
+        actual = robot_frame_error(next_d[0], moved)
+        misfit.append(np.abs(actual - (a[0] @ e + b[0] @ u)).max())
+        assert misfit[-1] < 0.1 * (e @ e + u @ u)
+    assert misfit[1] < misfit[0] / 50  # quadratic, not linear, in the size of (e, u)
+
+
+def test_reference_residual_vanishes_on_a_circle_and_is_tiny_on_the_paper_path(
+    paper_reference: Reference,
+) -> None:
+    for ref, bound in ((circle_reference(), 1e-15), (paper_reference, 1e-5)):
+        c = reference_residual(ref.pose, ref.v[:-1], ref.omega[:-1], DT)
+        assert np.abs(c).max() < bound
+
+
+def test_constraint_matrix_layout() -> None:
+    """The CSC values written by Ax updates land where the dense QP says they should."""
+    params = MpcParams(horizon=3)
+    layout = _Layout(params)
+    rng = np.random.default_rng(0)
+    a, b = error_model(rng.uniform(0.1, 0.3, 3), rng.uniform(-1, 1, 3), DT)
+    dense = layout.matrix(layout.matrix_values(a, b)).toarray()
+    expected = np.zeros((layout.n_rows, layout.n_x))
+    expected[:3, :3] = np.eye(3)
+    for j in range(3):
+        rows = slice(3 + 3 * j, 6 + 3 * j)
+        expected[rows, 3 * j : 3 * j + 3] = -a[j]
+        expected[rows, 3 * j + 3 : 3 * j + 6] = np.eye(3)
+        expected[rows, 12 + 2 * j : 14 + 2 * j] = -b[j]
+        expected[12 + 2 * j : 14 + 2 * j, 12 + 2 * j : 14 + 2 * j] = np.eye(2)
+        expected[18 + 2 * j : 20 + 2 * j, 12 + 2 * j : 14 + 2 * j] = np.eye(2)
+        if j:
+            expected[18 + 2 * j : 20 + 2 * j, 10 + 2 * j : 12 + 2 * j] = -np.eye(2)
+    np.testing.assert_array_equal(dense, expected)
+    hessian = layout.hessian.toarray()
+    np.testing.assert_array_equal(hessian, np.triu(hessian))
+    assert np.all(np.linalg.eigvalsh(hessian + np.triu(hessian, 1).T) >= -1e-12)
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_converges_on_a_circle_from_an_offset(side: float) -> None:
+    """From 0.1 m and 0.3 rad off: exact tracking to round-off (measured δ ~1e-16 m at the end)."""
+    ref = circle_reference()
+    run = simulate(LtvMpc(), KinematicPlant(), ref,
+                   initial_pose=offset_start(ref, 0.1 * side, 0.3 * side))  # fmt: skip
+    delta = position_error(run)
+    assert delta.max() < 0.13
+    assert delta[run.t > 10].max() < 1e-9
+    assert not run.extra["solver_failed"].any()
+
+
+def test_converges_on_the_paper_path_from_an_offset(paper_reference: Reference) -> None:
+    """Measured: max δ 115 mm (the start), below 1 mm after 2.2 s, 0.014 mm at the end."""
+    ref = paper_reference
+    run = simulate(LtvMpc(), KinematicPlant(), ref, initial_pose=offset_start(ref, 0.1, 0.3))
+    delta = position_error(run)
+    assert delta.max() < 0.12
+    assert delta[run.t > 4].max() < 5e-5
+    assert delta[-1] < 3e-5
+
+
+def test_beats_pid_tv_on_the_paper_path_from_its_start(paper_reference: Reference) -> None:
+    """Started on the path: max δ 0.023 mm, against PID-TV's 0.086 mm."""
+    mpc = summarize(simulate(LtvMpc(), KinematicPlant(), paper_reference))
+    pid = summarize(simulate(PidTv(), KinematicPlant(), paper_reference))
+    assert mpc.max_position_error_m < 3e-5 < pid.max_position_error_m
+    assert mpc.max_heading_error_rad < 5e-4
+
+
+def test_limits_hold_everywhere_and_bind_from_a_large_offset(paper_reference: Reference) -> None:
+    ref = paper_reference
+    p = MpcParams()
+    for lateral, heading in ((0.5, 1.0), (-0.5, -1.0)):
+        run = simulate(LtvMpc(p), KinematicPlant(), ref,
+                       initial_pose=offset_start(ref, lateral, heading))  # fmt: skip
+        dv, dw = applied_steps(run, ref)
+        assert np.all((run.v >= p.v_min) & (run.v <= p.v_max))
+        assert np.abs(run.omega).max() <= p.omega_max
+        assert dv.max() <= p.accel_max * DT + 1e-12
+        assert dw.max() <= p.angular_accel_max * DT + 1e-12
+        tight = 1e-9
+        assert np.any(run.v >= p.v_max - tight) and np.any(run.v <= p.v_min + tight)
+        assert np.any(np.abs(run.omega) >= p.omega_max - tight)
+        assert np.any(dv >= p.accel_max * DT - tight)
+        assert np.any(dw >= p.angular_accel_max * DT - tight)
+        assert position_error(run)[run.t > 15].max() < 1e-4  # and it still converges
+        assert not run.extra["solver_failed"].any()
+
+
+def test_a_failing_solver_falls_back_and_never_raises(paper_reference: Reference) -> None:
+    """max_iter = 1 never solves: the fallback (PID-TV's P law, clipped) still tracks."""
+    ref = paper_reference
+    p = MpcParams(max_iter=1)
+    run = simulate(LtvMpc(p), KinematicPlant(), ref, initial_pose=offset_start(ref, 0.1, 0.3))
+    assert run.extra["solver_failed"].all()
+    dv, dw = applied_steps(run, ref)
+    assert np.all(np.isfinite(run.v)) and np.all(np.isfinite(run.omega))
+    assert dv.max() <= p.accel_max * DT + 1e-12 and dw.max() <= p.angular_accel_max * DT + 1e-12
+    assert position_error(run)[run.t > 30].max() < 1e-3
+
+
+def test_a_failed_solve_applies_the_shifted_plan(paper_reference: Reference) -> None:
+    ref = paper_reference
+    mpc = LtvMpc()
+    mpc.reset(1)
+    pose = offset_start(ref, 0.02, 0.05)[None, :]
+    mpc.command(0, pose, ref)
+    plan = mpc._plans[0].copy()
+    failed = SimpleNamespace(
+        info=SimpleNamespace(status_val=osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
+    )
+    mpc._solvers[0].solve = lambda raise_error=False: failed
+    v, omega = mpc.command(1, pose, ref)
+    assert mpc.telemetry()["solver_failed"][0]
+    np.testing.assert_allclose([v[0], omega[0]], [ref.v[1] - plan[1, 0], ref.omega[1] - plan[1, 1]])
+
+
+def test_sets_up_one_solver_per_robot_once(
+    paper_reference: Reference, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls = []
+    setup = osqp.OSQP.setup
+
+    def counting_setup(self: osqp.OSQP, *args: object, **kwargs: object) -> None:
+        calls.append(self)
+        setup(self, *args, **kwargs)
+
+    monkeypatch.setattr(osqp.OSQP, "setup", counting_setup)
+    run = simulate(LtvMpc(), KinematicPlant(), paper_reference, n_robots=2)
+    assert len(calls) == 2
+    assert run.extra["solve_time_us"].shape == (2, paper_reference.n_samples)
+    assert np.all(run.extra["solve_time_us"] > 0)
+
+
+def test_contract_batch_deterministic_pure(paper_reference: Reference) -> None:
+    ref = paper_reference
+    controller = LtvMpc()
+    assert isinstance(controller, Controller)
+    starts = np.stack([offset_start(ref, 0.1, 0.3), offset_start(ref, -0.05, -0.2), ref.pose[0]])
+    before_ref, before_starts = ref.pose.copy(), starts.copy()
+    batch = simulate(controller, KinematicPlant(), ref, initial_pose=starts, n_robots=3)
+    np.testing.assert_array_equal(ref.pose, before_ref)
+    np.testing.assert_array_equal(starts, before_starts)
+    assert np.all(np.isfinite(batch.v)) and np.all(np.isfinite(batch.omega))
+    for i in range(3):
+        single = simulate(controller, KinematicPlant(), ref, initial_pose=starts[i])
+        np.testing.assert_array_equal(batch.v[i], single.v)
+        np.testing.assert_array_equal(batch.pose[i], single.pose)
+    again = simulate(controller, KinematicPlant(), ref, initial_pose=starts, n_robots=3)
+    np.testing.assert_array_equal(again.omega, batch.omega)
+    pose = starts.copy()
+    controller.reset(3)
+    controller.command(0, pose, ref)
+    np.testing.assert_array_equal(pose, before_starts)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [("horizon", 0, "mpc.horizon must be between 1 and 100, got 0"),
+     ("horizon", 101, "mpc.horizon must be between 1 and 100"), ("q", (1.0, -1.0, 1.0), "mpc.q "),
+     ("r", (0.0, 1.0), "mpc.r "), ("r_delta", (1.0,), "mpc.r_delta "),
+     ("terminal_weight", 0.0, "mpc.terminal_weight "), ("v_max", float("nan"), "mpc.v_max "),
+     ("v_min", 0.6, "mpc.v_min "), ("omega_max", -1.0, "mpc.omega_max "),
+     ("accel_max", 0.0, "mpc.accel_max "), ("angular_accel_max", float("inf"),
+     "mpc.angular_accel_max "), ("eps_abs", 0.0, "mpc.eps_abs "), ("max_iter", 0, "mpc.max_iter ")],
+)  # fmt: skip
+def test_bad_parameters_name_the_field(field: str, value: object, message: str) -> None:
+    with pytest.raises(ValueError, match=message.replace("(", r"\(")):
+        MpcParams(**{field: value})  # type: ignore[arg-type]

@@ -1,0 +1,177 @@
+"""Regulated Pure Pursuit: Nav2's geometry and speed heuristics, timing, limits and the contract."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nnpid.controllers.base import Controller
+from nnpid.controllers.pure_pursuit import (
+    RegulatedPurePursuit,
+    RppParams,
+    arc_curvature,
+    regulated_speed,
+)
+from nnpid.metrics import position_error, summarize
+from nnpid.plants.kinematic import KinematicPlant
+from nnpid.sim import simulate
+from nnpid.trajectory.reference import Reference, from_samples
+
+DT = 0.1
+
+
+def circle_reference(radius: float = 1.0, speed: float = 0.3, laps: float = 1.0) -> Reference:
+    """Closed-form samples of a counter-clockwise circle centred at the origin."""
+    n = int(round(laps * 2 * np.pi * radius / (speed * DT)))
+    phi = np.arange(n + 1) * speed * DT / radius
+    xy = radius * np.column_stack([np.cos(phi), np.sin(phi)])
+    kappa = np.full(n + 1, 1 / radius)
+    return from_samples(xy, phi + np.pi / 2, kappa, radius * phi, DT, closed=False)
+
+
+def line_reference(speed: float, n: int) -> Reference:
+    s = np.arange(n + 1) * speed * DT
+    return from_samples(np.column_stack([s, 0 * s]), 0 * s, 0 * s, s, DT, closed=False)
+
+
+def offset_start(ref: Reference, lateral: float, heading: float) -> np.ndarray:
+    """The first desired pose moved `lateral` m to the left and turned by `heading` rad."""
+    theta = ref.pose[0, 2]
+    return ref.pose[0] + np.array([-lateral * np.sin(theta), lateral * np.cos(theta), heading])
+
+
+def test_regulated_speed_is_nav2_curvature_heuristic() -> None:
+    raw = np.full(5, 0.3)
+    kappa = np.array([0.0, 1.0, 2.0, 4.0, 100.0])  # radii inf, 1, 0.5, 0.25, 0.01
+    v = regulated_speed(raw, kappa, min_radius=0.5, min_speed=0.05)
+    np.testing.assert_allclose(v, [0.3, 0.3, 0.3, 0.3 * 0.25 / 0.5, 0.05])
+    slow = regulated_speed(np.array([0.02]), np.array([100.0]), 0.5, 0.05)
+    np.testing.assert_allclose(slow, 0.02)  # the floor never raises the speed above raw
+
+
+def test_arc_curvature_through_a_carrot_on_a_circle() -> None:
+    radius, phi = 0.8, np.array([0.1, 0.4, -0.3])
+    carrot = np.column_stack([radius * np.sin(phi), radius * (1 - np.cos(phi))])
+    np.testing.assert_allclose(arc_curvature(carrot), np.full(3, 1 / radius))
+    np.testing.assert_array_equal(arc_curvature(np.array([[0.5, 0.0], [0.01, 0.01]])), 0.0)
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_converges_on_a_circle_from_an_offset(side: float) -> None:
+    """From 0.1 m and 0.3 rad off: δ < 0.1 mm within 15 s (measured 4 µm on the circle)."""
+    ref = circle_reference()
+    run = simulate(RegulatedPurePursuit(), KinematicPlant(), ref,
+                   initial_pose=offset_start(ref, 0.1 * side, 0.3 * side))  # fmt: skip
+    delta = position_error(run)
+    assert delta.max() < 0.15
+    assert delta[(run.t > 15) & (run.t < run.t[-1] - 1.0)].max() < 1e-4
+    assert delta[-1] < 3e-3  # the path's end: the carrot runs onto the extended tangent
+
+
+def test_converges_on_the_paper_path_from_an_offset(paper_reference: Reference) -> None:
+    """Measured: max δ 112 mm (the start), 2.7 mm after 20 s, 1.2 mm at the end."""
+    ref = paper_reference
+    run = simulate(RegulatedPurePursuit(), KinematicPlant(), ref,
+                   initial_pose=offset_start(ref, 0.1, 0.3))  # fmt: skip
+    delta = position_error(run)
+    assert delta.max() < 0.13
+    assert delta[run.t > 20].max() < 4e-3
+    assert delta[-1] < 2e-3
+
+
+def test_keeps_close_to_the_paper_path_from_its_start(paper_reference: Reference) -> None:
+    """Started on the path: max δ 3.2 mm (pure pursuit cuts the corners by its lookahead)."""
+    run = simulate(RegulatedPurePursuit(), KinematicPlant(), paper_reference)
+    assert summarize(run).max_position_error_m < 4e-3
+    np.testing.assert_array_equal(run.extra["index"], np.arange(paper_reference.n_samples))
+
+
+def test_carrot_is_on_the_lookahead_circle(paper_reference: Reference) -> None:
+    ref = paper_reference
+    run = simulate(RegulatedPurePursuit(), KinematicPlant(), ref,
+                   initial_pose=offset_start(ref, 0.05, 0.1))  # fmt: skip
+    p = RppParams()
+    expected = np.clip(np.append(ref.v[0], run.v[:-1]) * p.lookahead_time, p.min_lookahead,
+                       p.max_lookahead)  # fmt: skip
+    np.testing.assert_allclose(run.extra["lookahead"], expected)
+    dist = np.linalg.norm(run.extra["carrot"] - run.pose[:, :2], axis=1)
+    np.testing.assert_allclose(dist, run.extra["lookahead"], rtol=1e-9)
+
+
+def test_acceleration_limit_holds_and_binds(paper_reference: Reference) -> None:
+    """0.3 m behind on the path: the catch-up is limited to a_max Δt per step."""
+    ref = paper_reference
+    start = ref.pose[0] - 0.3 * np.array([np.cos(ref.pose[0, 2]), np.sin(ref.pose[0, 2]), 0.0])
+    p = RppParams()
+    run = simulate(RegulatedPurePursuit(p), KinematicPlant(), ref, initial_pose=start)
+    dv = np.abs(np.diff(np.append(ref.v[0], run.v)))  # before its first command: V = V_d,0
+    assert dv.max() <= p.accel_max * DT + 1e-12
+    assert np.sum(dv > p.accel_max * DT - 1e-9) >= 2  # the limit was active
+    assert np.all((run.v >= 0) & (run.v <= p.v_max)) and np.abs(run.omega).max() <= p.omega_max
+
+
+def test_along_track_term_keeps_the_timing(paper_reference: Reference) -> None:
+    """Without it (k_s = 0, Nav2's speed law on V_d) a robot 0.3 m behind stays behind."""
+    ref = paper_reference
+    start = ref.pose[0] - 0.3 * np.array([np.cos(ref.pose[0, 2]), np.sin(ref.pose[0, 2]), 0.0])
+    timed = simulate(RegulatedPurePursuit(), KinematicPlant(), ref, initial_pose=start)
+    untimed = simulate(RegulatedPurePursuit(RppParams(along_track_gain=0.0)), KinematicPlant(),
+                       ref, initial_pose=start)  # fmt: skip
+    assert position_error(timed)[ref.t > 10].max() < 4e-3
+    assert position_error(untimed)[ref.t > 10].min() > 0.25
+    assert untimed.extra["along_track_error"][-1] > 0.25
+
+
+def test_slower_on_tight_curvature_than_on_a_straight() -> None:
+    """With Nav2's r_min = 0.9 m, a 0.4 m circle is driven at v_max 0.4/0.9, a line at V_d."""
+    p = RppParams(min_radius=0.9)
+    circle = circle_reference(radius=0.4, laps=2)
+    line = line_reference(0.3, circle.n_samples - 1)
+    on_circle = simulate(RegulatedPurePursuit(p), KinematicPlant(), circle)
+    on_line = simulate(RegulatedPurePursuit(p), KinematicPlant(), line)
+    settled = circle.t > 5
+    np.testing.assert_allclose(on_circle.v[settled], p.v_max * 0.4 / 0.9, rtol=0.02)
+    np.testing.assert_allclose(on_line.v, 0.3)
+    np.testing.assert_allclose(on_circle.extra["curvature"][settled], 1 / 0.4, rtol=0.02)
+
+
+def test_window_search_follows_laps(paper_reference: Reference) -> None:
+    """On two laps of a closed path the closest sample advances into lap 2, never back."""
+    ref = paper_reference.laps(2)
+    run = simulate(RegulatedPurePursuit(), KinematicPlant(), ref,
+                   initial_pose=offset_start(ref, 0.05, 0.1))  # fmt: skip
+    index = run.extra["index"]
+    assert np.all(np.diff(index) >= 0) and index[-1] >= ref.n_samples - 3
+
+
+def test_contract_batch_deterministic_pure(paper_reference: Reference) -> None:
+    ref = paper_reference
+    controller = RegulatedPurePursuit()
+    assert isinstance(controller, Controller)
+    starts = np.stack([offset_start(ref, 0.1, 0.3), offset_start(ref, -0.05, -0.2), ref.pose[0]])
+    before_ref, before_starts = ref.pose.copy(), starts.copy()
+    batch = simulate(controller, KinematicPlant(), ref, initial_pose=starts, n_robots=3)
+    np.testing.assert_array_equal(ref.pose, before_ref)
+    np.testing.assert_array_equal(starts, before_starts)
+    assert np.all(np.isfinite(batch.v)) and np.all(np.isfinite(batch.omega))
+    for i in range(3):
+        single = simulate(controller, KinematicPlant(), ref, initial_pose=starts[i])
+        np.testing.assert_array_equal(batch.v[i], single.v)
+        np.testing.assert_array_equal(batch.pose[i], single.pose)
+    again = simulate(controller, KinematicPlant(), ref, initial_pose=starts, n_robots=3)
+    np.testing.assert_array_equal(again.omega, batch.omega)
+    pose = starts.copy()
+    controller.reset(3)
+    controller.command(0, pose, ref)
+    np.testing.assert_array_equal(pose, before_starts)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("lookahead_time", 0.0), ("min_lookahead", -0.1), ("max_lookahead", 0.1),
+     ("min_radius", float("nan")), ("min_speed", -0.01), ("along_track_gain", -1.0),
+     ("v_max", 0.0), ("omega_max", float("inf")), ("accel_max", 0.0), ("search_window", 1)],
+)  # fmt: skip
+def test_bad_parameters_name_the_field(field: str, value: object) -> None:
+    with pytest.raises(ValueError, match=f"rpp.{field} "):
+        RppParams(**{field: value})  # type: ignore[arg-type]
