@@ -11,7 +11,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from nnpid.config import Config, load_config
-from nnpid.experiment import CONTROLLERS, Reproduction, run_experiment
+from nnpid.experiment import ALL_CONTROLLERS, Reproduction, run_experiment
 from nnpid.report.outputs import check_out_dir, staged, write_outputs
 from nnpid.trajectory.points import read_points
 
@@ -43,7 +43,7 @@ def _parser() -> argparse.ArgumentParser:
     track = sub.add_parser("track", parents=[common], help="track any path with any controller")
     track.add_argument("--points", type=Path, required=True, help="CSV with x,y columns in metres")
     track.add_argument(
-        "--controller", required=True, help=f"one of {', '.join(CONTROLLERS)}, or a comma list"
+        "--controller", required=True, help=f"one of {', '.join(ALL_CONTROLLERS)}, or a comma list"
     )
     return parser
 
@@ -94,15 +94,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.seed is not None:
             config = replace(config, seed=args.seed)
         points = None
-        controllers = CONTROLLERS
+        controllers = ALL_CONTROLLERS
         if args.command == "track":
             points = read_points(args.points, config.path.degree)
             controllers = tuple(c.strip() for c in args.controller.split(",") if c.strip())
-            unknown = [c for c in controllers if c not in CONTROLLERS]
+            unknown = [c for c in controllers if c not in ALL_CONTROLLERS]
             if unknown or not controllers:
                 raise ValueError(
                     f"--controller: unknown {', '.join(unknown) or 'empty'} "
-                    f"(one of {', '.join(CONTROLLERS)})"
+                    f"(one of {', '.join(ALL_CONTROLLERS)})"
                 )
         check_out_dir(args.out, args.overwrite)
         curve = config.curve(points if points is not None else config.points())

@@ -1,8 +1,8 @@
 """One typed, validated configuration: TOML in, defaults = the paper (§4).
 
 Sections mirror the dataclasses they fill: [robot], [path], [timing], [pid_tv], [kanayama],
-[nn_pid], [nn_pid_paper]; top-level keys `seed` and `laps`. An unknown key, a wrong type or an
-out-of-range value raises ValueError naming the file and the field.
+[nn_pid], [nn_pid_paper], [rpp], [mpc]; top-level keys `seed` and `laps`. An unknown key, a
+wrong type or an out-of-range value raises ValueError naming the file and the field.
 """
 
 from __future__ import annotations
@@ -19,8 +19,10 @@ from typing import Any, Literal
 import numpy as np
 
 from nnpid.controllers.kanayama import KanayamaGains
+from nnpid.controllers.mpc import MpcParams
 from nnpid.controllers.nn_pid import NnPidConfig, paper_variant
 from nnpid.controllers.pid_tv import PidTvGains
+from nnpid.controllers.pure_pursuit import RppParams
 from nnpid.robot import Robot
 from nnpid.trajectory.nurbs import Nurbs, interpolate
 from nnpid.trajectory.points import PAPER_POINTS, check_points
@@ -82,6 +84,8 @@ class Config:
     kanayama: KanayamaGains = field(default_factory=KanayamaGains)
     nn_pid: NnPidConfig = field(default_factory=NnPidConfig)
     nn_pid_paper: NnPidConfig = field(default_factory=paper_variant)
+    rpp: RppParams = field(default_factory=RppParams)
+    mpc: MpcParams = field(default_factory=MpcParams)
 
     def __post_init__(self) -> None:
         if self.laps < 2:

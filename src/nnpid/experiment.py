@@ -18,8 +18,10 @@ from nnpid.config import Config
 from nnpid.controllers.base import Controller
 from nnpid.controllers.kanayama import Kanayama
 from nnpid.controllers.mlp import parameter_names
+from nnpid.controllers.mpc import LtvMpc
 from nnpid.controllers.nn_pid import NnPid
 from nnpid.controllers.pid_tv import PidTv
+from nnpid.controllers.pure_pursuit import RegulatedPurePursuit
 from nnpid.metrics import Metrics, direction_change_table, settling_time, summarize
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.sim import Run, concat_runs, simulate
@@ -93,7 +95,10 @@ def evaluate(name: str, run: Run, changes: np.ndarray, cost_threshold: float) ->
 Progress = Callable[[str, int, int], None]
 
 
+# The controllers of the paper's experiment, and the stronger modern trackers to compare with.
 CONTROLLERS = ("pid_tv", "kanayama", "nn_pid", "nn_pid_paper")
+BASELINES = ("rpp", "mpc")
+ALL_CONTROLLERS = CONTROLLERS + BASELINES
 
 
 def make_controller(name: str, config: Config) -> Controller:
@@ -106,7 +111,11 @@ def make_controller(name: str, config: Config) -> Controller:
         return NnPid(config.nn_pid, name="nn_pid")
     if name == "nn_pid_paper":
         return NnPid(config.nn_pid_paper, name="nn_pid_paper")
-    raise ValueError(f"unknown controller {name!r} (one of {', '.join(CONTROLLERS)})")
+    if name == "rpp":
+        return RegulatedPurePursuit(config.rpp)
+    if name == "mpc":
+        return LtvMpc(config.mpc)
+    raise ValueError(f"unknown controller {name!r} (one of {', '.join(ALL_CONTROLLERS)})")
 
 
 def run_experiment(
