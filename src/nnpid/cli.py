@@ -10,9 +10,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from nnpid.bench.runner import Bench, run_bench
+from nnpid.bench.suite import SUITES
 from nnpid.config import Config, load_config
 from nnpid.experiment import ALL_CONTROLLERS, Reproduction, run_experiment
 from nnpid.report.outputs import check_out_dir, staged, write_outputs
+from nnpid.trajectory.paths import path_points
 from nnpid.trajectory.points import read_points
 
 SUMMARY_KEYS = (
@@ -44,6 +47,19 @@ def _parser() -> argparse.ArgumentParser:
     track.add_argument("--points", type=Path, required=True, help="CSV with x,y columns in metres")
     track.add_argument(
         "--controller", required=True, help=f"one of {', '.join(ALL_CONTROLLERS)}, or a comma list"
+    )
+    bench = sub.add_parser("bench", parents=[common], help="compare controllers over a suite")
+    bench.add_argument("--suite", default="standard", help="scenario suite (default: standard)")
+    bench.add_argument("--runs", type=int, help="seeded runs per cell (default: the suite's)")
+    bench.add_argument("--controllers", help="comma list (default: all of the suite's)")
+    bench.add_argument("--paths", help="comma list of the suite's paths (default: all)")
+    bench.add_argument("--disturbances", help="comma list (default: all of the suite's)")
+    bench.add_argument(
+        "--points", type=Path, action="append", help="extra path: CSV with x,y columns (repeatable)"
+    )
+    bench.add_argument("--jobs", type=int, help="worker processes (default: 1)")
+    bench.add_argument(
+        "--no-throughput", action="store_true", help="skip the engine throughput measurement"
     )
     return parser
 
@@ -90,26 +106,42 @@ def _summary(repro: Reproduction) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        config: Config = load_config(args.config)
-        if args.seed is not None:
-            config = replace(config, seed=args.seed)
-        points = None
-        controllers = ALL_CONTROLLERS
-        if args.command == "track":
-            points = read_points(args.points, config.path.degree)
-            controllers = tuple(c.strip() for c in args.controller.split(",") if c.strip())
-            unknown = [c for c in controllers if c not in ALL_CONTROLLERS]
-            if unknown or not controllers:
-                raise ValueError(
-                    f"--controller: unknown {', '.join(unknown) or 'empty'} "
-                    f"(one of {', '.join(ALL_CONTROLLERS)})"
-                )
-        check_out_dir(args.out, args.overwrite)
-        curve = config.curve(points if points is not None else config.points())
-        config.reference(curve)  # timing errors surface here, before any simulation
+        if args.command == "bench":
+            return _bench(args)
+        return _reproduce(args)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+
+
+def _config(args: argparse.Namespace) -> Config:
+    config = load_config(args.config)
+    return config if args.seed is None else replace(config, seed=args.seed)
+
+
+def _names(option: str, text: str | None, valid: Sequence[str]) -> tuple[str, ...]:
+    """A comma list of names checked against `valid` (None: all of them)."""
+    if text is None:
+        return tuple(valid)
+    names = tuple(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
+    unknown = [n for n in names if n not in valid]
+    if unknown or not names:
+        raise ValueError(
+            f"{option}: unknown {', '.join(unknown) or 'empty list'} (one of {', '.join(valid)})"
+        )
+    return names
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    config = _config(args)
+    points = None
+    controllers: tuple[str, ...] = ALL_CONTROLLERS
+    if args.command == "track":
+        points = read_points(args.points, config.path.degree)
+        controllers = _names("--controller", args.controller, ALL_CONTROLLERS)
+    check_out_dir(args.out, args.overwrite)
+    curve = config.curve(points if points is not None else config.points())
+    config.reference(curve)  # timing errors surface here, before any simulation
     progress = _Progress(not args.quiet)
     repro = run_experiment(config, controllers, points, progress)
     progress.close()
@@ -118,6 +150,47 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.quiet:
         print(_summary(repro))
         print(f"wrote {args.out}/ (report.html, metrics.json, figures, CSVs)")
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    config = _config(args)
+    if args.suite not in SUITES:
+        raise ValueError(f"--suite: unknown {args.suite!r} (one of {', '.join(SUITES)})")
+    suite = SUITES[args.suite]
+    for option, value in (("--runs", args.runs), ("--jobs", args.jobs)):
+        if value is not None and value < 1:
+            raise ValueError(f"{option} must be >= 1, got {value}")
+    paths = {
+        n: tuple(map(tuple, path_points(n))) for n in _names("--paths", args.paths, suite.paths)
+    }
+    for file in args.points or ():
+        if file.stem in paths or file.stem in suite.paths:
+            raise ValueError(f"{file}: path name {file.stem!r} is taken; rename the file")
+        paths[file.stem] = tuple(map(tuple, read_points(file, config.path.degree)))
+    bench = Bench(
+        suite=suite,
+        runs=args.runs or suite.runs,
+        seed=config.seed,
+        paths=paths,
+        disturbances=_names("--disturbances", args.disturbances, suite.disturbances),
+        controllers=_names("--controllers", args.controllers, suite.controllers),
+        config=config,
+        config_text=args.config.read_text() if args.config else "",
+    )
+    check_out_dir(args.out, args.overwrite)
+    refs = bench.references()  # timing errors surface here, before any simulation
+    total = sum(u.count * refs[u.path].n_samples for u in bench.units())
+    try:
+        with tqdm(total=total, unit="robot-step", unit_scale=True, desc="bench",
+                  disable=True if args.quiet else None) as bar:  # fmt: skip
+            rows = run_bench(bench, args.out, args.jobs or 1, not args.no_throughput, bar.update)
+    except KeyboardInterrupt:
+        print("interrupted: run the same command again to resume", file=sys.stderr)
+        return 130
+    if not args.quiet:
+        failures = sum(row["failed"] for row in rows)
+        print(f"{len(rows)} runs, {failures} failed; wrote {args.out}/ (summary.md, results.csv)")
     return 0
 
 

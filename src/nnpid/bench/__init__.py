@@ -1,0 +1,1 @@
+"""`nnpid bench`: controllers compared over paths × disturbances × seeds (docs/benchmark.md)."""

@@ -1,0 +1,228 @@
+"""What `nnpid bench` writes: results.csv, summary.md, box plots and bench.json.
+
+results.csv and summary.md depend on the results only (byte-identical for the same arguments);
+timings go to bench.json alone.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from nnpid.bench.scoring import METRICS  # noqa: E402
+
+KEYS = ("suite", "suite_version", "scenario", "path", "disturbance", "controller", "seed")
+COLUMNS = (*KEYS, *METRICS, "failed", "failure_reason")
+TARGET = ("paper", "combined")  # the issue's target scenario: paper path, all disturbances
+TARGET_RATIO = 1.2  # NN-PID's p95 max δ within this factor of PID-TV's
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, float):
+        return format(value, ".10g")
+    return str(value)
+
+
+def write_results(rows: Sequence[dict[str, Any]], path: Path) -> None:
+    """One row per run; a run that failed before scoring has empty metric cells."""
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(COLUMNS)
+        for row in rows:
+            writer.writerow([_cell(row[c]) if c in row else "" for c in COLUMNS])
+
+
+def _values(rows: Sequence[dict[str, Any]], metric: str) -> np.ndarray:
+    """A metric over runs; a failed run without the value counts as +inf (it pushes p95 up)."""
+    out = np.array([row.get(metric, np.inf) for row in rows], dtype=float)
+    return np.where(np.isnan(out) & np.array([r["failed"] for r in rows]), np.inf, out)
+
+
+def _stat(values: np.ndarray, q: float) -> float:
+    """Percentile q, with runs that have no value (NaN: never settled) counted as +inf."""
+    return float(np.percentile(np.where(np.isnan(values), np.inf, values), q))
+
+
+def _mm(x: float) -> str:
+    return "∞" if not np.isfinite(x) else f"{x * 1e3:.3g}"
+
+
+def _group(rows: Sequence[dict[str, Any]]) -> dict[tuple[str, str], dict[str, list]]:
+    groups: dict[tuple[str, str], dict[str, list]] = {}
+    for row in rows:
+        scenario = groups.setdefault((row["path"], row["disturbance"]), {})
+        scenario.setdefault(row["controller"], []).append(row)
+    return groups
+
+
+LEADERBOARD = (
+    "controller", "runs", "failures", "max δ p50 [mm]", "max δ p95 [mm]",
+    "final-lap max δ p50 [mm]", "final-lap max δ p95 [mm]", "RMS δ p50 [mm]", "RMS δ p95 [mm]",
+    "max eθ p50 [rad]", "max eθ p95 [rad]", "settling p50 [s]", "ΣΔV p50 [m/s]",
+    "saturated p50",
+)  # fmt: skip
+
+
+def _leaderboard(by_controller: dict[str, list]) -> list[str]:
+    """Rows sorted by failures, then by p95 of the final lap's max δ (steady tracking)."""
+    stats = []
+    for name, rows in by_controller.items():
+        s = {
+            "name": name,
+            "runs": len(rows),
+            "failures": sum(r["failed"] for r in rows),
+            **{f"{m}@{q}": _stat(_values(rows, m), q) for m in METRICS for q in (50, 95)},
+        }
+        stats.append(s)
+    stats.sort(key=lambda s: (s["failures"], s["max_position_error_final_m@95"]))
+    lines = ["| " + " | ".join(LEADERBOARD) + " |", "|" + "---|" * len(LEADERBOARD)]
+    for s in stats:
+        lines.append(
+            f"| {s['name']} | {s['runs']} | {s['failures']} "
+            f"| {_mm(s['max_position_error_m@50'])} | {_mm(s['max_position_error_m@95'])} "
+            f"| {_mm(s['max_position_error_final_m@50'])} "
+            f"| {_mm(s['max_position_error_final_m@95'])} "
+            f"| {_mm(s['rms_position_error_m@50'])} | {_mm(s['rms_position_error_m@95'])} "
+            f"| {s['max_heading_error_rad@50']:.3g} | {s['max_heading_error_rad@95']:.3g} "
+            f"| {s['settling_time_s@50']:.3g} | {s['control_effort_v_mps@50']:.3g} "
+            f"| {s['saturated_fraction@50']:.1%} |"
+        )
+    return lines
+
+
+def _target(groups: dict[tuple[str, str], dict[str, list]]) -> list[str]:
+    cell = groups.get(TARGET)
+    if cell is None or "nn_pid" not in cell or "pid_tv" not in cell:
+        return ["The target scenario (paper/combined with nn_pid and pid_tv) was not run."]
+    nn, pid = cell["nn_pid"], cell["pid_tv"]
+    lines = [f"Scenario paper/combined, {len(nn)} seeded runs per controller (paired draws):", ""]
+    failures = sum(r["failed"] for r in nn)
+    verdict = "met" if failures == 0 else "MISSED"
+    lines.append(f"- nn_pid failures: {failures} of {len(nn)} (target 0: {verdict})")
+    for metric, label in (
+        ("max_position_error_m", "whole run (includes the 0.2 m initial offset)"),
+        ("max_position_error_final_m", "final lap (after one lap of learning and settling)"),
+    ):
+        a, b = _stat(_values(nn, metric), 95), _stat(_values(pid, metric), 95)
+        ratio = a / b if b > 0 else float("inf")
+        verdict = "met" if ratio <= TARGET_RATIO else "MISSED"
+        lines.append(
+            f"- p95 max δ, {label}: nn_pid {_mm(a)} mm, pid_tv {_mm(b)} mm, ratio {ratio:.3f} "
+            f"(target ≤ {TARGET_RATIO}: {verdict})"
+        )
+    return lines
+
+
+def _wins(groups: dict[tuple[str, str], dict[str, list]]) -> list[str]:
+    """For each controller: scenarios it wins (fewest failures, best p95 final max δ) and loses."""
+    wins: dict[str, list[str]] = {}
+    losses: dict[str, list[str]] = {}
+    fails: dict[str, int] = {}
+    for (path, dist), cell in groups.items():
+        ranked = sorted(
+            cell,
+            key=lambda c: (
+                sum(r["failed"] for r in cell[c]),
+                _stat(_values(cell[c], "max_position_error_final_m"), 95),
+            ),
+        )
+        wins.setdefault(ranked[0], []).append(f"{path}/{dist}")
+        if len(ranked) > 1:
+            losses.setdefault(ranked[-1], []).append(f"{path}/{dist}")
+        for c in cell:
+            fails[c] = fails.get(c, 0) + sum(r["failed"] for r in cell[c])
+    lines = [
+        "| controller | scenarios won | scenarios lost (ranked last) | failed runs |",
+        "|---|---|---|---|",
+    ]
+    for c in sorted(fails):
+        won, lost = wins.get(c, []), losses.get(c, [])
+        lines.append(f"| {c} | {len(won)}: {_few(won)} | {len(lost)}: {_few(lost)} | {fails[c]} |")
+    return lines
+
+
+def _few(names: list[str], limit: int = 6) -> str:
+    shown = ", ".join(names[:limit])
+    return shown + (f", … (+{len(names) - limit})" if len(names) > limit else "")
+
+
+def write_summary(rows: Sequence[dict[str, Any]], header: dict[str, Any], path: Path) -> None:
+    groups = _group(rows)
+    lines = [
+        f"# nnpid bench: suite {header['suite']} v{header['version']}",
+        "",
+        f"{header['runs']} seeded runs per cell (seed {header['seed']}); {len(rows)} runs in all. "
+        "Leaderboards are sorted by failures, then by the 95th percentile of max δ over the "
+        "final lap (the second half of an open path). Settling: δ below "
+        f"{header['settle_threshold']} m for good. A run fails when δ "
+        f"exceeds {header['failure_threshold']} m, a signal is not finite or a solver fails. "
+        "Percentiles count failed and never-settled runs as ∞. Why the controllers win and lose "
+        "where they do: docs/benchmark.md.",
+        "",
+        "## Target",
+        "",
+        *_target(groups),
+        "",
+        "## Where each controller wins and loses",
+        "",
+        *_wins(groups),
+        "",
+    ]
+    reasons = sorted({(r["controller"], r["failure_reason"]) for r in rows if r["failed"]})
+    if reasons:
+        lines += ["## Failure reasons", ""]
+        lines += [f"- {c}: {reason}" for c, reason in reasons[:50]] + [""]
+    lines += ["## Leaderboards", ""]
+    for (p, d), cell in groups.items():
+        lines += [f"### {p}/{d}", "", *_leaderboard(cell), ""]
+    path.write_text("\n".join(lines))
+
+
+def write_box_plots(rows: Sequence[dict[str, Any]], folder: Path) -> list[Path]:
+    """A figure per disturbance: a panel per path, a box of final-lap max δ per controller."""
+    groups = _group(rows)
+    paths = list(dict.fromkeys(p for p, _ in groups))
+    written = []
+    for dist in dict.fromkeys(d for _, d in groups):
+        cols = min(5, len(paths))
+        n_rows = -(-len(paths) // cols)
+        fig, axes = plt.subplots(n_rows, cols, figsize=(3.2 * cols, 2.8 * n_rows), squeeze=False)
+        for ax, p in zip(axes.flat, paths, strict=False):
+            cell = groups.get((p, dist), {})
+            names = list(cell)
+            data = [_finite(_values(cell[c], "max_position_error_final_m")) * 1e3 for c in names]
+            ax.boxplot(data, showfliers=True)
+            ax.set_xticks(range(1, len(names) + 1), names, rotation=60, fontsize=7)
+            ax.set_yscale("log")
+            ax.set_title(p, fontsize=9)
+            ax.set_ylabel("final-lap max δ [mm]", fontsize=7)
+        for ax in list(axes.flat)[len(paths) :]:
+            ax.set_visible(False)
+        fig.suptitle(f"disturbance: {dist}")
+        fig.tight_layout()
+        out = folder / f"box_{dist}.png"
+        fig.savefig(out, dpi=90, metadata={"Software": None})
+        plt.close(fig)
+        written.append(out)
+    return written
+
+
+def _finite(values: np.ndarray) -> np.ndarray:
+    """Values a box plot can show (failed or never-settled runs are in the table, not here)."""
+    kept = values[np.isfinite(values)]
+    return kept if len(kept) else np.array([np.nan])
+
+
+def write_bench_json(document: dict[str, Any], path: Path) -> None:
+    path.write_text(json.dumps(document, indent=2) + "\n")

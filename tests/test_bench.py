@@ -1,0 +1,234 @@
+"""`nnpid bench`: scores against closed forms and summarize(), resume, determinism, bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import nnpid.bench.runner as runner
+from nnpid.bench.scoring import final_window, score
+from nnpid.bench.suite import STANDARD, batch_seed
+from nnpid.cli import main
+from nnpid.config import Config
+from nnpid.experiment import make_controller
+from nnpid.metrics import summarize
+from nnpid.plants.base import PlantFailure
+from nnpid.plants.disturbances import make_plant
+from nnpid.plants.kinematic import KinematicPlant
+from nnpid.sim import simulate
+from nnpid.trajectory.paths import path_curve
+
+SMALL = ["--runs", "3", "--paths", "circle", "--disturbances", "nominal,offset",
+         "--controllers", "pid_tv,nn_pid", "--no-throughput", "--quiet"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def batch_run() -> tuple:
+    config = Config()
+    ref = config.reference(path_curve("circle")).laps(2)
+    run = simulate(make_controller("pid_tv", config), make_plant("combined", config.robot), ref,
+                   robot=config.robot, n_robots=4, seed=7)  # fmt: skip
+    return config, run
+
+
+def test_core_scores_equal_summarize_per_robot(batch_run: tuple) -> None:
+    config, run = batch_run
+    metrics, reasons = score(run, config.robot, STANDARD)
+    assert reasons == [""] * 4
+    for i in range(4):
+        for name, value in summarize(run.robot(i)).as_dict().items():
+            assert metrics[name][i] == pytest.approx(value, rel=1e-12)
+
+
+def test_settling_effort_and_saturation_against_hand_computed_values(batch_run: tuple) -> None:
+    config, run = batch_run
+    metrics, _ = score(run, config.robot, STANDARD)
+    for i in range(4):
+        r = run.robot(i)
+        delta = np.hypot(r.e[:, 0], r.e[:, 1])
+        above = np.flatnonzero(delta >= STANDARD.settle_threshold)
+        start = 0 if len(above) == 0 else above[-1] + 1
+        assert metrics["settling_time_s"][i] == pytest.approx(r.t[start] - r.t[0])
+        assert metrics["rms_position_error_settled_m"][i] == pytest.approx(
+            np.sqrt(np.mean(delta[start:] ** 2))
+        )
+        assert metrics["max_position_error_final_m"][i] == pytest.approx(delta[r.lap == 1].max())
+        assert metrics["control_effort_v_mps"][i] == pytest.approx(np.abs(np.diff(r.v)).sum())
+        wheels = config.robot.wheel_speeds(r.v, r.omega)
+        saturated = np.mean(np.abs(wheels).max(axis=1) > STANDARD.wheel_speed_limit)
+        assert metrics["saturated_fraction"][i] == pytest.approx(saturated)
+
+
+def test_offset_run_settles_later_than_a_nominal_one() -> None:
+    config = Config()
+    ref = config.reference(path_curve("circle")).laps(2)
+    times = {}
+    for dist in ("nominal", "offset"):
+        run = simulate(make_controller("pid_tv", config), make_plant(dist, config.robot), ref,
+                       robot=config.robot)  # fmt: skip
+        times[dist] = score(run, config.robot, STANDARD)[0]["settling_time_s"][0]
+    assert times["nominal"] == 0.0
+    assert 0.5 < times["offset"] < 30.0
+
+
+def test_failures_are_flagged_with_their_reason(batch_run: tuple) -> None:
+    config, run = batch_run
+    e = run.e.copy()
+    e[1, 100:, 0] = 0.8  # robot 1 loses the path
+    pose = run.pose.copy()
+    pose[2, 50] = np.nan  # robot 2 has a NaN state
+    solver = np.zeros(run.v.shape, dtype=bool)
+    solver[3, 10] = True  # robot 3's solver failed once
+    broken = replace(run, e=e, pose=pose, extra={"solver_failed": solver})
+    _, reasons = score(broken, config.robot, STANDARD)
+    assert reasons[0] == ""
+    assert reasons[1].startswith("lost the path")
+    assert reasons[2] == "non-finite state or command"
+    assert reasons[3] == "solver failure"
+
+
+def test_final_window_is_the_last_lap_or_the_second_half() -> None:
+    assert final_window(np.array([0, 0, 1, 1, 1])).tolist() == [False, False, True, True, True]
+    assert final_window(np.zeros(4, int)).tolist() == [False, False, True, True]
+
+
+def test_batch_seed_is_paired_across_controllers_and_differs_across_cells() -> None:
+    seeds = {batch_seed(0, p, d, c) for p in ("paper", "circle") for d in ("a", "b")
+             for c in (0, 1)}  # fmt: skip
+    assert len(seeds) == 8
+
+
+def test_a_plant_failure_is_recorded_not_raised(monkeypatch: pytest.MonkeyPatch) -> None:
+    class Unstable:
+        def __init__(self, inner: KinematicPlant) -> None:
+            self.inner = inner
+
+        def __getattr__(self, name: str) -> object:
+            return getattr(self.inner, name)
+
+        def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> None:
+            raise PlantFailure("physics step unstable at t = 1.2 s")
+
+    monkeypatch.setattr(runner, "make_plant", lambda name, robot: Unstable(KinematicPlant(robot)))
+    bench = runner.Bench(STANDARD, 2, 0, {"circle": ((1.0, 0.0),)}, ("nominal",), ("pid_tv",),
+                         Config())  # fmt: skip
+    ref = Config().reference(path_curve("circle")).laps(2)
+    result = runner.run_unit(bench, bench.units()[0], ref)
+    assert [r["failed"] for r in result.rows] == [True, True]
+    assert result.rows[0]["failure_reason"] == "PlantFailure: physics step unstable at t = 1.2 s"
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("bench") / "full"
+    assert main(["bench", "--out", str(out), *SMALL]) == 0
+    return out
+
+
+def test_bench_writes_every_output(finished: Path) -> None:
+    assert {p.name for p in finished.iterdir()} == {"results.csv", "summary.md", "bench.json",
+                                                    "figures"}  # fmt: skip
+    rows = _rows(finished / "results.csv")
+    assert len(rows) == 2 * 2 * 3  # disturbances x controllers x runs
+    assert {r["seed"] for r in rows} == {"0", "1", "2"}
+    assert all(r["failed"] == "0" for r in rows)
+    summary = (finished / "summary.md").read_text()
+    assert "### circle/offset" in summary and "| nn_pid | 3 | 0 |" in summary
+    doc = json.loads((finished / "bench.json").read_text())
+    assert set(doc["per_step_us"]) == {"pid_tv", "nn_pid"}
+    assert {p.name for p in (finished / "figures").iterdir()} == {"box_nominal.png",
+                                                                  "box_offset.png"}  # fmt: skip
+    assert not list(finished.parent.glob(".*partial"))
+
+
+def test_interrupted_bench_resumes_without_recomputing_or_duplicating(
+    tmp_path: Path, finished: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "resumed"
+    calls: list[str] = []
+    real = runner.run_unit
+
+    def killed_after_two(bench: runner.Bench, unit: object, ref: object) -> runner.UnitResult:
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        calls.append(unit.key)  # type: ignore[attr-defined]
+        return real(bench, unit, ref)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(runner, "run_unit", killed_after_two)
+    assert main(["bench", "--out", str(out), *SMALL]) == 130
+    assert not out.exists()
+    partial = tmp_path / ".resumed.bench-partial"
+    assert len(list((partial / "units").glob("*.json"))) == 2
+    done = list(calls)
+
+    def counted(bench: runner.Bench, unit: object, ref: object) -> runner.UnitResult:
+        calls.append(unit.key)  # type: ignore[attr-defined]
+        return real(bench, unit, ref)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(runner, "run_unit", counted)
+    assert main(["bench", "--out", str(out), *SMALL]) == 0
+    assert len(calls) == 4 and not set(calls[2:]) & set(done)  # nothing computed twice
+    assert (out / "results.csv").read_bytes() == (finished / "results.csv").read_bytes()
+    assert (out / "summary.md").read_bytes() == (finished / "summary.md").read_bytes()
+    assert not partial.exists()
+
+
+def test_two_processes_give_byte_identical_results(tmp_path: Path, finished: Path) -> None:
+    out = tmp_path / "jobs2"
+    assert main(["bench", "--out", str(out), *SMALL, "--jobs", "2"]) == 0
+    assert (out / "results.csv").read_bytes() == (finished / "results.csv").read_bytes()
+
+
+def test_resume_with_other_arguments_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    partial = tmp_path / ".x.bench-partial"
+    partial.mkdir()
+    (partial / "manifest.json").write_text(json.dumps({"runs": 99}))
+    assert main(["bench", "--out", str(tmp_path / "x"), *SMALL]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "other arguments" in err and err.count("\n") == 1
+    assert (partial / "manifest.json").exists()  # nothing of the earlier bench deleted
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--suite", "huge"], "--suite: unknown 'huge'"),
+        (["--runs", "0"], "--runs must be >= 1"),
+        (["--jobs", "0"], "--jobs must be >= 1"),
+        (["--controllers", "pid_tv,lqr"], "--controllers: unknown lqr"),
+        (["--paths", "moon"], "--paths: unknown moon"),
+        (["--disturbances", "rain"], "--disturbances: unknown rain"),
+        (["--points", "missing.csv"], "missing.csv"),
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], message: str
+) -> None:
+    out = tmp_path / "out"
+    assert main(["bench", "--out", str(out), "--quiet", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and err.count("\n") == 1
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_a_user_csv_path_is_benched(tmp_path: Path) -> None:
+    points = tmp_path / "loop.csv"
+    xy = np.array([[0, 0], [1, 0], [1.5, 0.8], [1, 1.6], [0, 1.6], [-0.5, 0.8], [0, 0]])
+    points.write_text("x,y\n" + "\n".join(f"{x},{y}" for x, y in xy))
+    out = tmp_path / "out"
+    args = ["--runs", "1", "--paths", "circle", "--points", str(points), "--disturbances",
+            "nominal", "--controllers", "pid_tv", "--no-throughput", "--quiet"]  # fmt: skip
+    assert main(["bench", "--out", str(out), *args]) == 0
+    assert [r["path"] for r in _rows(out / "results.csv")] == ["circle", "loop"]
