@@ -235,11 +235,11 @@ def _kernel(
         e, e_r, blend = np.empty(3), np.empty(3), np.empty(3)
         acc = np.zeros(6)  # this lap's metrics so far
         px, py, pth = start[m, 0], start[m, 1], start[m, 2]
+        c, s = math.cos(pth), math.sin(pth)  # kept in step with pth by the rotation below
         for k in range(n_steps):
             v_d, om_d, kx, ky, wdl, wdr = per_step[k, 0:6]
             e[0], e[1] = pose_d[k, 0] - px, pose_d[k, 1] - py
             e[2] = _wrap(pose_d[k, 2] - pth)
-            c, s = math.cos(pth), math.sin(pth)
             e_r[0], e_r[1], e_r[2] = c * e[0] + s * e[1], -s * e[0] + c * e[1], e[2]
             # the PID-TV teacher (controllers/pid_tv.py)
             for i in range(3):
@@ -298,6 +298,8 @@ def _kernel(
             half = 0.5 * om * dt
             sh, ch = math.sin(half), math.cos(half)
             chord = v * dt * (1.0 if half == 0.0 else sh / half)
-            px += chord * (c * ch - s * sh)  # cos(θ + half)
-            py += chord * (s * ch + c * sh)  # sin(θ + half)
+            c_mid, s_mid = c * ch - s * sh, s * ch + c * sh  # cos, sin of θ + half
+            px += chord * c_mid
+            py += chord * s_mid
             pth += 2 * half
+            c, s = c_mid * ch - s_mid * sh, s_mid * ch + c_mid * sh  # cos, sin of θ + 2 half
