@@ -4,8 +4,8 @@ Frames follow REP-103 and :mod:`nnpid.robot`: the chassis body's origin is the m
 wheel axle at axle height r, x forward, y left, z up. The driven wheels sit at y = ±L/2 (left =
 +y) on hinge joints about the chassis y axis, so that a positive wheel angle rolls the robot
 forward and eq. (1) holds with the joint velocities as (ω_left, ω_right). A passive caster (a
-low-friction sphere fixed to the chassis) carries the rest of the weight behind the axle.
-docs/mujoco.md explains every default.
+low-friction sphere fixed to the chassis, i.e. a ball caster) carries the rest of the weight
+behind the axle. docs/mujoco.md explains every default.
 """
 
 from __future__ import annotations
@@ -17,33 +17,47 @@ from nnpid.robot import Robot
 
 # Names shared with nnpid.plants.mujoco (the plant looks its joints and actuators up by name).
 CHASSIS = "chassis"
+PAYLOAD = "payload"
 ROOT_JOINT = "root"
 WHEELS = ("left_wheel", "right_wheel")
 
-_NON_NEGATIVE = ("payload_mass", "caster_friction")
+_NON_NEGATIVE = ("payload_mass", "caster_friction")  # may be 0; every other number must be > 0
+_SIGNED = ("chassis_offset", "caster_offset")  # any finite value (their layout is checked apart)
+MAX_TIMESTEP = 0.01  # s; the model is tuned for 1-2 ms
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
 @dataclass(frozen=True)
 class PhysicsParams:
     """Physical parameters of the simulated robot, SI units (defaults in docs/mujoco.md).
 
-    chassis_mass: kg, the chassis body without wheels; its inertia follows from a uniform box.
-    chassis_size: (length, width, height) of that box in m.
-    chassis_offset: x of the box centre (its centre of mass) relative to the axle, in m; it lies
-        between the axle and the caster so that the robot stands on three points.
-    ground_clearance: height of the box's underside above the floor, in m.
-    wheel_mass: kg per driven wheel (a uniform disc).  wheel_width: m.
-    caster_radius: m, the caster sphere.  caster_offset: x of its centre relative to the axle.
+    chassis_mass: kg, the chassis body without wheels or payload.
+    chassis_inertia: principal moments (I_xx, I_yy, I_zz) in kg·m² of the chassis about its
+        centre of mass, along the chassis axes; None: those of a uniform box of chassis_size.
+    chassis_size: (length, width, height) in m of the chassis box (its collision shape and looks).
+    chassis_offset: x in m of the box centre (the chassis' centre of mass) relative to the axle;
+        it lies strictly between the axle and the caster, so that the robot stands on three points.
+    ground_clearance: m, height of the box's underside above the floor.
+    wheel_mass: kg per driven wheel (a uniform disc of radius r).  wheel_width: m.
+    caster_radius: m, the caster ball.  caster_offset: x in m of its centre relative to the axle.
     friction: sliding friction coefficient μ between the driven wheels and the floor.
-    caster_friction: sliding friction coefficient between the caster and the floor.
-    servo_gain: k_v of the wheel velocity servos in N·m·s/rad (torque = k_v (ω_cmd - ω)).
-    servo_force_limit: the servos' torque limit in N·m.
-    timestep: physics step in s (a divisor of the control period).
-    contact_timeconst: time constant of the soft contacts in s (MuJoCo solref), >= 2 timesteps.
+    caster_friction: sliding friction coefficient between the caster ball and the floor.
+    servo_gain: k_v of the wheel velocity servos in N·m·s/rad (torque = k_v (ω_cmd − ω)).
+    servo_force_limit: N·m, the servos' torque limit (the motor's stall torque at the wheel).
+    timestep: s, the physics step; the control period must be a whole multiple of it.
+    contact_timeconst: s, time constant of the soft contacts (MuJoCo solref), >= 2 timesteps.
     payload_mass: kg, an extra box on top of the chassis, centred over its centre of mass.
+
+    Every number must be finite; masses, lengths, coefficients, gains and times must be > 0,
+    except payload_mass and caster_friction (>= 0) and the two offsets (signed). A bad value
+    raises ValueError naming the field, e.g. ``physics.chassis_mass must be positive, got -1.0``.
     """
 
     chassis_mass: float = 2.5
+    chassis_inertia: tuple[float, float, float] | None = None
     chassis_size: tuple[float, float, float] = (0.30, 0.22, 0.08)
     chassis_offset: float = -0.03
     ground_clearance: float = 0.02
@@ -62,22 +76,40 @@ class PhysicsParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            values = value if isinstance(value, tuple) else (value,)
-            if f.name == "chassis_size" and len(values) != 3:
-                raise ValueError(f"physics.chassis_size must be 3 lengths, got {value!r}")
-            if not all(isinstance(x, int | float) and math.isfinite(x) for x in values):
+            if f.name == "chassis_inertia" and value is None:
+                continue
+            if f.name in ("chassis_size", "chassis_inertia"):
+                if not (isinstance(value, tuple | list) and len(value) == 3):
+                    raise ValueError(f"physics.{f.name} must be 3 numbers, got {value!r}")
+                values = tuple(value)
+            else:
+                values = (value,)
+            if not all(_is_number(x) for x in values):
                 raise ValueError(f"physics.{f.name} must be a finite number, got {value!r}")
-            if f.name in ("chassis_offset", "caster_offset"):
+            if f.name in _SIGNED:
                 continue
             if f.name in _NON_NEGATIVE and min(values) < 0:
                 raise ValueError(f"physics.{f.name} must be >= 0, got {value!r}")
             if f.name not in _NON_NEGATIVE and min(values) <= 0:
                 raise ValueError(f"physics.{f.name} must be positive, got {value!r}")
+        self._check_inertia()
         self._check_layout()
 
+    def _check_inertia(self) -> None:
+        if self.chassis_inertia is None:
+            return
+        a, b, c = sorted(self.chassis_inertia)
+        if a + b < c:
+            raise ValueError(
+                "physics.chassis_inertia must satisfy the triangle inequality "
+                f"(each moment <= the sum of the other two), got {self.chassis_inertia!r}"
+            )
+
     def _check_layout(self) -> None:
-        if self.timestep > 0.01:
-            raise ValueError(f"physics.timestep must be at most 0.01 s, got {self.timestep!r}")
+        if self.timestep > MAX_TIMESTEP:
+            raise ValueError(
+                f"physics.timestep must be at most {MAX_TIMESTEP} s, got {self.timestep!r}"
+            )
         if self.contact_timeconst < 2 * self.timestep:
             raise ValueError(
                 "physics.contact_timeconst must be at least 2 timesteps "
@@ -95,6 +127,15 @@ class PhysicsParams:
         """Mass of the whole robot in kg (chassis, both wheels and payload)."""
         return self.chassis_mass + 2 * self.wheel_mass + self.payload_mass
 
+    def inertia(self) -> tuple[float, float, float]:
+        """The chassis' principal moments in kg·m²: chassis_inertia, or the uniform box's."""
+        if self.chassis_inertia is not None:
+            ixx, iyy, izz = (float(x) for x in self.chassis_inertia)
+            return (ixx, iyy, izz)
+        length, width, height = self.chassis_size
+        m = self.chassis_mass / 12
+        return (m * (width**2 + height**2), m * (length**2 + height**2), m * (length**2 + width**2))
+
 
 def _vec(*values: float) -> str:
     return " ".join(f"{v:.9g}" for v in values)
@@ -109,7 +150,7 @@ def _wheel(name: str, side: float, robot: Robot, p: PhysicsParams) -> str:
     """A driven wheel: a disc (inertia, looks) and a sphere of radius r that meets the floor.
 
     The sphere touches a flat floor at the single point under the axle, the point contact of the
-    kinematic model; a cylinder touches along a line, which MuJoCo resolves into two contacts at
+    kinematic model; a cylinder touches along a line, which MuJoCo resolves into contacts at
     its rims that scrub when the robot turns (docs/mujoco.md).
     """
     r = robot.wheel_radius
@@ -131,19 +172,22 @@ def _caster(robot: Robot, p: PhysicsParams) -> str:
 
 
 def _chassis(robot: Robot, p: PhysicsParams) -> str:
-    """The chassis box and, if any, the payload box on top of it, both over chassis_offset."""
+    """The chassis' inertia and box and, if any, the payload: a box welded on top of it."""
     length, width, height = p.chassis_size
     bottom = -robot.wheel_radius + p.ground_clearance  # underside, relative to the axle
+    centre = (p.chassis_offset, 0, bottom + height / 2)
     xml = f"""
+      <inertial pos="{_vec(*centre)}" mass="{p.chassis_mass:.9g}"
+                diaginertia="{_vec(*p.inertia())}"/>
       <geom name="{CHASSIS}" type="box" size="{_vec(length / 2, width / 2, height / 2)}"
-            pos="{_vec(p.chassis_offset, 0, bottom + height / 2)}" mass="{p.chassis_mass:.9g}"
-            rgba="0.2 0.4 0.8 1"/>"""
+            pos="{_vec(*centre)}" mass="0" rgba="0.2 0.4 0.8 1"/>"""
     if p.payload_mass > 0:
         half = (length / 4, width / 4, 0.02)
         xml += f"""
-      <geom name="payload" type="box" size="{_vec(*half)}" mass="{p.payload_mass:.9g}"
-            pos="{_vec(p.chassis_offset, 0, bottom + height + half[2])}"
-            contype="0" conaffinity="0" rgba="0.8 0.5 0.1 1"/>"""
+      <body name="{PAYLOAD}" pos="{_vec(p.chassis_offset, 0, bottom + height + half[2])}">
+        <geom name="{PAYLOAD}" type="box" size="{_vec(*half)}" mass="{p.payload_mass:.9g}"
+              contype="0" conaffinity="0" rgba="0.8 0.5 0.1 1"/>
+      </body>"""
     return xml
 
 
@@ -156,10 +200,11 @@ def _servo(name: str, p: PhysicsParams) -> str:
 def build_mjcf(robot: Robot, params: PhysicsParams) -> str:
     """The MJCF of one robot on a flat floor: chassis on a free joint, two velocity-servoed wheels.
 
-    The servos turn the wheel joints at the commanded speeds of eq. (1) (torque k_v (ω_cmd - ω),
+    The servos turn the wheel joints at the commanded speeds of eq. (1) (torque k_v (ω_cmd − ω),
     clipped to ±servo_force_limit); the integrator is implicitfast, which treats the servos'
     velocity feedback implicitly and stays stable for stiff gains. Contacts between the chassis
-    and the wheels are excluded.
+    and the wheels (and between the two wheels) are excluded, so the chassis box may overlap
+    the wheels of a narrow robot without consequence.
     """
     p = params
     left, right = WHEELS
@@ -177,6 +222,7 @@ def build_mjcf(robot: Robot, params: PhysicsParams) -> str:
   <contact>
     <exclude body1="{CHASSIS}" body2="{left}"/>
     <exclude body1="{CHASSIS}" body2="{right}"/>
+    <exclude body1="{left}" body2="{right}"/>
   </contact>
   <actuator>{_servo(left, p)}{_servo(right, p)}
   </actuator>

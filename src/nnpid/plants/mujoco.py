@@ -4,19 +4,25 @@ Each control period the commands (V, Ω) become wheel speeds by eq. (1) (after t
 wheel-speed saturation, as in the kinematic plant), are set as the velocity servos' targets and
 held while the physics advances dt / timestep steps. The pose handed to the controller is the
 chassis' free joint (x, y and the yaw of its quaternion, unwrapped), never the kinematic model;
-with ``odometry=True`` it is dead reckoning from the wheel encoders instead: the exact step of
-eq. (2) with the wheel speeds of eq. (1) measured as encoder increments over the period.
+with ``odometry=True`` it is dead reckoning from the wheel encoders instead (as on a real
+robot): the exact step of eq. (2) with the wheel speeds of eq. (1) measured as encoder
+increments over the period. true_pose() is always the free joint, for scoring.
 
 One MjModel is shared by all M robots, each with its own MjData (robots never meet, so there is
-nothing to exclude between them and one robot costs no more than it must). docs/mujoco.md
-describes the model, the validation against the kinematic plant and the scenarios.
+nothing to exclude between them and robot i of a batch moves exactly as a single robot would).
+
+    from nnpid.plants.mujoco import make_mujoco_plant
+    plant = make_mujoco_plant("low_friction", robot, odometry=True)   # PHYSICS_SCENARIOS
+
+docs/mujoco.md describes the model, the scenarios and the validation against the kinematic
+plant.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import replace
 
@@ -24,12 +30,13 @@ import mujoco
 import numpy as np
 
 from nnpid.errors import wrap_angle
-from nnpid.plants.base import Plant, PlantFailure
+from nnpid.plants.base import Plant, PlantFailure, true_pose_of
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.plants.mjcf import ROOT_JOINT, WHEELS, PhysicsParams, build_mjcf
 from nnpid.robot import Robot, unicycle_step
+from nnpid.trajectory.reference import Reference
 
-SETTLE_TIME = 0.3  # s of physics with the servos holding still before t = 0, in reset()
+SETTLE_TIME = 0.3  # s of physics at rest when the plant is built; every reset starts from it
 MAX_SPEED = 20.0  # m/s: a chassis faster than this has left the physics behind
 MAX_SPIN = 500.0  # rad/s: the same for any angular velocity, chassis or wheel
 MAX_TILT = 0.5  # rad (29°) of roll or pitch: the chassis has tipped over
@@ -82,7 +89,8 @@ def wheel_slip(
     Rim travel r Δφ (encoder increment Δφ) minus the ground travel of the wheel's centre along
     the heading, over dt. The ground travel is exact for a constant-curvature step: with
     Δp the chassis displacement and h = Δθ/2, the centre of the wheel at y = ±L/2 moves
-    (Δp·f(θ + h) ∓ L sin h) / sinc h, which is (V ∓ Ω L/2) dt for rolling, eqs. (1)-(2).
+    (Δp·f(θ + h) ∓ L sin h) / sinc h with f(φ) = (cos φ, sin φ), which is (V ∓ Ω L/2) dt for
+    rolling, eqs. (1)-(2).
     """
     half = 0.5 * (after[:, 2] - before[:, 2])
     mid = before[:, 2] + half
@@ -98,9 +106,14 @@ def wheel_slip(
 class MujocoPlant:
     """M differential-drive robots simulated by MuJoCo (see the module docstring).
 
-    true_pose() is always the free joint; pose() is the same unless ``odometry`` is set.
-    wheel_speeds() are the encoder increments of the last step over dt (the mean realised
-    speeds); slip() is :func:`wheel_slip` of the last step.
+    robot: the geometry (r, L and the optional wheel-speed limit) the MJCF is built from.
+    params: the physical parameters (:class:`~nnpid.plants.mjcf.PhysicsParams`).
+    odometry: if True, pose() is dead reckoning from the wheel encoders; else the free joint.
+    n_robots: how many robots the plant holds until the first reset (reset(pose) decides M).
+
+    true_pose() is always the free joint; wheel_speeds() are the encoder increments of the last
+    step over dt (the mean realised speeds); slip() is :func:`wheel_slip` of the last step.
+    After a PlantFailure the state is undefined until the next reset().
     """
 
     def __init__(
@@ -108,22 +121,31 @@ class MujocoPlant:
         robot: Robot | None = None,
         params: PhysicsParams | None = None,
         odometry: bool = False,
+        n_robots: int = 1,
     ) -> None:
+        if isinstance(n_robots, bool) or not isinstance(n_robots, int) or n_robots < 1:
+            raise ValueError(f"n_robots must be an integer >= 1, got {n_robots!r}")
         self.robot = robot or Robot()
         self.params = params or PhysicsParams()
         self.odometry = odometry
         self.model = mujoco.MjModel.from_xml_string(build_mjcf(self.robot, self.params))
         # A diverged state must stay diverged (and be reported), not be reset silently.
         self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
-        self._root = int(self.model.jnt_qposadr[self._id(mujoco.mjtObj.mjOBJ_JOINT, ROOT_JOINT)])
-        self._root_dof = int(self.model.jnt_dofadr[self._id(mujoco.mjtObj.mjOBJ_JOINT, ROOT_JOINT)])
+        root = self._id(mujoco.mjtObj.mjOBJ_JOINT, ROOT_JOINT)
+        self._root = int(self.model.jnt_qposadr[root])
+        self._root_dof = int(self.model.jnt_dofadr[root])
         joints = [self._id(mujoco.mjtObj.mjOBJ_JOINT, w) for w in WHEELS]
         self._encoder = self.model.jnt_qposadr[joints].copy()
         self._servo = np.array([self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, w) for w in WHEELS])
         self._rest = self._settle()
         rest_quat = self._rest.qpos[self._root + 3 : self._root + 7]
         self._tilt = _quat_mul(_yaw_quat(-_yaw(rest_quat)), rest_quat)
-        self.reset(np.zeros((1, 3)))
+        self.reset(np.zeros((n_robots, 3)))
+
+    @property
+    def data(self) -> tuple[mujoco.MjData, ...]:
+        """The MuJoCo state of each robot (for inspection or rendering; stepping is ours)."""
+        return tuple(self._data)
 
     def _id(self, kind: mujoco.mjtObj, name: str) -> int:
         return int(mujoco.mj_name2id(self.model, kind, name))
@@ -151,20 +173,27 @@ class MujocoPlant:
         return data
 
     def reset(self, pose: np.ndarray, *, seed: int | None = None) -> None:
-        """Place M robots at `pose` (M, 3), resting on the floor. The physics is deterministic,
-        so `seed` is unused."""
+        """Place M robots at `pose` (M, 3), at rest on the floor (settled as in __init__).
+
+        The physics is deterministic, so `seed` is unused: the same commands give the same run.
+        """
         pose = np.array(pose, dtype=float).reshape(-1, 3)
         if not np.isfinite(pose).all():
             raise ValueError(f"initial pose must be finite, got {pose.tolist()}")
         self._data = [self._placed(p) for p in pose]
-        self._true = pose.copy()
-        self._odom = pose.copy()
+        self._true = self._measured(pose)
+        self._odom = self._true.copy()
         self._angles = self._encoders()
         self._wheels = np.zeros((len(pose), 2))
         self._slip = np.zeros((len(pose), 2))
 
     def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> None:
-        """Hold the wheel-speed targets of eq. (1) for dt (a whole number of physics steps)."""
+        """Hold the wheel-speed targets of eq. (1) for dt (a whole number of physics steps).
+
+        Raises PlantFailure on a non-finite command or state, or an unphysical one (the chassis
+        too fast, spinning, tipped over or off the floor); ValueError if dt is not a whole
+        multiple of the physics timestep.
+        """
         m = len(self._data)
         v = np.broadcast_to(np.asarray(v, dtype=float), (m,))
         omega = np.broadcast_to(np.asarray(omega, dtype=float), (m,))
@@ -187,11 +216,12 @@ class MujocoPlant:
         self._wheels = turns / dt
         self._true = self._measured(before)
         self._slip = wheel_slip(before, self._true, turns, self.robot, dt)
-        if self.odometry:
-            self._odom = unicycle_step(self._odom, *self.robot.body_velocity(self._wheels), dt)
+        self._odom = unicycle_step(self._odom, *self.robot.body_velocity(self._wheels), dt)
 
     def _substeps(self, dt: float) -> int:
         ts = self.params.timestep
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"the control period must be positive, got {dt!r}")
         n = round(dt / ts)
         if n < 1 or abs(n * ts - dt) > _DT_TOLERANCE * dt:
             raise ValueError(
@@ -205,7 +235,9 @@ class MujocoPlant:
         reason = self._failure(data)
         if reason is not None:
             detail = f" (MuJoCo: {messages[0]})" if messages else ""
-            raise PlantFailure(f"MuJoCo plant, robot {i}, t = {data.time:.3f} s: {reason}{detail}")
+            raise PlantFailure(
+                f"MuJoCo plant, robot {i}, step ending at t = {data.time:.3f} s: {reason}{detail}"
+            )
 
     def _failure(self, data: mujoco.MjData) -> str | None:
         if any(data.warning[w].number for w in _BAD_STATE) or not (
@@ -241,13 +273,23 @@ class MujocoPlant:
         return pose
 
     def pose(self) -> np.ndarray:
+        """The pose (M, 3) the controller sees: odometry() if ``odometry``, else true_pose()."""
         return (self._odom if self.odometry else self._true).copy()
 
     def true_pose(self) -> np.ndarray:
         """The simulated chassis pose (M, 3) from the free joint, θ unwrapped."""
         return self._true.copy()
 
+    def odometry_pose(self) -> np.ndarray:
+        """Dead reckoning (M, 3) from the wheel encoders since reset (kept in either mode)."""
+        return self._odom.copy()
+
+    def reset_odometry(self) -> None:
+        """Re-start the dead reckoning from the current true pose (a re-localisation)."""
+        self._odom = self._true.copy()
+
     def wheel_speeds(self) -> np.ndarray:
+        """Mean wheel speeds (M, 2) in rad/s over the last step: encoder increments over dt."""
         return self._wheels.copy()
 
     def slip(self) -> np.ndarray:
@@ -255,74 +297,156 @@ class MujocoPlant:
         return self._slip.copy()
 
 
+# --------------------------------------------------------------------------- scenarios
+
+Scenario = Callable[[PhysicsParams], PhysicsParams]
+
+FORCE_LIMIT_SCALE = 0.2  # the force_limit scenario's motors: a fifth of the nominal torque
+LOW_FRICTION = 0.3  # μ of the low_friction scenario (a dusty or polished floor)
+
+
+def _payload(p: PhysicsParams) -> PhysicsParams:
+    return replace(p, payload_mass=p.payload_mass + p.total_mass)
+
+
+PHYSICS_SCENARIOS: dict[str, Scenario] = {
+    "nominal": lambda p: p,
+    "payload": _payload,
+    "low_friction": lambda p: replace(p, friction=LOW_FRICTION),
+    "force_limit": lambda p: replace(p, servo_force_limit=FORCE_LIMIT_SCALE * p.servo_force_limit),
+}
+"""Scenario name -> the change it makes to base parameters (docs/mujoco.md):
+
+- nominal: the base parameters unchanged.
+- payload: a payload as heavy as the whole robot, doubling its total mass.
+- low_friction: wheel-floor friction μ = 0.3; the wheels slip when the servos push hard.
+- force_limit: servo torque limit FORCE_LIMIT_SCALE (1/5) of the base, capping acceleration.
+"""
+
+
+def scenario_params(scenario: str = "nominal", base: PhysicsParams | None = None) -> PhysicsParams:
+    """The parameters of `scenario` (a key of PHYSICS_SCENARIOS) applied to `base` (default:
+    PhysicsParams()). Raises ValueError for an unknown name."""
+    if scenario not in PHYSICS_SCENARIOS:
+        valid = ", ".join(PHYSICS_SCENARIOS)
+        raise ValueError(f"unknown physics scenario {scenario!r}; valid: {valid}")
+    return PHYSICS_SCENARIOS[scenario](base or PhysicsParams())
+
+
+def make_mujoco_plant(
+    scenario: str = "nominal",
+    robot: Robot | None = None,
+    params: PhysicsParams | None = None,
+    odometry: bool = False,
+    n_robots: int = 1,
+) -> MujocoPlant:
+    """A fresh MuJoCo plant of `scenario` (PHYSICS_SCENARIOS) built on `params` for `robot`.
+
+    params are the base parameters the scenario changes (default: PhysicsParams(), e.g. from a
+    config's [physics] section); odometry and n_robots as in :class:`MujocoPlant`.
+    Raises ValueError for an unknown scenario or parameters that do not fit.
+    """
+    return MujocoPlant(robot, scenario_params(scenario, params), odometry, n_robots)
+
+
+# --------------------------------------------------------------------------- validation
+
+
 def _drive(plant: Plant, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
     """Poses (K + 1, 3) of one robot reset at the origin and fed the K commands (v_k, ω_k)."""
     plant.reset(np.zeros((1, 3)))
-    poses = [plant.pose()[0]]
+    poses = [true_pose_of(plant)[0]]
     for vk, wk in zip(v, omega, strict=True):
         plant.step(np.array([vk]), np.array([wk]), dt)
-        poses.append(plant.pose()[0])
+        poses.append(true_pose_of(plant)[0])
     return np.array(poses)
 
 
 def validate_against_kinematics(
-    robot: Robot | None = None, params: PhysicsParams | None = None
+    robot: Robot | None = None,
+    params: PhysicsParams | None = None,
+    *,
+    speed: float = 0.3,
+    rate: float = 1.0,
+    duration: float = 5.0,
+    transient: float = 0.5,
+    dt: float = 0.1,
 ) -> dict[str, float]:
-    """Straight at 0.3 m/s and in place at 1 rad/s for 5 s each, MuJoCo vs the kinematic plant.
+    """Straight at `speed` m/s and in place at `rate` rad/s for `duration` s, MuJoCo vs eq. (2).
 
-    The control period is 0.1 s. Speed and yaw rate are measured from the poses between 0.5 s
-    (after the servo transient) and 5 s. Returns the signed relative errors of MuJoCo in percent
-    and, for the straight run, the final position difference in metres (the servo transient
-    included).
+    Speed and yaw rate are measured from the true poses between `transient` s (after the servo
+    transient) and `duration`, and compared with the commanded ones, which the kinematic plant
+    realises exactly. Returns the signed relative errors of MuJoCo in percent
+    (``straight_speed_error_pct``, ``turn_rate_error_pct``), the drift off the straight line
+    (``straight_lateral_drift_m``), and, transient included, the final position difference
+    from the kinematic plant on the straight run (``straight_final_position_difference_m``)
+    and the final heading difference on the turn (``turn_final_heading_difference_rad``).
     """
     robot = robot or Robot()
-    dt, steps, skip = 0.1, 50, 5
+    steps, skip = round(duration / dt), round(transient / dt)
     span = (steps - skip) * dt
     out: dict[str, float] = {}
-    for name, v, omega in (("straight", 0.3, 0.0), ("turn", 0.0, 1.0)):
+    for name, v, omega in (("straight", speed, 0.0), ("turn", 0.0, rate)):
         commands = np.full(steps, v), np.full(steps, omega)
         physics = _drive(MujocoPlant(robot, params), *commands, dt)
         kinematic = _drive(KinematicPlant(robot), *commands, dt)
         if name == "straight":
-            speed = float(np.hypot(*(physics[-1, :2] - physics[skip, :2]))) / span
-            out["straight_speed_error_pct"] = 100 * (speed / v - 1)
+            measured = float(np.hypot(*(physics[-1, :2] - physics[skip, :2]))) / span
+            out["straight_speed_error_pct"] = 100 * (measured / v - 1)
+            out["straight_lateral_drift_m"] = float(np.abs(physics[:, 1]).max())
             gap = float(np.hypot(*(physics[-1, :2] - kinematic[-1, :2])))
             out["straight_final_position_difference_m"] = gap
         else:
-            rate = float(physics[-1, 2] - physics[skip, 2]) / span
-            out["turn_rate_error_pct"] = 100 * (rate / omega - 1)
+            measured = float(physics[-1, 2] - physics[skip, 2]) / span
+            out["turn_rate_error_pct"] = 100 * (measured / omega - 1)
+            out["turn_final_heading_difference_rad"] = float(physics[-1, 2] - kinematic[-1, 2])
     return out
 
 
 def feedforward_drift(
-    robot: Robot | None = None, params: PhysicsParams | None = None
+    ref: Reference,
+    robot: Robot | None = None,
+    params: PhysicsParams | None = None,
+    *,
+    start_after: float = 0.0,
 ) -> dict[str, float]:
-    """The paper's reference fed open loop (V_d, Ω_d only) to both plants for one lap.
+    """The reference's feedforward (V_d, Ω_d) fed open loop to the MuJoCo and kinematic plants.
 
-    Returns the final and the largest position difference between the MuJoCo and the
-    kinematic plant in metres, and the final heading difference in radians.
+    Both start at the reference's first pose; with `start_after` > 0 s the kinematic plant and
+    the odometry are re-started from the MuJoCo robot's true pose at that time, so that only the
+    drift accumulated afterwards counts (e.g. 1 s: without the start-up transient). Returns, in
+    metres and radians, between the two plants' true poses from then on:
+    ``final_position_difference_m``, ``max_position_difference_m``,
+    ``final_heading_difference_rad``, and the split of the final position difference into
+    ``servo_part_m`` (the MuJoCo wheel encoders' dead reckoning vs the kinematic plant: the wheels
+    did not turn exactly as commanded) and ``ground_part_m`` (the true pose vs that dead
+    reckoning: the wheels did not roll exactly as they turned — creep and slip at the contacts).
     """
-    from nnpid.trajectory.nurbs import interpolate
-    from nnpid.trajectory.points import PAPER_POINTS
-    from nnpid.trajectory.timing import paper_timing
-
     robot = robot or Robot()
-    ref = paper_timing(interpolate(PAPER_POINTS))
-    commands = ref.v[:-1], ref.omega[:-1]
-    physics = _drive(MujocoPlant(robot, params), *commands, ref.dt)
-    kinematic = _drive(KinematicPlant(robot), *commands, ref.dt)
-    gap = np.hypot(*(physics[:, :2] - kinematic[:, :2]).T)
+    physics = MujocoPlant(robot, params)
+    kinematic = KinematicPlant(robot)
+    start = ref.pose[:1]
+    physics.reset(start)
+    kinematic.reset(start)
+    first = round(start_after / ref.dt)
+    if not 0 <= first < len(ref.t) - 1:
+        raise ValueError(f"start_after must be in [0, {ref.duration}) s, got {start_after!r}")
+    gaps = []
+    for k, (vk, wk) in enumerate(zip(ref.v[:-1], ref.omega[:-1], strict=True)):
+        if k == first:
+            kinematic.reset(physics.true_pose())
+            physics.reset_odometry()
+            gaps.append(0.0)
+        v, w = np.array([vk]), np.array([wk])
+        physics.step(v, w, ref.dt)
+        kinematic.step(v, w, ref.dt)
+        if k >= first:
+            gaps.append(float(np.hypot(*(physics.true_pose() - kinematic.pose())[0, :2])))
+    true, odom, kin = physics.true_pose()[0], physics.odometry_pose()[0], kinematic.pose()[0]
     return {
-        "final_position_difference_m": float(gap[-1]),
-        "max_position_difference_m": float(gap.max()),
-        "final_heading_difference_rad": float(physics[-1, 2] - kinematic[-1, 2]),
+        "final_position_difference_m": gaps[-1],
+        "max_position_difference_m": max(gaps),
+        "final_heading_difference_rad": float(true[2] - kin[2]),
+        "servo_part_m": float(np.hypot(*(odom[:2] - kin[:2]))),
+        "ground_part_m": float(np.hypot(*(true[:2] - odom[:2]))),
     }
-
-
-_NOMINAL = PhysicsParams()
-SCENARIOS: dict[str, PhysicsParams] = {
-    "nominal": _NOMINAL,
-    "payload": replace(_NOMINAL, payload_mass=_NOMINAL.total_mass),
-    "low_friction": replace(_NOMINAL, friction=0.3),
-    "motor_limit": replace(_NOMINAL, servo_force_limit=0.08),
-}

@@ -4,7 +4,10 @@ Each frame shows the desired path, the trail of the robot so far, its footprint 
 diameter L with its two wheels, 2r long, at ±L/2) and heading arrow, and the current desired
 point. Frames are drawn on a matplotlib Agg canvas by blitting (the static path and axes are
 drawn once) and written as a GIF with Pillow (one fixed palette, so the bytes are a function of
-the run alone) or, when ffmpeg is on PATH, as an H.264 MP4.
+the run alone; Pillow comes with matplotlib) or, when ffmpeg is on PATH, as an H.264 MP4.
+
+    from nnpid.report.animation import animate
+    n_frames = animate(run, "run.gif", robot=robot, stride=2)   # ⌈K / 2⌉ frames
 """
 
 from __future__ import annotations
@@ -147,44 +150,64 @@ def _write_mp4(frames: Iterable[np.ndarray], path: Path, fps: int, ffmpeg: str) 
         raise RuntimeError(f"ffmpeg failed writing {path}: {err.decode(errors='replace').strip()}")
 
 
+def frame_count(n_samples: int, stride: int = 1) -> int:
+    """Frames of an animation of `n_samples` samples: samples 0, stride, 2·stride, … < n_samples,
+    i.e. ⌈n_samples / stride⌉ = (n_samples − 1) // stride + 1."""
+    return -(-n_samples // stride)
+
+
+def preferred_suffix() -> str:
+    """The animation format to use: ".mp4" if ffmpeg is on PATH, else ".gif" (Pillow only)."""
+    return ".mp4" if shutil.which("ffmpeg") is not None else ".gif"
+
+
 def animate(
     run: Run,
-    path: Path,
+    out_path: str | Path,
     *,
     robot: Robot | None = None,
+    path_xy: np.ndarray | None = None,
     fps: int = 10,
-    every: int = 1,
-    reference_xy: np.ndarray | None = None,
+    stride: int = 1,
 ) -> int:
-    """Write a top-view animation of `run` (one robot) to `path` (.gif, or .mp4 with ffmpeg).
+    """Write a top-view animation of `run` (one robot) to `out_path` (.gif, or .mp4 with ffmpeg).
 
-    One frame per `every` samples, from the first: ceil(K / every) frames, shown at `fps`
-    frames per second (with Δt = 0.1 s, fps = 10 and every = 1 play in real time).
-    reference_xy: (N, 2) desired path to draw (default: the run's desired positions).
-    The file appears only when complete. Returns the number of frames written.
+    Each frame shows the desired path, the trail so far, the robot's footprint (`robot`: wheels
+    of radius r at ±L/2) and heading, and the desired point of that sample. One frame per
+    `stride` samples from the first: :func:`frame_count` = ⌈K / stride⌉ frames for K samples,
+    shown at `fps` frames per second (with Δt = 0.1 s, fps = 10 and stride = 1 play in real
+    time; a GIF stores delays in 10 ms units, so 1000 / fps is rounded to them).
+    path_xy: (N, 2) desired path to draw (default: the run's desired positions).
+    The poses drawn are the run's recorded (true) poses; nothing is re-simulated. The file
+    appears only when complete. Returns the number of frames written.
+    Raises ValueError for a batch run, a suffix other than .gif/.mp4, an .mp4 without ffmpeg,
+    or fps, stride < 1.
     """
-    path = Path(path)
-    suffix = path.suffix.lower()
+    out_path = Path(out_path)
+    suffix = out_path.suffix.lower()
     if suffix not in (".gif", ".mp4"):
-        raise ValueError(f"animation path must end with .gif or .mp4, got {path.name!r}")
+        raise ValueError(f"animation path must end with .gif or .mp4, got {out_path.name!r}")
     if run.pose.ndim != 2:
         raise ValueError("animate needs a single-robot run; pick one with run.robot(i)")
-    if fps < 1 or every < 1:
-        raise ValueError(f"fps and every must be >= 1, got fps={fps}, every={every}")
+    for name, value in (("fps", fps), ("stride", stride)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"animation {name} must be an integer >= 1, got {value!r}")
     ffmpeg = shutil.which("ffmpeg")
     if suffix == ".mp4" and ffmpeg is None:
         raise ValueError("writing an MP4 needs ffmpeg on PATH; install it or write a .gif")
-    xy = run.pose_d[:, :2] if reference_xy is None else np.asarray(reference_xy, dtype=float)
+    xy = run.pose_d[:, :2] if path_xy is None else np.asarray(path_xy, dtype=float)
+    if xy.ndim != 2 or xy.shape[1] != 2 or len(xy) == 0:
+        raise ValueError(f"path_xy must be an (N, 2) array of points, got shape {xy.shape}")
     scene = _Scene(run, robot or Robot(), xy)
-    samples = range(0, len(run.t), every)
+    samples = range(0, len(run.t), stride)
     frames = (scene.render(k) for k in samples)
-    partial = path.with_name(f".{path.name}.partial")
+    partial = out_path.with_name(f".{out_path.name}.partial")
     try:
         if ffmpeg is not None and suffix == ".mp4":
             _write_mp4(frames, partial, fps, ffmpeg)
         else:
             _write_gif(frames, scene.render(samples[-1]), partial, fps)
-        os.replace(partial, path)
+        os.replace(partial, out_path)
     finally:
         partial.unlink(missing_ok=True)
     return len(samples)
