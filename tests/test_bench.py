@@ -114,7 +114,10 @@ def test_a_plant_failure_is_recorded_not_raised(monkeypatch: pytest.MonkeyPatch)
         def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> None:
             raise PlantFailure("physics step unstable at t = 1.2 s")
 
-    monkeypatch.setattr(runner, "make_plant", lambda name, robot: Unstable(KinematicPlant(robot)))
+    def unstable(self: Config, scenario: str | None = None) -> Unstable:
+        return Unstable(KinematicPlant(self.robot))
+
+    monkeypatch.setattr(Config, "make_plant", unstable)
     bench = runner.Bench(STANDARD, 2, 0, {"circle": ((1.0, 0.0),)}, ("nominal",), ("pid_tv",),
                          Config())  # fmt: skip
     ref = Config().reference(path_curve("circle")).laps(2)

@@ -12,8 +12,9 @@ from tqdm import tqdm
 
 from nnpid.bench.runner import Bench, run_bench
 from nnpid.bench.suite import SUITES
-from nnpid.config import Config, load_config
+from nnpid.config import Config, PlantConfig, load_config
 from nnpid.experiment import ALL_CONTROLLERS, Reproduction, run_experiment
+from nnpid.report.animation import animate, preferred_suffix
 from nnpid.report.outputs import check_out_dir, staged, write_outputs
 from nnpid.trajectory.paths import path_points
 from nnpid.trajectory.points import read_points
@@ -42,12 +43,27 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument("--seed", type=int, help="seed of the network initialisation")
     common.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     common.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
-    sub.add_parser("reproduce", parents=[common], help="the paper's experiment, figures and table")
+    common.add_argument(
+        "--plant", choices=("kinematic", "mujoco"), help="plant kind (default: [plant] kind)"
+    )
+    common.add_argument(
+        "--scenario", help="disturbance (kinematic) or physics scenario (mujoco); bench: ignored"
+    )
+    common.add_argument(
+        "--odometry", action="store_true", help="mujoco: pose from the wheel encoders"
+    )
+    reproduce = sub.add_parser(
+        "reproduce", parents=[common], help="the paper's experiment, figures and table"
+    )
     track = sub.add_parser("track", parents=[common], help="track any path with any controller")
     track.add_argument("--points", type=Path, required=True, help="CSV with x,y columns in metres")
     track.add_argument(
         "--controller", required=True, help=f"one of {', '.join(ALL_CONTROLLERS)}, or a comma list"
     )
+    for command in (reproduce, track):
+        command.add_argument(
+            "--animate", action="store_true", help="also write a top-view animation of each run"
+        )
     bench = sub.add_parser("bench", parents=[common], help="compare controllers over a suite")
     bench.add_argument("--suite", default="standard", help="scenario suite (default: standard)")
     bench.add_argument("--runs", type=int, help="seeded runs per cell (default: the suite's)")
@@ -100,6 +116,8 @@ def _summary(repro: Reproduction) -> str:
         f"path: {ref.n_samples} samples per lap (paper: 892), {ref.length:.3f} m, "
         f"{ref.duration:.1f} s"
     )
+    speed = ", ".join(f"{n} {repro.real_time_factor(n):.0f}×" for n in repro.wall_s)
+    rows.append(f"plant: {repro.plant}; simulated/wall-clock time: {speed}")
     return "\n".join(rows)
 
 
@@ -115,8 +133,24 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _config(args: argparse.Namespace) -> Config:
+    """The --config file with the command line's overrides (seed, plant)."""
     config = load_config(args.config)
-    return config if args.seed is None else replace(config, seed=args.seed)
+    if args.seed is not None:
+        config = replace(config, seed=args.seed)
+    plant = config.plant
+    if args.plant is not None:
+        scenario = plant.scenario if args.plant == plant.kind else "nominal"
+        plant = replace(plant, kind=args.plant, scenario=scenario)
+    if args.scenario is not None:
+        plant = replace(plant, scenario=args.scenario)
+    if args.odometry:
+        plant = replace(plant, odometry=True)
+    try:
+        config = replace(config, plant=plant)
+        config.make_plant()  # an unknown scenario or bad [physics] fails here, before any work
+    except ValueError as exc:
+        raise ValueError(f"--plant/--scenario: {exc}") from None
+    return config
 
 
 def _names(option: str, text: str | None, valid: Sequence[str]) -> tuple[str, ...]:
@@ -144,13 +178,31 @@ def _reproduce(args: argparse.Namespace) -> int:
     config.reference(curve)  # timing errors surface here, before any simulation
     progress = _Progress(not args.quiet)
     repro = run_experiment(config, controllers, points, progress)
+    baseline = None
+    if config.plant != PlantConfig():  # the same experiment on the ideal plant, side by side
+        baseline = run_experiment(replace(config, plant=PlantConfig()), controllers, points)
     progress.close()
     with staged(args.out) as tmp:
-        write_outputs(repro, tmp)
+        write_outputs(repro, tmp, baseline)
+        if args.animate:
+            _animate(repro, config, tmp, args.quiet)
     if not args.quiet:
         print(_summary(repro))
         print(f"wrote {args.out}/ (report.html, metrics.json, figures, CSVs)")
     return 0
+
+
+ANIMATION_STRIDE = 4  # samples per frame: 0.4 s of a Δt = 0.1 s run per frame
+ANIMATION_FPS = 25  # so the animation plays at 10× real time
+
+
+def _animate(repro: Reproduction, config: Config, out: Path, quiet: bool) -> None:
+    """animation_NAME.mp4 (with ffmpeg) or .gif of every controller's run, from its poses."""
+    suffix = preferred_suffix()
+    for name, run in tqdm(repro.runs.items(), desc="animations", disable=True if quiet else None):
+        animate(run, out / f"animation_{name}{suffix}", robot=config.robot,
+                path_xy=repro.reference.pose[:, :2], fps=ANIMATION_FPS,
+                stride=ANIMATION_STRIDE)  # fmt: skip
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -168,12 +220,14 @@ def _bench(args: argparse.Namespace) -> int:
         if file.stem in paths or file.stem in suite.paths:
             raise ValueError(f"{file}: path name {file.stem!r} is taken; rename the file")
         paths[file.stem] = tuple(map(tuple, read_points(file, config.path.degree)))
+    # The disturbance axis: the suite's kinematic disturbances, or MuJoCo's physics scenarios.
+    scenarios = suite.disturbances if config.plant.kind == "kinematic" else config.scenarios()
     bench = Bench(
         suite=suite,
         runs=args.runs or suite.runs,
         seed=config.seed,
         paths=paths,
-        disturbances=_names("--disturbances", args.disturbances, suite.disturbances),
+        disturbances=_names("--disturbances", args.disturbances, scenarios),
         controllers=_names("--controllers", args.controllers, suite.controllers),
         config=config,
         config_text=args.config.read_text() if args.config else "",

@@ -1,8 +1,9 @@
 """One typed, validated configuration: TOML in, defaults = the paper (§4).
 
 Sections mirror the dataclasses they fill: [robot], [path], [timing], [pid_tv], [kanayama],
-[nn_pid], [nn_pid_paper], [rpp], [mpc]; top-level keys `seed` and `laps`. An unknown key, a
-wrong type or an out-of-range value raises ValueError naming the file and the field.
+[nn_pid], [nn_pid_paper], [rpp], [mpc], [plant], [physics]; top-level keys `seed` and `laps`.
+An unknown key, a wrong type or an out-of-range value raises ValueError naming the file and the
+field.
 """
 
 from __future__ import annotations
@@ -23,6 +24,9 @@ from nnpid.controllers.mpc import MpcParams
 from nnpid.controllers.nn_pid import NnPidConfig, paper_variant
 from nnpid.controllers.pid_tv import PidTvGains
 from nnpid.controllers.pure_pursuit import RppParams
+from nnpid.plants.base import Plant
+from nnpid.plants.disturbances import DISTURBANCES, make_plant
+from nnpid.plants.mjcf import PhysicsParams
 from nnpid.robot import Robot
 from nnpid.trajectory.nurbs import Nurbs, interpolate
 from nnpid.trajectory.points import PAPER_POINTS, check_points
@@ -73,6 +77,25 @@ class TimingConfig:
 
 
 @dataclass(frozen=True)
+class PlantConfig:
+    """kind: "kinematic" (the ideal model of eq. 2, optionally disturbed) or "mujoco" (the
+    physics engine, docs/mujoco.md). scenario: a disturbance of the kinematic plant
+    (plants/disturbances.py, e.g. "combined") or a physics scenario of MuJoCo ("nominal",
+    "payload", "low_friction", "force_limit"). odometry: MuJoCo only, the controller gets the
+    pose integrated from the wheel encoders instead of the simulated body's."""
+
+    kind: Literal["kinematic", "mujoco"] = "kinematic"
+    scenario: str = "nominal"
+    odometry: bool = False
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("kinematic", "mujoco"):
+            raise ValueError(f"plant.kind must be kinematic or mujoco, got {self.kind!r}")
+        if self.odometry and self.kind != "mujoco":
+            raise ValueError("plant.odometry needs plant.kind = 'mujoco'")
+
+
+@dataclass(frozen=True)
 class Config:
     seed: int = 0
     laps: int = 2
@@ -86,6 +109,8 @@ class Config:
     nn_pid_paper: NnPidConfig = field(default_factory=paper_variant)
     rpp: RppParams = field(default_factory=RppParams)
     mpc: MpcParams = field(default_factory=MpcParams)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    physics: PhysicsParams = field(default_factory=PhysicsParams)
 
     def __post_init__(self) -> None:
         if self.laps < 2:
@@ -105,6 +130,28 @@ class Config:
     def curve(self, points: np.ndarray | None = None) -> Nurbs:
         pts = self.points() if points is None else points
         return interpolate(pts, self.path.degree, self.path.parametrization)
+
+    def scenarios(self) -> tuple[str, ...]:
+        """The scenario names the configured plant kind accepts."""
+        if self.plant.kind == "kinematic":
+            return DISTURBANCES
+        from nnpid.plants.mujoco import PHYSICS_SCENARIOS  # the optional [physics] extra
+
+        return tuple(PHYSICS_SCENARIOS)
+
+    def make_plant(self, scenario: str | None = None) -> Plant:
+        """A fresh plant of the configured kind in `scenario` (default: plant.scenario)."""
+        name = self.plant.scenario if scenario is None else scenario
+        if name not in self.scenarios():
+            raise ValueError(
+                f"plant.scenario: unknown {name!r} for the {self.plant.kind} plant "
+                f"(one of {', '.join(self.scenarios())})"
+            )
+        if self.plant.kind == "kinematic":
+            return make_plant(name, self.robot)
+        from nnpid.plants.mujoco import make_mujoco_plant
+
+        return make_mujoco_plant(name, self.robot, self.physics, self.plant.odometry)
 
     def reference(self, curve: Nurbs) -> Reference:
         """One lap (or the whole open path) of the configured time parametrisation."""

@@ -8,8 +8,9 @@ result.metrics["nn_pid"].max_position_error_m
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import partial
 
 import numpy as np
@@ -23,7 +24,6 @@ from nnpid.controllers.nn_pid import NnPid
 from nnpid.controllers.pid_tv import PidTv
 from nnpid.controllers.pure_pursuit import RegulatedPurePursuit
 from nnpid.metrics import Metrics, direction_change_table, settling_time, summarize
-from nnpid.plants.kinematic import KinematicPlant
 from nnpid.sim import Run, concat_runs, simulate
 from nnpid.trajectory.reference import Reference
 
@@ -73,6 +73,13 @@ class Reproduction:
     runs: dict[str, Run]
     evaluations: dict[str, Evaluation]
     parameter_names: list[str]
+    plant: str = "kinematic/nominal"  # the plant kind and scenario the runs were driven on
+    wall_s: dict[str, float] = field(default_factory=dict)  # wall time of each controller's runs
+
+    def real_time_factor(self, name: str) -> float:
+        """Simulated seconds per wall-clock second of controller `name`'s closed loop."""
+        run = self.runs[name]
+        return (run.t[-1] - run.t[0] + self.reference.dt) / self.wall_s[name]
 
 
 def evaluate(name: str, run: Run, changes: np.ndarray, cost_threshold: float) -> Evaluation:
@@ -124,7 +131,7 @@ def run_experiment(
     points: np.ndarray | None = None,
     progress: Progress | None = None,
 ) -> Reproduction:
-    """Track the configured path with each controller on the kinematic plant.
+    """Track the configured path with each controller on the configured plant (config.plant).
 
     A closed path is driven `config.laps` laps in a row; an open path is driven `config.laps`
     times from its start. Non-learning controllers are reported over the whole run. A network
@@ -140,18 +147,21 @@ def run_experiment(
     changes = lap.direction_changes()
     runs: dict[str, Run] = {}
     evaluations: dict[str, Evaluation] = {}
+    wall_s: dict[str, float] = {}
     for name in controllers:
         controller = make_controller(name, config)
         total = ref.n_samples * (1 if lap.closed else config.laps)
         tick = None if progress is None else (lambda k, n=name, m=total: progress(n, k, m))
+        start = time.perf_counter()
         run = _simulate(controller, config, ref, lap, tick)
+        wall_s[name] = time.perf_counter() - start
         runs[name] = run
         if not isinstance(controller, NnPid):
             evaluations[name] = evaluate(name, run, changes, config.cost_threshold)
             continue
         frozen = controller.with_config(mode="frozen", trust_region=None)
         frozen_run = simulate(
-            frozen, KinematicPlant(config.robot), lap, robot=config.robot, reset=False,
+            frozen, config.make_plant(), lap, robot=config.robot, reset=False,
             name=f"{name}_frozen",
         )  # fmt: skip
         parts = {
@@ -162,7 +172,9 @@ def run_experiment(
         for label, part in parts.items():
             evaluations[label] = evaluate(label, part, changes, config.cost_threshold)
     names = parameter_names(config.nn_pid.network.sizes)
-    return Reproduction(pts, lap, runs, evaluations, names)
+    plant = f"{config.plant.kind}/{config.plant.scenario}"
+    plant += " (odometry)" if config.plant.odometry else ""
+    return Reproduction(pts, lap, runs, evaluations, names, plant, wall_s)
 
 
 def _simulate(
@@ -173,7 +185,7 @@ def _simulate(
     tick: Callable[[int], None] | None,
 ) -> Run:
     """All laps in one closed loop; an open path restarts the robot (not the learning) each pass."""
-    plant = KinematicPlant(config.robot)
+    plant = config.make_plant()
     if lap.closed:
         return simulate(controller, plant, ref, robot=config.robot, seed=config.seed, progress=tick)
     passes = []

@@ -50,8 +50,13 @@ def _values(rows: Sequence[dict[str, Any]], metric: str) -> np.ndarray:
 
 
 def _stat(values: np.ndarray, q: float) -> float:
-    """Percentile q, with runs that have no value (NaN: never settled) counted as +inf."""
-    return float(np.percentile(np.where(np.isnan(values), np.inf, values), q))
+    """Percentile q, with runs that have no value (NaN: never settled) counted as +inf.
+
+    The inverted-CDF percentile (no interpolation) is a value some run actually had, and stays
+    defined when runs are infinite.
+    """
+    return float(np.percentile(np.where(np.isnan(values), np.inf, values), q,
+                               method="inverted_cdf"))  # fmt: skip
 
 
 def _mm(x: float) -> str:

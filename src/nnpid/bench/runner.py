@@ -29,7 +29,6 @@ from nnpid.bench.throughput import measure
 from nnpid.config import Config
 from nnpid.experiment import make_controller
 from nnpid.plants.base import PlantFailure
-from nnpid.plants.disturbances import make_plant
 from nnpid.report.outputs import staged
 from nnpid.sim import simulate
 from nnpid.trajectory.reference import Reference
@@ -57,6 +56,7 @@ class Bench:
             "disturbances": list(self.disturbances),
             "controllers": list(self.controllers),
             "config": self.config_text,
+            "plant": asdict(self.config.plant),
         }
 
     def references(self) -> dict[str, Reference]:
@@ -82,7 +82,7 @@ def run_unit(bench: Bench, unit: Unit, ref: Reference) -> UnitResult:
     """Simulate one unit's batch and score each run; a failure is recorded, never raised."""
     config = bench.config
     controller = make_controller(unit.controller, config)
-    plant = make_plant(unit.disturbance, config.robot)
+    plant = config.make_plant(unit.disturbance)
     seed = batch_seed(bench.seed, unit.path, unit.disturbance, unit.chunk)
     start = time.perf_counter()
     try:

@@ -54,10 +54,15 @@ def staged(out: Path) -> Iterator[Path]:
         shutil.rmtree(old)
 
 
-def metrics_document(repro: Reproduction) -> dict[str, Any]:
-    """The content of metrics.json (plain floats, insertion-ordered: deterministic)."""
+def metrics_document(repro: Reproduction, baseline: Reproduction | None = None) -> dict[str, Any]:
+    """The content of metrics.json (plain floats, insertion-ordered: deterministic).
+
+    baseline: the same experiment on another plant (the kinematic one when `repro` ran on
+    MuJoCo); its metrics are added as "baseline_runs" beside "runs".
+    """
     ref = repro.reference
-    return {
+    document = {
+        "plant": repro.plant,
         "trajectory": {
             "n_points": ref.n_samples,
             "duration_s": ref.duration,
@@ -77,11 +82,22 @@ def metrics_document(repro: Reproduction) -> dict[str, Any]:
         },
         "paper": PAPER,
     }
+    if baseline is not None:
+        document["baseline_plant"] = baseline.plant
+        document["baseline_runs"] = {
+            n: e.metrics.as_dict() for n, e in baseline.evaluations.items()
+        }
+    return document
 
 
-def write_outputs(repro: Reproduction, out: Path) -> None:
-    """Write metrics.json, CSVs, Table 3, figures and the reports into the folder `out`."""
-    (out / "metrics.json").write_text(json.dumps(metrics_document(repro), indent=2) + "\n")
+def write_outputs(repro: Reproduction, out: Path, baseline: Reproduction | None = None) -> None:
+    """Write metrics.json, CSVs, Table 3, figures and the reports into the folder `out`.
+
+    baseline: the same experiment on another plant, put side by side in metrics.json and the
+    report (see :func:`metrics_document`).
+    """
+    document = metrics_document(repro, baseline)
+    (out / "metrics.json").write_text(json.dumps(document, indent=2) + "\n")
     write_trajectory_csv(repro.reference, out / "trajectory.csv")
     for name, run in repro.runs.items():
         write_timeseries_csv(run, out / f"run_{name}.csv")
@@ -91,7 +107,10 @@ def write_outputs(repro: Reproduction, out: Path) -> None:
     write_table3_csv(repro, out / "table3.csv")
     (out / "table3.md").write_text(table3_markdown(repro) + "\n")
     figures = write_figures(repro, out)
-    write_report(repro, figures, out, differences(repro))
+    notes = differences(repro)
+    if baseline is not None:
+        notes += "\n\n" + plant_comparison(repro, baseline)
+    write_report(repro, figures, out, notes)
 
 
 def _mm(value: float) -> str:
@@ -133,4 +152,32 @@ def differences(repro: Reproduction) -> str:
             "online, the network follows its teacher step by step; what it keeps when learning "
             "stops is what the errors it saw could teach it (docs/nn_pid.md)."
         )
+    return "\n".join(lines)
+
+
+def plant_comparison(repro: Reproduction, baseline: Reproduction) -> str:
+    """A section with every evaluation's metrics on both plants, side by side."""
+    a, b = baseline.plant, repro.plant
+    lines = [
+        f"## On both plants: {a} and {b}",
+        "",
+        f"| evaluation | max δ (mm), {a} | max δ (mm), {b} | RMS δ (mm), {a} | RMS δ (mm), {b} "
+        f"| max \\|e_θ\\| (rad), {a} | max \\|e_θ\\| (rad), {b} |",
+        "| :--- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for name, ev in repro.evaluations.items():
+        if name not in baseline.evaluations:
+            continue
+        m, k = ev.metrics, baseline.evaluations[name].metrics
+        lines.append(
+            f"| {name} | {k.max_position_error_m * 1e3:.3f} | {m.max_position_error_m * 1e3:.3f} "
+            f"| {k.rms_position_error_m * 1e3:.3f} | {m.rms_position_error_m * 1e3:.3f} "
+            f"| {k.max_heading_error_rad:.4g} | {m.max_heading_error_rad:.4g} |"
+        )
+    lines += [
+        "",
+        "The physics plant starts the robot from rest and its servos need a few periods to reach "
+        "the first commanded speed, so the first lap's maximum falls in the first second; "
+        "docs/mujoco.md explains the differences.",
+    ]
     return "\n".join(lines)
