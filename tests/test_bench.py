@@ -13,6 +13,7 @@ import pytest
 import nnpid.bench.runner as runner
 from nnpid.bench.scoring import final_window, score
 from nnpid.bench.suite import STANDARD, batch_seed
+from nnpid.bench.throughput import measure
 from nnpid.cli import main
 from nnpid.config import Config
 from nnpid.experiment import make_controller
@@ -235,3 +236,11 @@ def test_a_user_csv_path_is_benched(tmp_path: Path) -> None:
             "nominal", "--controllers", "pid_tv", "--no-throughput", "--quiet"]  # fmt: skip
     assert main(["bench", "--out", str(out), *args]) == 0
     assert [r["path"] for r in _rows(out / "results.csv")] == ["circle", "loop"]
+
+
+def test_throughput_document_has_every_field() -> None:
+    doc = measure(Config(), sizes=(1, 10), loop_robots=1)
+    assert set(doc["nn_pid_robot_steps_per_s"]) == {"1", "10"}  # type: ignore[arg-type]
+    assert doc["steps_per_run"] == Config().reference(Config().curve()).laps(2).n_samples
+    assert doc["per_robot_loop_robot_steps_per_s"] > 0  # type: ignore[operator]
+    assert doc["paper_two_laps_one_robot_s"] > 0  # type: ignore[operator]
