@@ -215,6 +215,7 @@ def test_resume_with_other_arguments_is_refused(
         (["--paths", "moon"], "--paths: unknown moon"),
         (["--disturbances", "rain"], "--disturbances: unknown rain"),
         (["--points", "missing.csv"], "missing.csv"),
+        (["--scenario", "slip"], "--scenario: a bench runs every scenario"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(

@@ -46,9 +46,7 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument(
         "--plant", choices=("kinematic", "mujoco"), help="plant kind (default: [plant] kind)"
     )
-    common.add_argument(
-        "--scenario", help="disturbance (kinematic) or physics scenario (mujoco); bench: ignored"
-    )
+    common.add_argument("--scenario", help="disturbance (kinematic) or physics scenario (mujoco)")
     common.add_argument(
         "--odometry", action="store_true", help="mujoco: pose from the wheel encoders"
     )
@@ -206,6 +204,8 @@ def _animate(repro: Reproduction, config: Config, out: Path, quiet: bool) -> Non
 
 
 def _bench(args: argparse.Namespace) -> int:
+    if args.scenario is not None:
+        raise ValueError("--scenario: a bench runs every scenario; choose with --disturbances")
     config = _config(args)
     if args.suite not in SUITES:
         raise ValueError(f"--suite: unknown {args.suite!r} (one of {', '.join(SUITES)})")
