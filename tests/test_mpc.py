@@ -10,10 +10,21 @@ import pytest
 import scipy.linalg
 
 from nnpid.controllers.base import Controller
-from nnpid.controllers.mpc import LtvMpc, MpcParams, _Layout, error_model, reference_residual
+from nnpid.controllers.mpc import (
+    FALLBACK_HOLD,
+    FALLBACK_NONE,
+    FALLBACK_PID,
+    FALLBACK_PLAN,
+    LtvMpc,
+    MpcParams,
+    _Layout,
+    error_model,
+    reference_residual,
+)
 from nnpid.controllers.pid_tv import PidTv
 from nnpid.errors import robot_frame_error
 from nnpid.metrics import position_error, summarize
+from nnpid.plants.disturbances import DISTURBANCES, make_plant
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.robot import unicycle_step
 from nnpid.sim import Run, simulate
@@ -38,9 +49,12 @@ def offset_start(ref: Reference, lateral: float, heading: float) -> np.ndarray:
 
 
 def applied_steps(run: Run, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
-    """|ΔV|, |ΔΩ| of the applied commands; before the first one the robot drives the feedforward."""
-    dv = np.diff(np.concatenate([[ref.v[0]], run.v]))
-    dw = np.diff(np.concatenate([[ref.omega[0]], run.omega]))
+    """|ΔV|, |ΔΩ| of the applied commands ((K,) or (M, K)); before the first one the robot drives
+    the feedforward."""
+    v0 = np.full(run.v.shape[:-1] + (1,), ref.v[0])
+    omega0 = np.full(run.omega.shape[:-1] + (1,), ref.omega[0])
+    dv = np.diff(np.concatenate([v0, run.v], axis=-1), axis=-1)
+    dw = np.diff(np.concatenate([omega0, run.omega], axis=-1), axis=-1)
     return np.abs(dv), np.abs(dw)
 
 
@@ -112,52 +126,96 @@ def test_constraint_matrix_layout() -> None:
 
 @pytest.mark.parametrize("side", [1.0, -1.0])
 def test_converges_on_a_circle_from_an_offset(side: float) -> None:
-    """From 0.1 m and 0.3 rad off: exact tracking to round-off (measured δ ~1e-16 m at the end)."""
+    """From 0.1 m and 0.3 rad off: measured δ < 1 mm after 3.5 s, 3e-9 m after 15 s, 1e-12 m at
+    the end (the circle's reference has no residual, so the error goes to round-off)."""
     ref = circle_reference()
     run = simulate(LtvMpc(), KinematicPlant(), ref,
                    initial_pose=offset_start(ref, 0.1 * side, 0.3 * side))  # fmt: skip
     delta = position_error(run)
     assert delta.max() < 0.13
-    assert delta[run.t > 10].max() < 1e-9
+    assert delta[run.t > 4].max() < 1e-3
+    assert delta[run.t > 15].max() < 1e-8
+    assert delta[-1] < 1e-10
     assert not run.extra["solver_failed"].any()
 
 
 def test_converges_on_the_paper_path_from_an_offset(paper_reference: Reference) -> None:
-    """Measured: max δ 115 mm (the start), below 1 mm after 2.2 s, 0.014 mm at the end."""
+    """Measured: max δ 117 mm (the start), below 1 mm after 3.7 s, 0.1 mm after 5.5 s, 0.012 mm
+    at the end."""
     ref = paper_reference
     run = simulate(LtvMpc(), KinematicPlant(), ref, initial_pose=offset_start(ref, 0.1, 0.3))
     delta = position_error(run)
     assert delta.max() < 0.12
-    assert delta[run.t > 4].max() < 5e-5
-    assert delta[-1] < 3e-5
+    assert delta[run.t > 4].max() < 1e-3
+    assert delta[run.t > 6].max() < 1e-4
+    assert delta[-1] < 2e-5
 
 
 def test_beats_pid_tv_on_the_paper_path_from_its_start(paper_reference: Reference) -> None:
-    """Started on the path: max δ 0.023 mm, against PID-TV's 0.086 mm."""
+    """Started on the path: max δ 0.024 mm, against PID-TV's 0.086 mm."""
     mpc = summarize(simulate(LtvMpc(), KinematicPlant(), paper_reference))
     pid = summarize(simulate(PidTv(), KinematicPlant(), paper_reference))
     assert mpc.max_position_error_m < 3e-5 < pid.max_position_error_m
     assert mpc.max_heading_error_rad < 5e-4
 
 
+# Large initial offsets (lateral m, heading rad, along-track m): together they drive V to both
+# bounds, |Ω| to ω_max and both rates to their limits.
+LARGE_OFFSETS = ((0.5, 1.0, 0.0), (-0.5, -1.0, 0.0), (0.5, 1.0, 0.5), (0.3, 1.0, -0.5))
+
+
+def large_offset_starts(ref: Reference) -> np.ndarray:
+    theta = ref.pose[0, 2]
+    forward = np.array([np.cos(theta), np.sin(theta), 0.0])
+    return np.stack([offset_start(ref, lat, head) + ahead * forward
+                     for lat, head, ahead in LARGE_OFFSETS])  # fmt: skip
+
+
+def assert_limits_hold(run: Run, ref: Reference, p: MpcParams) -> None:
+    """V in [v_min, v_max], |Ω| <= ω_max, |ΔV| <= a_max Δt, |ΔΩ| <= α_max Δt, for every robot."""
+    dv, dw = applied_steps(run, ref)
+    assert np.all(np.isfinite(run.v)) and np.all(np.isfinite(run.omega))
+    assert np.all((run.v >= p.v_min) & (run.v <= p.v_max))
+    assert np.abs(run.omega).max() <= p.omega_max
+    assert dv.max() <= p.accel_max * ref.dt + 1e-12
+    assert dw.max() <= p.angular_accel_max * ref.dt + 1e-12
+
+
 def test_limits_hold_everywhere_and_bind_from_a_large_offset(paper_reference: Reference) -> None:
+    """The issue's test: the MPC respects its limits, and they are active (not vacuous)."""
     ref = paper_reference
     p = MpcParams()
-    for lateral, heading in ((0.5, 1.0), (-0.5, -1.0)):
-        run = simulate(LtvMpc(p), KinematicPlant(), ref,
-                       initial_pose=offset_start(ref, lateral, heading))  # fmt: skip
-        dv, dw = applied_steps(run, ref)
-        assert np.all((run.v >= p.v_min) & (run.v <= p.v_max))
-        assert np.abs(run.omega).max() <= p.omega_max
-        assert dv.max() <= p.accel_max * DT + 1e-12
-        assert dw.max() <= p.angular_accel_max * DT + 1e-12
-        tight = 1e-9
-        assert np.any(run.v >= p.v_max - tight) and np.any(run.v <= p.v_min + tight)
-        assert np.any(np.abs(run.omega) >= p.omega_max - tight)
-        assert np.any(dv >= p.accel_max * DT - tight)
-        assert np.any(dw >= p.angular_accel_max * DT - tight)
-        assert position_error(run)[run.t > 15].max() < 1e-4  # and it still converges
-        assert not run.extra["solver_failed"].any()
+    starts = large_offset_starts(ref)
+    run = simulate(LtvMpc(p), KinematicPlant(), ref, initial_pose=starts, n_robots=len(starts))
+    assert_limits_hold(run, ref, p)
+    dv, dw = applied_steps(run, ref)
+    tight = 1e-4  # OSQP meets a bound to ~eps; the projection then puts it on the bound
+    assert np.any(run.v >= p.v_max - tight) and np.any(run.v <= p.v_min + tight)
+    assert np.any(np.abs(run.omega) >= p.omega_max - tight)
+    assert np.any(dv >= p.accel_max * DT - tight) and np.any(dw >= p.angular_accel_max * DT - tight)
+    assert position_error(run)[:, run.t > 15].max() < 1e-4  # and it still converges
+    assert not run.extra["solver_failed"].any()
+
+
+@pytest.mark.parametrize("disturbance", DISTURBANCES)
+def test_limits_hold_under_every_disturbance(paper_reference: Reference, disturbance: str) -> None:
+    """Large offsets on top of each benchmark disturbance (make_plant): the limits still hold
+    exactly, OSQP solves every step and the robots reach the path (measured worst δ after 30 s:
+    28 mm, combined; 10 mm or less for each single disturbance)."""
+    ref = paper_reference
+    p = MpcParams()
+    starts = large_offset_starts(ref)
+    run = simulate(LtvMpc(p), make_plant(disturbance), ref, initial_pose=starts,
+                   n_robots=len(starts), seed=7)  # fmt: skip
+    assert_limits_hold(run, ref, p)
+    assert not run.extra["solver_failed"].any()
+    assert np.all(run.extra["fallback"] == FALLBACK_NONE)
+    assert position_error(run)[:, run.t > 30].max() < 0.05
+
+
+def fake_result(status: int, x: np.ndarray) -> SimpleNamespace:
+    info = SimpleNamespace(status_val=status, iter=7, rho_updates=0)
+    return SimpleNamespace(info=info, x=x, y=np.zeros(_Layout(MpcParams()).n_rows))
 
 
 def test_a_failing_solver_falls_back_and_never_raises(paper_reference: Reference) -> None:
@@ -166,29 +224,95 @@ def test_a_failing_solver_falls_back_and_never_raises(paper_reference: Reference
     p = MpcParams(max_iter=1)
     run = simulate(LtvMpc(p), KinematicPlant(), ref, initial_pose=offset_start(ref, 0.1, 0.3))
     assert run.extra["solver_failed"].all()
+    assert np.all(run.extra["fallback"] == FALLBACK_PID)  # no plan was ever solved to shift
+    assert np.all(run.extra["solver_status"] == osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
     dv, dw = applied_steps(run, ref)
     assert np.all(np.isfinite(run.v)) and np.all(np.isfinite(run.omega))
     assert dv.max() <= p.accel_max * DT + 1e-12 and dw.max() <= p.angular_accel_max * DT + 1e-12
     assert position_error(run)[run.t > 30].max() < 1e-3
 
 
-def test_a_failed_solve_applies_the_shifted_plan(paper_reference: Reference) -> None:
+def test_a_failed_solve_applies_the_shifted_plan_then_the_p_law(paper_reference: Reference) -> None:
+    """Failed solves use the last plan shifted by their age; after N - 1 of them, PID-TV's P law."""
     ref = paper_reference
     mpc = LtvMpc()
     mpc.reset(1)
     pose = offset_start(ref, 0.02, 0.05)[None, :]
     mpc.command(0, pose, ref)
+    assert mpc.telemetry()["fallback"][0] == FALLBACK_NONE
     plan = mpc._plans[0].copy()
-    failed = SimpleNamespace(
-        info=SimpleNamespace(status_val=osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
+    nan_x = np.full(mpc._layout.n_x, np.nan)
+    assert mpc._solver is not None
+    mpc._solver.solve = lambda raise_error=False: fake_result(  # type: ignore[method-assign]
+        osqp.SolverStatus.OSQP_MAX_ITER_REACHED, nan_x
     )
-    mpc._solvers[0].solve = lambda raise_error=False: failed
-    v, omega = mpc.command(1, pose, ref)
-    assert mpc.telemetry()["solver_failed"][0]
-    np.testing.assert_allclose([v[0], omega[0]], [ref.v[1] - plan[1, 0], ref.omega[1] - plan[1, 1]])
+    for k in range(1, mpc.params.horizon + 1):
+        v, omega = mpc.command(k, pose, ref)
+        telemetry = mpc.telemetry()
+        assert telemetry["solver_failed"][0]
+        if k < mpc.params.horizon:
+            assert telemetry["fallback"][0] == FALLBACK_PLAN
+            expected = np.array([ref.v[k] - plan[k, 0], ref.omega[k] - plan[k, 1]])
+            clipped = mpc._clip(expected[None], mpc._last_cmd, ref.dt)[0]
+            np.testing.assert_allclose([v[0], omega[0]], clipped)
+        else:
+            assert telemetry["fallback"][0] == FALLBACK_PID
 
 
-def test_sets_up_one_solver_per_robot_once(
+def test_an_inaccurate_solution_is_used(paper_reference: Reference) -> None:
+    """OSQP_SOLVED_INACCURATE (residuals within 10 eps at max_iter) is not a failure."""
+    ref = paper_reference
+    mpc = LtvMpc()
+    mpc.reset(1)
+    mpc.command(0, ref.pose[:1], ref)
+    x = np.zeros(mpc._layout.n_x)
+    x[mpc._layout.n_e : mpc._layout.n_e + 2] = [0.01, -0.02]
+    assert mpc._solver is not None
+    mpc._solver.solve = lambda raise_error=False: fake_result(  # type: ignore[method-assign]
+        osqp.SolverStatus.OSQP_SOLVED_INACCURATE, x
+    )
+    v, omega = mpc.command(1, ref.pose[1:2], ref)
+    assert not mpc.telemetry()["solver_failed"][0]
+    np.testing.assert_allclose([v[0], omega[0]], [ref.v[1] - 0.01, ref.omega[1] + 0.02])
+
+
+def test_an_osqp_error_is_caught(paper_reference: Reference) -> None:
+    ref = paper_reference
+    mpc = LtvMpc()
+    mpc.reset(2)
+    poses = np.stack([offset_start(ref, 0.02, 0.05), ref.pose[0]])
+    mpc.command(0, poses, ref)
+
+    def broken(raise_error: bool = False) -> None:
+        raise osqp.OSQPException(osqp.SolverError.OSQP_WORKSPACE_NOT_INIT_ERROR)
+
+    assert mpc._solver is not None
+    mpc._solver.solve = broken  # type: ignore[method-assign]
+    v, omega = mpc.command(1, poses, ref)
+    telemetry = mpc.telemetry()
+    assert telemetry["solver_failed"].all() and np.all(telemetry["fallback"] == FALLBACK_PLAN)
+    assert np.all(np.isfinite(v)) and np.all(np.isfinite(omega))
+
+
+def test_a_non_finite_pose_holds_the_last_command(paper_reference: Reference) -> None:
+    """A NaN measurement never reaches OSQP: that robot holds its command, the others solve."""
+    ref = paper_reference
+    mpc = LtvMpc()
+    mpc.reset(2)
+    poses = np.stack([ref.pose[0], ref.pose[0]])
+    v0, omega0 = mpc.command(0, poses, ref)
+    poses[1] = [np.nan, 0.0, np.inf]
+    v1, omega1 = mpc.command(1, poses, ref)
+    telemetry = mpc.telemetry()
+    np.testing.assert_array_equal(telemetry["solver_failed"], [False, True])
+    np.testing.assert_array_equal(telemetry["fallback"], [FALLBACK_NONE, FALLBACK_HOLD])
+    assert (v1[1], omega1[1]) == (v0[1], omega0[1])
+    poses[1] = ref.pose[2]
+    mpc.command(2, poses, ref)  # recovers, from a cold start
+    assert not mpc.telemetry()["solver_failed"].any()
+
+
+def test_sets_up_one_solver_for_the_batch_once(
     paper_reference: Reference, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     calls = []
@@ -200,18 +324,33 @@ def test_sets_up_one_solver_per_robot_once(
 
     monkeypatch.setattr(osqp.OSQP, "setup", counting_setup)
     run = simulate(LtvMpc(), KinematicPlant(), paper_reference, n_robots=2)
-    assert len(calls) == 2
-    assert run.extra["solve_time_us"].shape == (2, paper_reference.n_samples)
-    assert np.all(run.extra["solve_time_us"] > 0)
+    assert len(calls) == 1
+    for key in ("solver_failed", "fallback", "solver_status", "iterations", "solve_time_us"):
+        assert run.extra[key].shape == (2, paper_reference.n_samples)
+    assert np.all(run.extra["solve_time_us"] > 0) and np.all(run.extra["iterations"] > 0)
+
+
+def test_the_shifted_warm_start_moves_each_stage_one_step() -> None:
+    layout = _Layout(MpcParams(horizon=3))
+    x = np.arange(layout.n_x, dtype=float)
+    shifted = x[layout.shift_x]
+    np.testing.assert_array_equal(shifted[:12], [3, 4, 5, 6, 7, 8, 9, 10, 11, 9, 10, 11])
+    np.testing.assert_array_equal(shifted[12:], [14, 15, 16, 17, 16, 17])
+    y = np.arange(layout.n_rows, dtype=float)[layout.shift_y]
+    np.testing.assert_array_equal(y[12:18], [14, 15, 16, 17, 16, 17])
+    np.testing.assert_array_equal(y[18:], [20, 21, 22, 23, 22, 23])
 
 
 def test_contract_batch_deterministic_pure(paper_reference: Reference) -> None:
     ref = paper_reference
     controller = LtvMpc()
     assert isinstance(controller, Controller)
-    starts = np.stack([offset_start(ref, 0.1, 0.3), offset_start(ref, -0.05, -0.2), ref.pose[0]])
+    starts = np.stack([offset_start(ref, 0.5, 1.0), offset_start(ref, -0.05, -0.2), ref.pose[0]])
     before_ref, before_starts = ref.pose.copy(), starts.copy()
     batch = simulate(controller, KinematicPlant(), ref, initial_pose=starts, n_robots=3)
+    # The robots share one OSQP problem; solves long enough to adapt ρ (every 50 iterations)
+    # happen, and still each robot of the batch moves exactly as it does alone.
+    assert batch.extra["iterations"].max() > 50
     np.testing.assert_array_equal(ref.pose, before_ref)
     np.testing.assert_array_equal(starts, before_starts)
     assert np.all(np.isfinite(batch.v)) and np.all(np.isfinite(batch.omega))
@@ -235,7 +374,9 @@ def test_contract_batch_deterministic_pure(paper_reference: Reference) -> None:
      ("terminal_weight", 0.0, "mpc.terminal_weight "), ("v_max", float("nan"), "mpc.v_max "),
      ("v_min", 0.6, "mpc.v_min "), ("omega_max", -1.0, "mpc.omega_max "),
      ("accel_max", 0.0, "mpc.accel_max "), ("angular_accel_max", float("inf"),
-     "mpc.angular_accel_max "), ("eps_abs", 0.0, "mpc.eps_abs "), ("max_iter", 0, "mpc.max_iter ")],
+     "mpc.angular_accel_max "), ("eps_abs", 0.0, "mpc.eps_abs "), ("max_iter", 0, "mpc.max_iter "),
+     ("rho", 0.0, "mpc.rho "),
+     ("check_termination", 0, "mpc.check_termination ")],
 )  # fmt: skip
 def test_bad_parameters_name_the_field(field: str, value: object, message: str) -> None:
     with pytest.raises(ValueError, match=message.replace("(", r"\(")):

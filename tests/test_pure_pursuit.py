@@ -13,9 +13,12 @@ from nnpid.controllers.pure_pursuit import (
     regulated_speed,
 )
 from nnpid.metrics import position_error, summarize
+from nnpid.plants.disturbances import DISTURBANCES, make_plant
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.sim import simulate
+from nnpid.trajectory.paths import path_curve
 from nnpid.trajectory.reference import Reference, from_samples
+from nnpid.trajectory.timing import paper_timing
 
 DT = 0.1
 
@@ -58,31 +61,36 @@ def test_arc_curvature_through_a_carrot_on_a_circle() -> None:
 
 @pytest.mark.parametrize("side", [1.0, -1.0])
 def test_converges_on_a_circle_from_an_offset(side: float) -> None:
-    """From 0.1 m and 0.3 rad off: δ < 0.1 mm within 15 s (measured 4 µm on the circle)."""
+    """From 0.1 m and 0.3 rad off: measured δ 0.104 mm after 15 s (pure pursuit's steady offset
+    inside an arc, here for ℓ = ℓ_min = 0.25 m), 3.0 mm at the end."""
     ref = circle_reference()
     run = simulate(RegulatedPurePursuit(), KinematicPlant(), ref,
                    initial_pose=offset_start(ref, 0.1 * side, 0.3 * side))  # fmt: skip
     delta = position_error(run)
     assert delta.max() < 0.15
-    assert delta[(run.t > 15) & (run.t < run.t[-1] - 1.0)].max() < 1e-4
-    assert delta[-1] < 3e-3  # the path's end: the carrot runs onto the extended tangent
+    assert delta[(run.t > 15) & (run.t < run.t[-1] - 1.0)].max() < 1.2e-4
+    assert delta[-1] < 4e-3  # the path's end: the carrot runs onto the extended tangent
 
 
 def test_converges_on_the_paper_path_from_an_offset(paper_reference: Reference) -> None:
-    """Measured: max δ 112 mm (the start), 2.7 mm after 20 s, 1.2 mm at the end."""
+    """Measured: max δ 109 mm (the start), 12.7 mm after 20 s (the corners), 8.6 mm at the end."""
     ref = paper_reference
     run = simulate(RegulatedPurePursuit(), KinematicPlant(), ref,
                    initial_pose=offset_start(ref, 0.1, 0.3))  # fmt: skip
     delta = position_error(run)
-    assert delta.max() < 0.13
-    assert delta[run.t > 20].max() < 4e-3
-    assert delta[-1] < 2e-3
+    assert delta.max() < 0.12
+    assert delta[run.t > 20].max() < 0.015
+    assert delta[-1] < 0.01
 
 
 def test_keeps_close_to_the_paper_path_from_its_start(paper_reference: Reference) -> None:
-    """Started on the path: max δ 3.2 mm (pure pursuit cuts the corners by its lookahead)."""
+    """Started on the path: max δ 12.7 mm (pure pursuit cuts the corners by its lookahead; with
+    ℓ_min = 0.15 m it is 3.2 mm, at the price of the overshoot tested below)."""
     run = simulate(RegulatedPurePursuit(), KinematicPlant(), paper_reference)
-    assert summarize(run).max_position_error_m < 4e-3
+    assert summarize(run).max_position_error_m < 0.015
+    short = simulate(RegulatedPurePursuit(RppParams(min_lookahead=0.15)), KinematicPlant(),
+                     paper_reference)  # fmt: skip
+    assert summarize(short).max_position_error_m < 4e-3
     np.testing.assert_array_equal(run.extra["index"], np.arange(paper_reference.n_samples))
 
 
@@ -117,7 +125,7 @@ def test_along_track_term_keeps_the_timing(paper_reference: Reference) -> None:
     timed = simulate(RegulatedPurePursuit(), KinematicPlant(), ref, initial_pose=start)
     untimed = simulate(RegulatedPurePursuit(RppParams(along_track_gain=0.0)), KinematicPlant(),
                        ref, initial_pose=start)  # fmt: skip
-    assert position_error(timed)[ref.t > 10].max() < 4e-3
+    assert position_error(timed)[ref.t > 10].max() < 0.015
     assert position_error(untimed)[ref.t > 10].min() > 0.25
     assert untimed.extra["along_track_error"][-1] > 0.25
 
@@ -164,6 +172,61 @@ def test_contract_batch_deterministic_pure(paper_reference: Reference) -> None:
     controller.reset(3)
     controller.command(0, pose, ref)
     np.testing.assert_array_equal(pose, before_starts)
+
+
+def test_lookahead_above_the_offset_avoids_the_overshoot() -> None:
+    """Under the combined disturbance (0.2 m, 0.3 rad start, lag, latency, ...) on a circle: with
+    ℓ_min = 0.25 m > 0.2 m the robot never gets further from the path than it started (measured
+    219 mm); with 0.15 m the carrot is the closest sample, the robot turns square onto the path
+    and overshoots to 581 mm. Both settle in lap 2 (measured 17 mm)."""
+    ref = paper_timing(path_curve("circle"), 0.1, 0.3).laps(2)
+    for min_lookahead, bound in ((0.25, 0.23), (0.15, None)):
+        params = RppParams(min_lookahead=min_lookahead)
+        run = simulate(RegulatedPurePursuit(params), make_plant("combined"), ref, n_robots=4,
+                       seed=3)  # fmt: skip
+        delta = position_error(run)
+        if bound is None:
+            assert delta.max() > 0.4
+        else:
+            assert delta.max() < bound
+        assert delta[:, ref.lap == 1].max() < 0.025
+
+
+@pytest.mark.parametrize("disturbance", DISTURBANCES)
+def test_limits_hold_and_it_tracks_under_every_disturbance(
+    paper_reference: Reference, disturbance: str
+) -> None:
+    """Each benchmark disturbance on two laps of the paper path: V in [0, v_max], |Ω| <= ω_max,
+    |ΔV| <= a_max Δt, and lap 2 within 25 mm (measured worst of 100 combined runs: 21.8 mm)."""
+    ref = paper_reference.laps(2)
+    p = RppParams()
+    run = simulate(RegulatedPurePursuit(p), make_plant(disturbance), ref, n_robots=3, seed=11)
+    dv = np.abs(np.diff(np.concatenate([np.full((3, 1), ref.v[0]), run.v], axis=1), axis=1))
+    assert np.all(np.isfinite(run.v)) and np.all(np.isfinite(run.omega))
+    assert np.all((run.v >= 0) & (run.v <= p.v_max)) and np.abs(run.omega).max() <= p.omega_max
+    assert dv.max() <= p.accel_max * ref.dt + 1e-12
+    assert position_error(run)[:, ref.lap == 1].max() < 0.025
+    assert not run.extra["pose_invalid"].any()
+
+
+def test_a_non_finite_pose_holds_the_last_command(paper_reference: Reference) -> None:
+    ref = paper_reference
+    rpp = RegulatedPurePursuit()
+    rpp.reset(2)
+    poses = np.stack([ref.pose[0], ref.pose[0]])
+    rpp.command(0, poses, ref)
+    v0, omega0 = rpp.command(1, poses, ref)
+    index = rpp.telemetry()["index"].copy()
+    poses[1] = [np.nan, 1.0, np.inf]
+    v1, omega1 = rpp.command(2, poses, ref)
+    telemetry = rpp.telemetry()
+    np.testing.assert_array_equal(telemetry["pose_invalid"], [False, True])
+    assert (v1[1], omega1[1]) == (v0[1], omega0[1])
+    assert telemetry["index"][1] == index[1]
+    poses[1] = ref.pose[3]
+    v3, omega3 = rpp.command(3, poses, ref)
+    assert np.all(np.isfinite(v3)) and np.all(np.isfinite(omega3))
+    assert not rpp.telemetry()["pose_invalid"].any()
 
 
 @pytest.mark.parametrize(

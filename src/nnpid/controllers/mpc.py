@@ -21,9 +21,24 @@ One QP per step and robot, in sparse form (states and inputs both variables), so
          v_min <= V_d,j - u_1,j <= v_max,          |Ω_d,j - u_2,j| <= ω_max,
          |ΔV_j| <= a_max Δt,   |ΔΩ_j| <= α_max Δt   (ΔV_0 = V_0 - V applied at k - 1),
 
-with Δu_0 = u_0 - u applied at k - 1. The sparsity never changes: after the set-up on the first
-command only q, l, u and the values of A are updated, and OSQP warm-starts from its last solution.
-docs/baselines.md gives the defaults and measurements.
+with Δu_0 = u_0 - u applied at k - 1. The QP is always feasible (holding the last command meets
+every constraint), so a failure is numerical: OSQP stopping at max_iter without an approximate
+solution, raising, returning a non-finite solution, or a non-finite measured pose. The robot then
+gets, in this order (telemetry ``fallback``): the last good plan shifted by the steps since it was
+solved (for up to N - 1 steps), PID-TV's proportional law at the current error, or — for a
+non-finite pose — its last command held; ``solver_failed`` is set and its next solve starts cold.
+Every command, the QP's or a fallback's, is projected onto the bounds and rate limits, so they
+hold exactly whatever the solver did.
+
+Speed: A_j, B_j, c_j and the bounds depend on the reference only, so they are computed once per
+reference (:class:`_ReferenceModel`). All robots of a batch share one OSQP problem: per step its
+constraint matrix is updated (one KKT factorisation for the whole batch), and per robot only q, l,
+u are updated and the solver is warm-started from that robot's own last solution, shifted by one
+step. Two details keep a robot's solve independent of the other robots', so that a robot of a
+batch and the same robot alone get bit-identical commands: q is zero while OSQP re-scales the
+data after the matrix update (its cost scaling depends on q), and OSQP's adaptive ρ is restored
+to its initial value after a solve that changed it. docs/baselines.md gives the defaults,
+measurements and timings.
 """
 
 from __future__ import annotations
@@ -44,6 +59,18 @@ from nnpid.trajectory.reference import Reference
 # Structural non-zeros of A_j and B_j: (row, column) pairs, fixed whatever (V_d, Ω_d).
 A_PATTERN = ((0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2), (2, 2))
 B_PATTERN = ((0, 0), (0, 1), (1, 0), (1, 1), (2, 1))
+_A_ROWS, _A_COLS = (list(c) for c in zip(*A_PATTERN, strict=True))
+_B_ROWS, _B_COLS = (list(c) for c in zip(*B_PATTERN, strict=True))
+
+# Values of telemetry["fallback"]: which law produced the command of a robot.
+FALLBACK_NONE = 0  # the QP's solution
+FALLBACK_PLAN = 1  # the last good plan, shifted
+FALLBACK_PID = 2  # PID-TV's proportional law (no plan left)
+FALLBACK_HOLD = 3  # the measured pose was not finite: the last command held
+
+# OSQP statuses whose solution is used. SOLVED_INACCURATE: max_iter was reached with every
+# residual within 10 eps; the solution is projected onto the limits like any other.
+_USABLE = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
 @dataclass(frozen=True)
@@ -54,22 +81,26 @@ class MpcParams:
     1/rad².  r: diagonal of R on (u_1, u_2).  r_delta: diagonal of R_Δ on the input steps.
     terminal_weight: w, the terminal cost is w Q.  v_min, v_max: bounds on V in m/s.
     omega_max: bound on |Ω| in rad/s.  accel_max: a_max in m/s².  angular_accel_max: α_max in
-    rad/s².  eps_abs, eps_rel, max_iter: OSQP's tolerances and iteration limit.
+    rad/s².  eps_abs, eps_rel, max_iter, check_termination: OSQP's tolerances, iteration limit and
+    the interval (in iterations) at which it checks them.  rho: OSQP's initial ADMM step ρ (restored
+    before every solve; 0.5 needs the fewest iterations under disturbances, docs/baselines.md).
     """
 
     horizon: int = 15
     q: tuple[float, float, float] = (100.0, 100.0, 1.0)
     r: tuple[float, float] = (1.0, 0.1)
-    r_delta: tuple[float, float] = (1.0, 0.1)
+    r_delta: tuple[float, float] = (10.0, 10.0)
     terminal_weight: float = 10.0
     v_min: float = 0.0
     v_max: float = 0.5
     omega_max: float = 2.0
     accel_max: float = 1.0
     angular_accel_max: float = 3.2
-    eps_abs: float = 1e-7
-    eps_rel: float = 1e-7
+    eps_abs: float = 1e-5
+    eps_rel: float = 1e-5
     max_iter: int = 4000
+    check_termination: int = 10
+    rho: float = 0.5
 
     def __post_init__(self) -> None:
         if not 1 <= self.horizon <= 100:
@@ -81,14 +112,15 @@ class MpcParams:
         if not all(w > 0 for w in self.r):
             raise ValueError(f"mpc.r must be positive (a strictly convex QP), got {self.r!r}")
         for name in ("terminal_weight", "v_max", "omega_max", "accel_max", "angular_accel_max",
-                     "eps_abs", "eps_rel"):  # fmt: skip
+                     "eps_abs", "eps_rel", "rho"):  # fmt: skip
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"mpc.{name} must be positive, got {value!r}")
         if not (math.isfinite(self.v_min) and self.v_min < self.v_max):
             raise ValueError(f"mpc.v_min must be below v_max, got {self.v_min!r}")
-        if self.max_iter < 1:
-            raise ValueError(f"mpc.max_iter must be >= 1, got {self.max_iter!r}")
+        for name in ("max_iter", "check_termination"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"mpc.{name} must be >= 1, got {getattr(self, name)!r}")
 
 
 def error_model(v_d: np.ndarray, omega_d: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -128,6 +160,11 @@ def reference_residual(
     return to_robot_frame(global_error(pose_d[1:], reached), reached[:, 2])
 
 
+def model_values(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, 12): the structural entries of -A_j, then of -B_j, as they enter the dynamics rows."""
+    return np.concatenate([-a[:, _A_ROWS, _A_COLS], -b[:, _B_ROWS, _B_COLS]], axis=1)
+
+
 class _Layout:
     """Index bookkeeping of the sparse QP for horizon N; variables x = (e_0..e_N, u_0..u_{N-1})."""
 
@@ -153,6 +190,21 @@ class _Layout:
         pattern.sort_indices()
         self.indices, self.indptr = pattern.indices.copy(), pattern.indptr.copy()
         self.order = pattern.data.astype(int) - 1  # CSC slot -> entry of our list
+        # Warm start shifted by one step: stage j takes stage j + 1's values, the last is kept.
+        stages = [(0, 3, n + 1), (self.n_e, 2, n)]  # (first index, width, stages) in x
+        self.shift_x = self._shift(self.n_x, stages)
+        rows_y = [(0, 3, n + 1), (self.row_bounds, 2, n), (self.row_rates, 2, n)]
+        self.shift_y = self._shift(self.n_rows, rows_y)
+
+    @staticmethod
+    def _shift(size: int, blocks: list[tuple[int, int, int]]) -> np.ndarray:
+        index = np.arange(size)
+        for first, width, stages in blocks:
+            source = np.minimum(np.arange(stages) + 1, stages - 1)
+            index[first : first + width * stages] = (
+                first + width * source[:, None] + np.arange(width)
+            ).ravel()
+        return index
 
     def _hessian(self, params: MpcParams) -> sp.csc_matrix:
         """Upper triangle of P in ½ xᵀ P x (constant: the weights never change)."""
@@ -178,18 +230,45 @@ class _Layout:
         values = np.concatenate([np.ones(ne + 4 * n), -np.ones(2 * n - 2)])
         return rows, cols, values
 
+    def values_from(self, model: np.ndarray) -> np.ndarray:
+        """Values of the constraint matrix in CSC order for the (N, 12) :func:`model_values`."""
+        return np.concatenate([self.fixed, model[:, :7].ravel(), model[:, 7:].ravel()])[self.order]
+
     def matrix_values(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Values of the constraint matrix in CSC order for the models (A_j, B_j)."""
-        a_vals = -a[:, [r for r, _ in A_PATTERN], [c for _, c in A_PATTERN]]
-        b_vals = -b[:, [r for r, _ in B_PATTERN], [c for _, c in B_PATTERN]]
-        return np.concatenate([self.fixed, a_vals.ravel(), b_vals.ravel()])[self.order]
+        return self.values_from(model_values(a, b))
 
     def matrix(self, values: np.ndarray) -> sp.csc_matrix:
         return sp.csc_matrix((values, self.indices, self.indptr), shape=(self.n_rows, self.n_x))
 
 
+class _ReferenceModel:
+    """Everything of the QP that depends on the reference only, for each of its samples.
+
+    values: (K, 12) of :func:`model_values`; residual: (K, 3) c_j, zero at the last sample
+    (past the end the last feedforward is held and the path extended by it); ff: (K, 2) the
+    feedforward; lower, upper: (K, 2) the bounds on u_j from those on (V, Ω).
+    """
+
+    def __init__(self, ref: Reference, params: MpcParams) -> None:
+        self.ref = ref  # held, so that `is` identifies the reference this model was built for
+        v_d, omega_d = ref.v, ref.omega
+        self.values = model_values(*error_model(v_d, omega_d, ref.dt))
+        self.residual = np.zeros((ref.n_samples, 3))
+        self.residual[:-1] = reference_residual(ref.pose, v_d[:-1], omega_d[:-1], ref.dt)
+        self.ff = np.column_stack([v_d, omega_d])
+        self.lower = np.column_stack([v_d - params.v_max, omega_d - params.omega_max])
+        self.upper = np.column_stack([v_d - params.v_min, omega_d + params.omega_max])
+
+
 class LtvMpc:
-    """LTV-MPC trajectory tracker, one warm-started OSQP problem per robot."""
+    """LTV-MPC trajectory tracker: one OSQP problem shared by the batch, warm-started per robot.
+
+    Telemetry, each of shape (M,): ``solver_failed`` (bool: the QP's solution was not used),
+    ``fallback`` (int: FALLBACK_NONE, _PLAN, _PID or _HOLD), ``solver_status`` (OSQP's status_val;
+    0 if OSQP was not called or raised), ``iterations`` (OSQP's), ``solve_time_us`` (wall time of
+    the robot's update, warm start and solve).
+    """
 
     name = "mpc"
 
@@ -197,40 +276,58 @@ class LtvMpc:
         self.params = params or MpcParams()
         self._layout = _Layout(self.params)
         self._fallback = PidTvGains()
+        self._model: _ReferenceModel | None = None
         self.reset()
 
     def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
-        """Forget the solvers (set up again on the next command), plans and last commands."""
-        horizon = self.params.horizon
-        self._solvers: list[osqp.OSQP] = []
+        """Forget the solver (set up again on the next command), plans and last commands."""
+        horizon, lay = self.params.horizon, self._layout
+        self._solver: osqp.OSQP | None = None
         self._last_cmd = np.zeros((n_robots, 2))  # applied (V, Ω) at k - 1
         self._last_u = np.zeros((n_robots, 2))  # applied (u_1, u_2) at k - 1
         self._started = False
         self._plans = np.zeros((n_robots, horizon, 2))
         self._plan_age = np.full(n_robots, horizon)  # age >= horizon: no plan left to shift
+        self._warm_x = np.zeros((n_robots, lay.n_x))  # each robot's last solution (unshifted)
+        self._warm_y = np.zeros((n_robots, lay.n_rows))
+        self._warm = np.zeros(n_robots, dtype=bool)
         self._failed = np.zeros(n_robots, dtype=bool)
+        self._source = np.zeros(n_robots, dtype=np.int8)
+        self._status = np.zeros(n_robots, dtype=np.int64)
+        self._iterations = np.zeros(n_robots, dtype=np.int64)
         self._solve_us = np.zeros(n_robots)
 
     def command(self, k: int, pose: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
         ff = np.array([ref.v[k], ref.omega[k]])
-        e = robot_frame_error(ref.pose[k], pose)
+        pose = np.asarray(pose, dtype=float)
+        valid = np.all(np.isfinite(pose), axis=1)
+        e = robot_frame_error(ref.pose[k], np.where(valid[:, None], pose, ref.pose[k]))
         if not self._started:  # before its first command the robot drives the feedforward
             self._last_cmd = self._clip(np.tile(ff, (len(e), 1)), None, ref.dt)
             self._last_u = ff - self._last_cmd
         ax, lower, upper = self._shared_problem(k, ref)
-        if not self._started:
-            self._solvers = [self._setup(ax, lower, upper) for _ in range(len(e))]
-            self._started = True
+        solver = self._shared_solver(ax, lower, upper)
+        self._started = True
         u = np.empty((len(e), 2))
-        for i, solver in enumerate(self._solvers):
-            grad, lo, hi = self._robot_vectors(lower, upper, e[i], ff, i, ref.dt)
-            u[i] = self._solve(i, solver, ax, grad, lo, hi, e[i], ff)
+        for i in range(len(e)):
+            if valid[i]:
+                u[i] = self._robot_input(i, solver, lower, upper, e[i], ff, ref.dt)
+            else:  # never handed to OSQP; the next solve of this robot starts cold
+                self._status[i], self._iterations[i], self._solve_us[i] = 0, 0, 0.0
+                self._failed[i], self._source[i], self._warm[i] = True, FALLBACK_HOLD, False
+                u[i] = ff - self._last_cmd[i]
         cmd = self._clip(ff - u, self._last_cmd, ref.dt)
         self._last_cmd, self._last_u = cmd, ff - cmd
         return cmd[:, 0].copy(), cmd[:, 1].copy()
 
     def telemetry(self) -> dict[str, np.ndarray]:
-        return {"solver_failed": self._failed.copy(), "solve_time_us": self._solve_us.copy()}
+        return {
+            "solver_failed": self._failed.copy(),
+            "fallback": self._source.copy(),
+            "solver_status": self._status.copy(),
+            "iterations": self._iterations.copy(),
+            "solve_time_us": self._solve_us.copy(),
+        }
 
     def _shared_problem(self, k: int, ref: Reference) -> tuple[np.ndarray, ...]:
         """A's values and the l, u of every row but e_0 and the first rate row, over the horizon.
@@ -238,25 +335,45 @@ class LtvMpc:
         Past the end of the reference its last feedforward is held (and the path extended by it).
         """
         p, lay = self.params, self._layout
-        idx = np.minimum(np.arange(k, k + p.horizon + 1), ref.n_samples - 1)
-        v_d, omega_d = ref.v[idx[:-1]], ref.omega[idx[:-1]]
-        residual = reference_residual(ref.pose[idx], v_d, omega_d, ref.dt)
-        residual[idx[1:] == idx[:-1]] = 0.0
+        if self._model is None or self._model.ref is not ref:
+            self._model = _ReferenceModel(ref, p)
+        model = self._model
+        j = np.minimum(np.arange(k, k + p.horizon), ref.n_samples - 1)
         lower, upper = np.zeros(lay.n_rows), np.zeros(lay.n_rows)
-        lower[3 : lay.n_e] = upper[3 : lay.n_e] = residual.ravel()
-        bounds = slice(lay.row_bounds, lay.row_rates)
-        lower[bounds] = np.column_stack([v_d - p.v_max, omega_d - p.omega_max]).ravel()
-        upper[bounds] = np.column_stack([v_d - p.v_min, omega_d + p.omega_max]).ravel()
+        lower[3 : lay.n_e] = upper[3 : lay.n_e] = model.residual[j].ravel()
+        lower[lay.row_bounds : lay.row_rates] = model.lower[j].ravel()
+        upper[lay.row_bounds : lay.row_rates] = model.upper[j].ravel()
         step = self._rate_step(ref.dt)
-        change = np.diff(np.column_stack([v_d, omega_d]), axis=0)  # Δ of the feedforward
+        change = np.diff(model.ff[j], axis=0)  # Δ of the feedforward
         lower[lay.row_rates + 2 :] = (change - step).ravel()
         upper[lay.row_rates + 2 :] = (change + step).ravel()
-        return lay.matrix_values(*error_model(v_d, omega_d, ref.dt)), lower, upper
+        return lay.values_from(model.values[j]), lower, upper
 
-    def _robot_vectors(
-        self, lower: np.ndarray, upper: np.ndarray, e: np.ndarray, ff: np.ndarray, i: int, dt: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, l, u of robot i: its error e_0, its first rate row and its Δu_0 penalty."""
+    def _shared_solver(self, ax: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> osqp.OSQP:
+        """The batch's OSQP problem with this step's constraint matrix (one factorisation)."""
+        p, lay = self.params, self._layout
+        if self._solver is None:
+            self._solver = osqp.OSQP()
+            self._solver.setup(lay.hessian, np.zeros(lay.n_x), lay.matrix(ax), lower, upper,
+                               verbose=False, eps_abs=p.eps_abs, eps_rel=p.eps_rel,
+                               max_iter=p.max_iter, check_termination=p.check_termination,
+                               rho=p.rho, warm_starting=True, polishing=False)  # fmt: skip
+            self._rho = float(self._solver.settings.rho)
+        else:  # q = 0 while the data are re-scaled, so the scaling is the same for every robot
+            self._solver.update(q=np.zeros(lay.n_x), Ax=ax)
+        return self._solver
+
+    def _robot_input(
+        self,
+        i: int,
+        solver: osqp.OSQP,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        e: np.ndarray,
+        ff: np.ndarray,
+        dt: float,
+    ) -> np.ndarray:
+        """u_0 of robot i: the QP's or, if it cannot be used, a fallback's (module docstring)."""
         lay = self._layout
         lower, upper = lower.copy(), upper.copy()
         lower[:3] = upper[:3] = e
@@ -265,43 +382,50 @@ class LtvMpc:
         upper[first] = ff - self._last_cmd[i] + self._rate_step(dt)
         grad = np.zeros(lay.n_x)
         grad[lay.n_e : lay.n_e + 2] = -2 * np.asarray(self.params.r_delta) * self._last_u[i]
-        return grad, lower, upper
-
-    def _setup(self, ax: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> osqp.OSQP:
-        p, lay = self.params, self._layout
-        solver = osqp.OSQP()
-        solver.setup(lay.hessian, np.zeros(lay.n_x), lay.matrix(ax), lower, upper, verbose=False,
-                     eps_abs=p.eps_abs, eps_rel=p.eps_rel, max_iter=p.max_iter,
-                     warm_starting=True, polishing=False)  # fmt: skip
-        return solver
-
-    def _solve(
-        self,
-        i: int,
-        solver: osqp.OSQP,
-        ax: np.ndarray,
-        grad: np.ndarray,
-        lower: np.ndarray,
-        upper: np.ndarray,
-        e: np.ndarray,
-        ff: np.ndarray,
-    ) -> np.ndarray:
-        """u_0 of robot i: the QP's, or on failure the fallback; records the time and status."""
-        n_e, horizon = self._layout.n_e, self.params.horizon
         start = time.perf_counter()
-        solver.update(q=grad, l=lower, u=upper, Ax=ax)
-        result = solver.solve(raise_error=False)
+        solution = self._solve(i, solver, grad, lower, upper)
         self._solve_us[i] = 1e6 * (time.perf_counter() - start)
-        self._failed[i] = result.info.status_val != osqp.SolverStatus.OSQP_SOLVED
-        if not self._failed[i]:
-            self._plans[i] = result.x[n_e:].reshape(horizon, 2)
-            self._plan_age[i] = 0
+        self._failed[i] = solution is None
+        if solution is not None:
+            self._plans[i] = solution[lay.n_e :].reshape(-1, 2)
+            self._plan_age[i], self._source[i] = 0, FALLBACK_NONE
             return self._plans[i, 0]
         self._plan_age[i] += 1
-        if self._plan_age[i] < horizon:  # the last good plan, shifted
+        if self._plan_age[i] < self.params.horizon:
+            self._source[i] = FALLBACK_PLAN
             return self._plans[i, self._plan_age[i]]
-        kx, ky, kth = self._fallback.scheduled(ff[0], ff[1])  # PID-TV's proportional law
+        self._source[i] = FALLBACK_PID
+        kx, ky, kth = self._fallback.scheduled(ff[0], ff[1])
         return -np.array([kx * e[0], ky * e[1] + kth * e[2]])
+
+    def _solve(
+        self, i: int, solver: osqp.OSQP, grad: np.ndarray, lower: np.ndarray, upper: np.ndarray
+    ) -> np.ndarray | None:
+        """Robot i's QP from its own shifted warm start; its solution x, or None if unusable.
+
+        OSQP errors are caught (the controller never raises); the next solve then starts cold.
+        """
+        lay = self._layout
+        try:
+            solver.update(q=grad, l=lower, u=upper)
+            if self._warm[i]:
+                solver.warm_start(x=self._warm_x[i, lay.shift_x], y=self._warm_y[i, lay.shift_y])
+            else:
+                solver.warm_start(x=np.zeros(lay.n_x), y=np.zeros(lay.n_rows))
+            result = solver.solve(raise_error=False)
+            self._status[i], self._iterations[i] = result.info.status_val, result.info.iter
+            if result.info.rho_updates:  # the next robot starts from the same ρ as this one
+                solver.update_settings(rho=self._rho)
+            x, y = np.array(result.x, dtype=float), np.array(result.y, dtype=float)
+        except (osqp.OSQPException, ValueError, RuntimeError, TypeError):
+            self._warm[i] = False
+            return None
+        usable = self._status[i] in _USABLE and np.all(np.isfinite(x)) and np.all(np.isfinite(y))
+        self._warm[i] = bool(usable)
+        if not usable:
+            return None
+        self._warm_x[i], self._warm_y[i] = x, y
+        return x
 
     def _rate_step(self, dt: float) -> np.ndarray:
         return np.array([self.params.accel_max, self.params.angular_accel_max]) * dt

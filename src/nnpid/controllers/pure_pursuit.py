@@ -18,9 +18,18 @@ Added for trajectory tracking (Nav2 follows a path at a constant desired speed):
 is the reference's V_d,k plus an along-track correction k_s e_s, with e_s = s_d,k - s the arc
 length from the robot's projection on the path to the time-indexed desired point, so the robot
 keeps the trajectory's timing; the curvature heuristic then scales this raw speed. Ω is clipped to
-±ω_max. Nav2's obstacle-cost and collision heuristics (no costmap here), rotate-to-heading (it
-would stop the clock), approach-to-goal slow-down (V_d already ends the motion) and reversing are
-left out. docs/baselines.md gives the defaults and measurements.
+±ω_max (Nav2 leaves that to its velocity smoother). Nav2's obstacle-cost and collision heuristics
+(no costmap here), rotate-to-heading (it would stop the clock), approach-to-goal slow-down (V_d
+already ends the motion) and reversing are left out.
+
+Pure pursuit needs ℓ above the robot's distance to the path: if no path point lies on the
+lookahead circle the carrot is the closest sample, the arc bends the robot perpendicular onto the
+path and it overshoots. ℓ_min = 0.25 m therefore exceeds the benchmark's 0.2 m initial offset.
+
+Never raises: a robot whose measured pose is not finite keeps its last command (telemetry
+``pose_invalid``) and its path index. Telemetry, each with leading axis M: ``index`` (closest
+sample), ``lookahead`` (ℓ, m), ``curvature`` (κ, 1/m), ``along_track_error`` (e_s, m), ``carrot``
+((M, 2), m), ``pose_invalid`` (bool). docs/baselines.md gives the defaults and measurements.
 """
 
 from __future__ import annotations
@@ -48,7 +57,7 @@ class RppParams:
     """
 
     lookahead_time: float = 0.6
-    min_lookahead: float = 0.15
+    min_lookahead: float = 0.25
     max_lookahead: float = 0.9
     min_radius: float = 0.3
     min_speed: float = 0.05
@@ -113,6 +122,7 @@ class RegulatedPurePursuit:
         """Start the path search at sample 0; the last command is set on the first call."""
         self._index = np.zeros(n_robots, dtype=int)
         self._last_v: np.ndarray | None = None
+        self._last_omega = np.zeros(n_robots)
         self._telemetry: dict[str, np.ndarray] = {}
 
     def command(self, k: int, pose: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
@@ -120,7 +130,10 @@ class RegulatedPurePursuit:
         pose = np.asarray(pose, dtype=float)
         if self._last_v is None:  # before its first command the robot drives the feedforward
             self._last_v = np.full(len(pose), min(max(float(ref.v[k]), 0.0), p.v_max))
-        self._index = self._closest(pose, ref)
+            self._last_omega = np.zeros(len(pose))
+        valid = np.all(np.isfinite(pose), axis=1)
+        pose = np.where(valid[:, None], pose, ref.pose[self._index])  # any finite stand-in
+        self._index = np.where(valid, self._closest(pose, ref), self._index)
         lookahead = np.clip(np.abs(self._last_v) * p.lookahead_time, p.min_lookahead,
                             p.max_lookahead)  # fmt: skip
         carrot = self._carrot(pose, ref, lookahead)
@@ -132,11 +145,13 @@ class RegulatedPurePursuit:
         step = p.accel_max * ref.dt
         v = np.clip(v, self._last_v - step, self._last_v + step)
         omega = np.clip(v * curvature, -p.omega_max, p.omega_max)
-        self._last_v = v
+        v = np.where(valid, v, self._last_v)  # a non-finite measurement: hold the last command
+        omega = np.where(valid, omega, self._last_omega)
+        self._last_v, self._last_omega = v, omega
         self._telemetry = {"index": self._index.copy(), "lookahead": lookahead,
                            "curvature": curvature, "along_track_error": along,
-                           "carrot": carrot}  # fmt: skip
-        return v.copy(), omega
+                           "carrot": carrot, "pose_invalid": ~valid}  # fmt: skip
+        return v.copy(), omega.copy()
 
     def telemetry(self) -> dict[str, np.ndarray]:
         return self._telemetry
