@@ -15,7 +15,7 @@ import numpy as np
 
 from nnpid.controllers.base import Controller
 from nnpid.errors import global_error, to_robot_frame
-from nnpid.plants.base import Plant, true_pose_of
+from nnpid.plants.base import Plant, true_pose_source
 from nnpid.robot import Robot
 from nnpid.trajectory.reference import Reference
 
@@ -109,8 +109,9 @@ def simulate(
     cmd = np.empty((n, 2, n_robots))
     wheel = np.empty((n, n_robots, 2))
     extra: dict[str, list[np.ndarray]] = {}
+    true_pose = true_pose_source(plant)
     for k in range(n):
-        pose[k] = true_pose_of(plant)
+        pose[k] = true_pose()
         v, omega = controller.command(k, plant.pose(), ref)
         cmd[k, 0], cmd[k, 1] = v, omega
         for key, value in controller.telemetry().items():

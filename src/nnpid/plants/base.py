@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -33,6 +34,14 @@ class Plant(Protocol):
 @runtime_checkable
 class _Observed(Protocol):
     def true_pose(self) -> np.ndarray: ...
+
+
+def true_pose_source(plant: Plant) -> Callable[[], np.ndarray]:
+    """The method giving `plant`'s noise-free pose: ``true_pose`` if it has one, else ``pose``.
+
+    Resolved once (a runtime protocol check is slow), then called every step.
+    """
+    return plant.true_pose if isinstance(plant, _Observed) else plant.pose
 
 
 def true_pose_of(plant: Plant) -> np.ndarray:

@@ -30,7 +30,7 @@ from typing import Protocol
 
 import numpy as np
 
-from nnpid.plants.base import Plant, true_pose_of
+from nnpid.plants.base import Plant, true_pose_source
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.robot import Robot
 
@@ -158,6 +158,7 @@ class _Wrapper:
     def __init__(self, inner: WheeledPlant) -> None:
         self.inner = inner
         self.robot: Robot = inner.robot
+        self._inner_true_pose = true_pose_source(inner)
 
     def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> None:
         self.inner.step(v, omega, dt)
@@ -169,7 +170,7 @@ class _Wrapper:
         return self.inner.wheel_speeds()
 
     def true_pose(self) -> np.ndarray:
-        return true_pose_of(self.inner)
+        return self._inner_true_pose()
 
 
 class InitialOffset(_Wrapper):
