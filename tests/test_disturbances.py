@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from scipy.stats import truncnorm
 
 from nnpid.controllers.pid_tv import PidTv
-from nnpid.plants.base import Plant
+from nnpid.plants.base import Plant, true_pose_of
 from nnpid.plants.disturbances import (
     COMBINED_ORDER,
     DISTURBANCES,
@@ -29,7 +29,6 @@ from nnpid.plants.disturbances import (
     WheelDynamics,
     WheelSlip,
     make_plant,
-    true_pose_of,
 )
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.robot import Robot
