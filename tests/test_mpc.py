@@ -8,6 +8,7 @@ import numpy as np
 import osqp
 import pytest
 import scipy.linalg
+from conftest import circle_reference
 
 from nnpid.controllers.base import Controller
 from nnpid.controllers.mpc import (
@@ -28,18 +29,9 @@ from nnpid.plants.disturbances import DISTURBANCES, make_plant
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.robot import unicycle_step
 from nnpid.sim import Run, simulate
-from nnpid.trajectory.reference import Reference, from_samples
+from nnpid.trajectory.reference import Reference
 
 DT = 0.1
-
-
-def circle_reference(radius: float = 1.0, speed: float = 0.3, laps: float = 1.0) -> Reference:
-    """Closed-form samples of a counter-clockwise circle centred at the origin."""
-    n = int(round(laps * 2 * np.pi * radius / (speed * DT)))
-    phi = np.arange(n + 1) * speed * DT / radius
-    xy = radius * np.column_stack([np.cos(phi), np.sin(phi)])
-    kappa = np.full(n + 1, 1 / radius)
-    return from_samples(xy, phi + np.pi / 2, kappa, radius * phi, DT, closed=False)
 
 
 def offset_start(ref: Reference, lateral: float, heading: float) -> np.ndarray:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import circle_reference
 
 from nnpid.controllers.base import Controller
 from nnpid.controllers.pure_pursuit import (
@@ -21,15 +22,6 @@ from nnpid.trajectory.reference import Reference, from_samples
 from nnpid.trajectory.timing import paper_timing
 
 DT = 0.1
-
-
-def circle_reference(radius: float = 1.0, speed: float = 0.3, laps: float = 1.0) -> Reference:
-    """Closed-form samples of a counter-clockwise circle centred at the origin."""
-    n = int(round(laps * 2 * np.pi * radius / (speed * DT)))
-    phi = np.arange(n + 1) * speed * DT / radius
-    xy = radius * np.column_stack([np.cos(phi), np.sin(phi)])
-    kappa = np.full(n + 1, 1 / radius)
-    return from_samples(xy, phi + np.pi / 2, kappa, radius * phi, DT, closed=False)
 
 
 def line_reference(speed: float, n: int) -> Reference:

@@ -11,23 +11,17 @@ signal. The numpy simulator stays the reference: tests hold the two equal to 1e-
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
 
 from nnpid.controllers.nn_pid import NnPid, NnPidConfig
+from nnpid.metrics import Metrics
 from nnpid.robot import Robot
 from nnpid.trajectory.reference import Reference
 
-METRICS = (
-    "max_position_error_m",
-    "rms_position_error_m",
-    "max_heading_error_rad",
-    "max_linear_velocity_error_mps",
-    "max_angular_velocity_error_radps",
-    "max_wheel_speed_error_radps",
-)
+METRICS = tuple(f.name for f in fields(Metrics))  # accumulated per lap, in this order
 _INPUTS = {"paper": 0, "robot": 1, "robot_ff": 2}
 _MODES = {"online": 0, "teacher": 1, "frozen": 2}
 

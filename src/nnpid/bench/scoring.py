@@ -10,21 +10,17 @@ suite's limit, and the failure flag with its reason.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import fields, replace
 
 import numpy as np
 
 from nnpid.bench.suite import Suite
+from nnpid.metrics import Metrics
 from nnpid.robot import Robot
 from nnpid.sim import Run
 
 METRICS = (
-    "max_position_error_m",
-    "rms_position_error_m",
-    "max_heading_error_rad",
-    "max_linear_velocity_error_mps",
-    "max_angular_velocity_error_radps",
-    "max_wheel_speed_error_radps",
+    *(f.name for f in fields(Metrics)),
     "settling_time_s",
     "rms_position_error_settled_m",
     "max_position_error_final_m",
