@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from nnpid.batch import METRICS, simulate_nn_pid, supported
+from nnpid.batch import LANES, METRICS, _exp_neg, simulate_nn_pid, supported
 from nnpid.controllers.nn_pid import NnPid, NnPidConfig, paper_variant
 from nnpid.metrics import summarize
 from nnpid.plants.kinematic import KinematicPlant
@@ -71,3 +71,30 @@ def test_unsupported_networks_are_refused(paper_reference) -> None:
     assert not supported(config)
     with pytest.raises(ValueError, match="batch engine"):
         simulate_nn_pid(config, paper_reference)
+
+
+def test_every_block_of_lanes_equals_the_numpy_simulator(paper_reference) -> None:
+    """A batch spanning two blocks of LANES robots, the second one partly padding."""
+    n = LANES + 3
+    rng = np.random.default_rng(1)
+    start = paper_reference.pose[0] + rng.normal(scale=[0.02, 0.02, 0.05], size=(n, 3))
+    fast = simulate_nn_pid(NnPidConfig(), paper_reference, n_robots=n, seed=2,
+                           initial_pose=start, record=True)  # fmt: skip
+    slow = simulate(NnPid(NnPidConfig()), KinematicPlant(), paper_reference, n_robots=n, seed=2,
+                    initial_pose=start)  # fmt: skip
+    np.testing.assert_allclose(fast.pose, slow.pose, rtol=0, atol=1e-10)
+
+
+def test_the_inlined_exponential_matches_numpy() -> None:
+    """exp(−a) without a library call: relative error < 1e-15 on [0, 708], NaN stays NaN."""
+    a = np.concatenate([np.linspace(0.0, 708.0, 200_000), np.geomspace(1e-300, 1.0, 1000)])
+    a = np.concatenate([a, np.zeros(-len(a) % LANES)])
+    out = np.empty_like(a)
+    bits = np.empty(LANES, np.int64)
+    for i in range(0, len(a), LANES):
+        _exp_neg(a[i : i + LANES], out[i : i + LANES], bits, bits.view(np.float64))
+    np.testing.assert_allclose(out, np.exp(-a), rtol=1e-15, atol=0)
+    special = np.full(LANES, np.nan)
+    special[1], special[2] = 800.0, np.inf
+    _exp_neg(special.copy(), special, bits, bits.view(np.float64))
+    assert np.isnan(special[0]) and 0 <= special[1] < 1e-300 and 0 <= special[2] < 1e-300

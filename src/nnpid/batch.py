@@ -3,9 +3,11 @@
 :func:`simulate_nn_pid` runs exactly the closed loop of :func:`nnpid.sim.simulate` with an
 :class:`~nnpid.controllers.nn_pid.NnPid` (its PID-TV teacher included) on the
 :class:`~nnpid.plants.kinematic.KinematicPlant`, compiled with numba. The robots are independent,
-so the compiled kernel runs each robot's whole episode in one pass (robots spread over the
-cores) and accumulates the metrics of :mod:`nnpid.metrics` per lap instead of recording every
-signal. The numpy simulator stays the reference: tests hold the two equal to 1e-10.
+so the compiled kernel runs whole episodes of LANES robots at a time, every operation written
+lane by lane so that the compiler turns it into SIMD instructions across robots (the
+activations' exponential included: no library call), blocks spread over the cores, and
+accumulates the metrics of :mod:`nnpid.metrics` per lap instead of recording every signal.
+The numpy simulator stays the reference: tests hold the two equal to 1e-10.
 """
 
 from __future__ import annotations
@@ -106,6 +108,11 @@ def simulate_nn_pid(
     return BatchResult(out, weights, biases, pose_rec, cmd_rec, cost_rec)
 
 
+LANES = 64  # robots advanced together, so that the compiler vectorises across them
+_LOG2E = 1.4426950408889634
+_LN2_HI, _LN2_LO = 6.93145751953125e-1, 1.42860682030941723212e-6
+
+
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _wrap(a: float) -> float:
     if -math.pi <= a < math.pi:
@@ -115,91 +122,131 @@ def _wrap(a: float) -> float:
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _expit(n: float) -> float:
-    if n >= 0:
-        return 1.0 / (1.0 + math.exp(-n))
-    z = math.exp(n)
-    return z / (1.0 + z)
+def _exp_neg(a, out, bits, scale):
+    """out = exp(−a) lane by lane, a >= 0 (NaN stays NaN), with no library call, so that the
+    compiler vectorises it: 2^−k · exp(r), |r| <= ln 2 / 2, exp(r) by its Taylor series to r¹³
+    (relative error < 3e-16), 2^−k written into the exponent bits (`scale` views `bits`)."""
+    for lane in range(LANES):
+        x = 708.0 if a[lane] > 708.0 else a[lane]
+        k = math.floor(x * _LOG2E + 0.5)
+        r = (k * _LN2_HI - x) + k * _LN2_LO
+        p = 1.0 / 6227020800.0
+        p = p * r + 1.0 / 479001600.0
+        p = p * r + 1.0 / 39916800.0
+        p = p * r + 1.0 / 3628800.0
+        p = p * r + 1.0 / 362880.0
+        p = p * r + 1.0 / 40320.0
+        p = p * r + 1.0 / 5040.0
+        p = p * r + 1.0 / 720.0
+        p = p * r + 1.0 / 120.0
+        p = p * r + 1.0 / 24.0
+        p = p * r + 1.0 / 6.0
+        p = p * r + 0.5
+        p = p * r + 1.0
+        p = p * r + 1.0
+        bits[lane] = (1023 - np.int64(k)) << 52
+        out[lane] = p * scale[lane]
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _trust(deviation: float, eps: float) -> float:
-    """The hand-over supervisor's clip; a non-finite network output falls back to the teacher."""
-    return min(max(deviation, -eps), eps) if math.isfinite(deviation) else 0.0
+def _bipolar(n, out, tmp, bits, scale):
+    """f1 of Table 1, (1 − e^−n)/(1 + e^−n), lane by lane, with one exponential."""
+    for lane in range(LANES):
+        tmp[lane] = abs(n[lane])
+    _exp_neg(tmp, tmp, bits, scale)
+    for lane in range(LANES):
+        t = (1.0 - tmp[lane]) / (1.0 + tmp[lane])
+        out[lane] = t if n[lane] >= 0 else -t
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _bipolar(n: float) -> float:
-    """f1 of Table 1, (1 - e^-n)/(1 + e^-n), with one exp (cheaper than tanh(n/2))."""
-    z = math.exp(-abs(n))
-    t = (1.0 - z) / (1.0 + z)
-    return t if n >= 0 else -t
+def _logistic(n, out, tmp, bits, scale):
+    """f2 of Table 1, 1/(1 + e^−n), lane by lane, with one exponential of −|n|."""
+    for lane in range(LANES):
+        tmp[lane] = abs(n[lane])
+    _exp_neg(tmp, tmp, bits, scale)
+    for lane in range(LANES):
+        out[lane] = (1.0 if n[lane] >= 0 else tmp[lane]) / (1.0 + tmp[lane])
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _forward(w1, b1, w2, b2, w3, b3, x, a1, a2, out):
-    """Eq. (8) for one network, into the preallocated a1, a2, out."""
+def _forward(w1, b1, w2, b2, w3, b3, x, a1, a2, out, n, tmp, bits, scale):
+    """Eq. (8) for the LANES networks of a block, into the preallocated a1, a2, out."""
     for i in range(a1.shape[0]):
-        n = b1[i]
+        n[:] = b1[i]
         for j in range(x.shape[0]):
-            n += w1[i, j] * x[j]
-        a1[i] = _bipolar(n)
+            for lane in range(LANES):
+                n[lane] += w1[i, j, lane] * x[j, lane]
+        _bipolar(n, a1[i], tmp, bits, scale)
     for i in range(a2.shape[0]):
-        n = b2[i]
+        n[:] = b2[i]
         for j in range(a1.shape[0]):
-            n += w2[i, j] * a1[j]
-        a2[i] = _expit(n)
+            for lane in range(LANES):
+                n[lane] += w2[i, j, lane] * a1[j, lane]
+        _logistic(n, a2[i], tmp, bits, scale)
     for i in range(out.shape[0]):
-        n = b3[i]
+        for lane in range(LANES):
+            n[lane] = b3[i, lane]
         for j in range(a2.shape[0]):
-            n += w3[i, j] * a2[j]
+            for lane in range(LANES):
+                n[lane] += w3[i, j, lane] * a2[j, lane]
         out[i] = n
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _backprop(w1, b1, w2, b2, w3, b3, x, a1, a2, out, target, alpha, s, old, refresh):
-    """One step of eq. (10) on E = ½‖target − out‖² (eq. 11), in place.
+def _backprop(w1, b1, w2, b2, w3, b3, x, a1, a2, out, target, alpha, s1, s2, s3, o1, o2,
+              refresh, n, tmp, bits, scale):  # fmt: skip
+    """One step of eq. (10) on E = ½‖target − out‖² (eq. 11), in place, for each lane.
 
-    `s` receives the sensitivities s_1, s_2, s_3 (eq. 10) back to back, `old` the activations
-    the update uses. With `refresh`, the same pass over the weights also re-runs eq. (8) with the
-    updated weights into a1, a2, out.
+    s1, s2, s3 receive the sensitivities of eq. (10), o1, o2 the activations the update uses.
+    With `refresh`, the same pass over the weights re-runs eq. (8) with the updated weights.
     """
     h1, h2 = a1.shape[0], a2.shape[0]
     for i in range(2):
-        s[h1 + h2 + i] = -(target[i] - out[i])
+        for lane in range(LANES):
+            s3[i, lane] = -(target[i, lane] - out[i, lane])
     for i in range(h2):
-        back = 0.0
-        for j in range(2):
-            back += w3[j, i] * s[h1 + h2 + j]
-        s[h1 + i] = a2[i] * (1.0 - a2[i]) * back
+        for lane in range(LANES):
+            back = 0.0
+            for j in range(2):
+                back += w3[j, i, lane] * s3[j, lane]
+            s2[i, lane] = a2[i, lane] * (1.0 - a2[i, lane]) * back
     for i in range(h1):
-        back = 0.0
-        for j in range(h2):
-            back += w2[j, i] * s[h1 + j]
-        s[i] = 0.5 * (1.0 - a1[i] * a1[i]) * back
-    old[:h1], old[h1:] = a1, a2
+        for lane in range(LANES):
+            back = 0.0
+            for j in range(h2):
+                back += w2[j, i, lane] * s2[j, lane]
+            s1[i, lane] = 0.5 * (1.0 - a1[i, lane] * a1[i, lane]) * back
+    o1[:] = a1
+    o2[:] = a2
     for i in range(h1):
-        b1[i] -= alpha * s[i]
-        n = b1[i]
+        for lane in range(LANES):
+            b1[i, lane] -= alpha * s1[i, lane]
+            n[lane] = b1[i, lane]
         for j in range(x.shape[0]):
-            w1[i, j] -= alpha * s[i] * x[j]
-            n += w1[i, j] * x[j]
+            for lane in range(LANES):
+                w1[i, j, lane] -= alpha * s1[i, lane] * x[j, lane]
+                n[lane] += w1[i, j, lane] * x[j, lane]
         if refresh:
-            a1[i] = _bipolar(n)
+            _bipolar(n, a1[i], tmp, bits, scale)
     for i in range(h2):
-        b2[i] -= alpha * s[h1 + i]
-        n = b2[i]
+        for lane in range(LANES):
+            b2[i, lane] -= alpha * s2[i, lane]
+            n[lane] = b2[i, lane]
         for j in range(h1):
-            w2[i, j] -= alpha * s[h1 + i] * old[j]
-            n += w2[i, j] * a1[j]
+            for lane in range(LANES):
+                w2[i, j, lane] -= alpha * s2[i, lane] * o1[j, lane]
+                n[lane] += w2[i, j, lane] * a1[j, lane]
         if refresh:
-            a2[i] = _expit(n)
+            _logistic(n, a2[i], tmp, bits, scale)
     for i in range(2):
-        b3[i] -= alpha * s[h1 + h2 + i]
-        n = b3[i]
+        for lane in range(LANES):
+            b3[i, lane] -= alpha * s3[i, lane]
+            n[lane] = b3[i, lane]
         for j in range(h2):
-            w3[i, j] -= alpha * s[h1 + h2 + i] * old[h1 + j]
-            n += w3[i, j] * a2[j]
+            for lane in range(LANES):
+                w3[i, j, lane] -= alpha * s3[i, lane] * o2[j, lane]
+                n[lane] += w3[i, j, lane] * a2[j, lane]
         if refresh:
             out[i] = n
 
@@ -213,87 +260,144 @@ def _kernel(
     r, track, w_max,
     metrics, pose_rec, cmd_rec, cost_rec,
 ):  # fmt: skip
+    """The closed loop of every robot, LANES robots at a time (a block); blocks over the cores.
+
+    The lanes of a block are independent robots; a block's last lanes beyond the batch repeat
+    its last robot and are never written back.
+    """
     n_robots, n_steps = start.shape[0], pose_d.shape[0]
     n_in, h1, h2 = W1.shape[2], W1.shape[1], W2.shape[1]
     record = pose_rec.shape[1] > 0
     learn = mode != 2
     inv_dt, filt = 1.0 / dt, dt / (tau_d + dt)
     inv_ti = 0.0 if t_i <= 0 else 1.0 / t_i
-    for m in numba.prange(n_robots):
-        w1, b1, w2, b2, w3, b3 = W1[m], B1[m], W2[m], B2[m], W3[m], B3[m]
-        x = np.empty(n_in)
-        a1, a2, out = np.empty(h1), np.empty(h2), np.empty(2)
-        sens, old = np.empty(h1 + h2 + 2), np.empty(h1 + h2)
-        target, u_m = np.empty(2), np.empty(2)
-        prev, deriv, integ = np.zeros(3), np.zeros(3), np.zeros(3)
-        e, e_r, blend = np.empty(3), np.empty(3), np.empty(3)
-        acc = np.zeros(6)  # this lap's metrics so far
-        px, py, pth = start[m, 0], start[m, 1], start[m, 2]
-        c, s = math.cos(pth), math.sin(pth)  # kept in step with pth by the rotation below
+    for block in numba.prange((n_robots + LANES - 1) // LANES):
+        rob = np.empty(LANES, np.int64)
+        for lane in range(LANES):
+            rob[lane] = min(block * LANES + lane, n_robots - 1)
+        real = min(LANES, n_robots - block * LANES)
+        w1, b1 = np.empty((h1, n_in, LANES)), np.empty((h1, LANES))
+        w2, b2 = np.empty((h2, h1, LANES)), np.empty((h2, LANES))
+        w3, b3 = np.empty((2, h2, LANES)), np.empty((2, LANES))
+        for lane in range(LANES):
+            m = rob[lane]
+            w1[:, :, lane], b1[:, lane] = W1[m], B1[m]
+            w2[:, :, lane], b2[:, lane] = W2[m], B2[m]
+            w3[:, :, lane], b3[:, lane] = W3[m], B3[m]
+        x = np.zeros((n_in, LANES))
+        a1, a2, out = np.empty((h1, LANES)), np.empty((h2, LANES)), np.empty((2, LANES))
+        s1, s2, s3 = np.empty((h1, LANES)), np.empty((h2, LANES)), np.empty((2, LANES))
+        o1, o2 = np.empty((h1, LANES)), np.empty((h2, LANES))
+        n, tmp = np.empty(LANES), np.empty(LANES)
+        bits = np.empty(LANES, np.int64)
+        scale = bits.view(np.float64)
+        target, u_m = np.empty((2, LANES)), np.empty((2, LANES))
+        prev, deriv, integ = np.zeros((3, LANES)), np.zeros((3, LANES)), np.zeros((3, LANES))
+        e, e_r = np.empty((3, LANES)), np.empty((3, LANES))
+        acc = np.zeros((6, LANES))  # this lap's metrics so far
+        px, py, pth = np.empty(LANES), np.empty(LANES), np.empty(LANES)
+        c, s = np.empty(LANES), np.empty(LANES)
+        v_cmd, om_cmd, v, om = np.empty(LANES), np.empty(LANES), np.empty(LANES), np.empty(LANES)
+        wl, wr, cost = np.empty(LANES), np.empty(LANES), np.empty(LANES)
+        sh, ch = np.empty(LANES), np.empty(LANES)
+        for lane in range(LANES):
+            px[lane], py[lane], pth[lane] = start[rob[lane]]
+            c[lane], s[lane] = math.cos(pth[lane]), math.sin(pth[lane])  # kept with pth below
         for k in range(n_steps):
             v_d, om_d, kx, ky, wdl, wdr = per_step[k, 0:6]
-            e[0], e[1] = pose_d[k, 0] - px, pose_d[k, 1] - py
-            e[2] = _wrap(pose_d[k, 2] - pth)
-            e_r[0], e_r[1], e_r[2] = c * e[0] + s * e[1], -s * e[0] + c * e[1], e[2]
+            for lane in range(LANES):
+                e[0, lane], e[1, lane] = pose_d[k, 0] - px[lane], pose_d[k, 1] - py[lane]
+                e[2, lane] = _wrap(pose_d[k, 2] - pth[lane])
+            for lane in range(LANES):
+                e_r[0, lane] = c[lane] * e[0, lane] + s[lane] * e[1, lane]
+                e_r[1, lane] = -s[lane] * e[0, lane] + c[lane] * e[1, lane]
+                e_r[2, lane] = e[2, lane]
             # the PID-TV teacher (controllers/pid_tv.py)
             for i in range(3):
-                rate = 0.0 if k == 0 else (e_r[i] - prev[i]) * inv_dt
-                prev[i] = e_r[i]
-                deriv[i] += filt * (rate - deriv[i])
-                blend[i] = e_r[i] + t_d * deriv[i] + integ[i] * inv_ti
-            raw0, raw1 = -(kx * blend[0]), -(ky * blend[1] + kx * blend[2])
-            u_m[0] = min(max(raw0, -u_max[0]), u_max[0])
-            u_m[1] = min(max(raw1, -u_max[1]), u_max[1])
-            if t_i > 0 and u_m[0] == raw0 and u_m[1] == raw1:
-                for i in range(3):
-                    integ[i] = min(max(integ[i] + e_r[i] * dt, -i_max), i_max)
+                for lane in range(LANES):
+                    rate = 0.0 if k == 0 else (e_r[i, lane] - prev[i, lane]) * inv_dt
+                    prev[i, lane] = e_r[i, lane]
+                    deriv[i, lane] += filt * (rate - deriv[i, lane])
+            for lane in range(LANES):
+                bl0 = e_r[0, lane] + t_d * deriv[0, lane] + integ[0, lane] * inv_ti
+                bl1 = e_r[1, lane] + t_d * deriv[1, lane] + integ[1, lane] * inv_ti
+                bl2 = e_r[2, lane] + t_d * deriv[2, lane] + integ[2, lane] * inv_ti
+                raw0, raw1 = -(kx * bl0), -(ky * bl1 + kx * bl2)
+                u_m[0, lane] = min(max(raw0, -u_max[0]), u_max[0])
+                u_m[1, lane] = min(max(raw1, -u_max[1]), u_max[1])
+                if t_i > 0:
+                    free = u_m[0, lane] == raw0 and u_m[1, lane] == raw1
+                    for i in range(3):
+                        grown = min(max(integ[i, lane] + e_r[i, lane] * dt, -i_max), i_max)
+                        integ[i, lane] = grown if free else integ[i, lane]
             # the network (controllers/nn_pid.py)
-            src = e if inputs == 0 else e_r
             for i in range(3):
-                x[i] = src[i] / in_scale[i]
+                for lane in range(LANES):
+                    x[i, lane] = (e[i, lane] if inputs == 0 else e_r[i, lane]) / in_scale[i]
             if inputs == 2:
-                x[3], x[4] = per_step[k, 6], per_step[k, 7]
-            _forward(w1, b1, w2, b2, w3, b3, x, a1, a2, out)
-            cost = 0.0
-            for i in range(2):
-                cost += 0.5 * (u_m[i] - out[i] * out_scale[i]) ** 2
-                target[i] = u_m[i] / out_scale[i]
+                x[3, :], x[4, :] = per_step[k, 6], per_step[k, 7]
+            _forward(w1, b1, w2, b2, w3, b3, x, a1, a2, out, n, tmp, bits, scale)
+            for lane in range(LANES):
+                cost[lane] = 0.0
+                for i in range(2):
+                    cost[lane] += 0.5 * (u_m[i, lane] - out[i, lane] * out_scale[i]) ** 2
+                    target[i, lane] = u_m[i, lane] / out_scale[i]
             if learn:  # eq. (10) on this sample; u_n is then re-predicted or the one from before
-                _backprop(
-                    w1, b1, w2, b2, w3, b3, x, a1, a2, out, target, alpha, sens, old, update_first
-                )
-            u0, u1 = out[0] * out_scale[0], out[1] * out_scale[1]
-            if mode == 1:
-                u0, u1 = u_m[0], u_m[1]
-            elif mode == 0 and has_tr:
-                u0 = u_m[0] + _trust(u0 - u_m[0], tr[0])
-                u1 = u_m[1] + _trust(u1 - u_m[1], tr[1])
-            v_cmd, om_cmd = v_d - u0, om_d - u1
-            # the plant (plants/kinematic.py, robot.py): saturation and the exact step of eq. (2)
-            v, om = v_cmd, om_cmd
-            wl, wr = (v - 0.5 * track * om) / r, (v + 0.5 * track * om) / r
-            if w_max > 0:
-                scale = min(1.0, w_max / max(abs(wl), abs(wr), 1e-300))
-                v, om, wl, wr = v * scale, om * scale, wl * scale, wr * scale
-            delta2 = e[0] * e[0] + e[1] * e[1]
-            acc[0] = max(acc[0], delta2)
-            acc[1] += delta2
-            acc[2] = max(acc[2], abs(e[2]))
-            acc[3] = max(acc[3], abs(v_cmd - v_d))
-            acc[4] = max(acc[4], abs(om_cmd - om_d))
-            acc[5] = max(acc[5], abs(wl - wdl), abs(wr - wdr))
+                _backprop(w1, b1, w2, b2, w3, b3, x, a1, a2, out, target, alpha, s1, s2, s3,
+                          o1, o2, update_first, n, tmp, bits, scale)  # fmt: skip
+            for lane in range(LANES):
+                u0, u1 = out[0, lane] * out_scale[0], out[1, lane] * out_scale[1]
+                if mode == 1:
+                    u0, u1 = u_m[0, lane], u_m[1, lane]
+                elif mode == 0 and has_tr:
+                    d0, d1 = u0 - u_m[0, lane], u1 - u_m[1, lane]
+                    d0 = min(max(d0, -tr[0]), tr[0]) if math.isfinite(d0) else 0.0
+                    d1 = min(max(d1, -tr[1]), tr[1]) if math.isfinite(d1) else 0.0
+                    u0, u1 = u_m[0, lane] + d0, u_m[1, lane] + d1
+                v_cmd[lane], om_cmd[lane] = v_d - u0, om_d - u1
+                # the plant (plants/kinematic.py, robot.py): saturation, then eq. (2) exactly
+                vl, oml = v_cmd[lane], om_cmd[lane]
+                wl_, wr_ = (vl - 0.5 * track * oml) / r, (vl + 0.5 * track * oml) / r
+                if w_max > 0:
+                    f = min(1.0, w_max / max(abs(wl_), abs(wr_), 1e-300))
+                    vl, oml, wl_, wr_ = vl * f, oml * f, wl_ * f, wr_ * f
+                v[lane], om[lane], wl[lane], wr[lane] = vl, oml, wl_, wr_
+                delta2 = e[0, lane] * e[0, lane] + e[1, lane] * e[1, lane]
+                acc[0, lane] = max(acc[0, lane], delta2)
+                acc[1, lane] += delta2
+                acc[2, lane] = max(acc[2, lane], abs(e[2, lane]))
+                acc[3, lane] = max(acc[3, lane], abs(v_cmd[lane] - v_d))
+                acc[4, lane] = max(acc[4, lane], abs(om_cmd[lane] - om_d))
+                acc[5, lane] = max(acc[5, lane], abs(wl_ - wdl), abs(wr_ - wdr))
             if k == n_steps - 1 or lap[k + 1] != lap[k]:
-                metrics[m, lap[k]] = acc
+                for lane in range(real):
+                    metrics[rob[lane], lap[k]] = acc[:, lane]
                 acc[:] = 0.0
             if record:
-                pose_rec[m, k, 0], pose_rec[m, k, 1], pose_rec[m, k, 2] = px, py, pth
-                cmd_rec[m, k, 0], cmd_rec[m, k, 1] = v_cmd, om_cmd
-                cost_rec[m, k] = cost
-            half = 0.5 * om * dt
-            sh, ch = math.sin(half), math.cos(half)
-            chord = v * dt * (1.0 if half == 0.0 else sh / half)
-            c_mid, s_mid = c * ch - s * sh, s * ch + c * sh  # cos, sin of θ + half
-            px += chord * c_mid
-            py += chord * s_mid
-            pth += 2 * half
-            c, s = c_mid * ch - s_mid * sh, s_mid * ch + c_mid * sh  # cos, sin of θ + 2 half
+                for lane in range(real):
+                    m = rob[lane]
+                    pose_rec[m, k, 0], pose_rec[m, k, 1], pose_rec[m, k, 2] = (
+                        px[lane],
+                        py[lane],
+                        pth[lane],
+                    )
+                    cmd_rec[m, k, 0], cmd_rec[m, k, 1] = v_cmd[lane], om_cmd[lane]
+                    cost_rec[m, k] = cost[lane]
+            for lane in range(LANES):
+                half = 0.5 * om[lane] * dt
+                sh[lane], ch[lane] = math.sin(half), math.cos(half)
+            for lane in range(LANES):
+                half = 0.5 * om[lane] * dt
+                chord = v[lane] * dt * (1.0 if half == 0.0 else sh[lane] / half)
+                c_mid = c[lane] * ch[lane] - s[lane] * sh[lane]  # cos(θ + half)
+                s_mid = s[lane] * ch[lane] + c[lane] * sh[lane]  # sin(θ + half)
+                px[lane] += chord * c_mid
+                py[lane] += chord * s_mid
+                pth[lane] += 2 * half
+                c[lane] = c_mid * ch[lane] - s_mid * sh[lane]  # cos(θ + 2 half)
+                s[lane] = s_mid * ch[lane] + c_mid * sh[lane]
+        for lane in range(real):
+            m = rob[lane]
+            W1[m], B1[m] = w1[:, :, lane], b1[:, lane]
+            W2[m], B2[m] = w2[:, :, lane], b2[:, lane]
+            W3[m], B3[m] = w3[:, :, lane], b3[:, lane]
