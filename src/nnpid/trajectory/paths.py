@@ -37,14 +37,25 @@ def s_curve(length: float = 4.0, amplitude: float = 0.6, n: int = 13) -> np.ndar
 
 
 def tight_turn(min_radius: float = 0.25, half_length: float = 1.0, n: int = 32) -> np.ndarray:
-    """A closed, elongated ellipse whose two ends have the radius of curvature `min_radius`.
+    """A closed, elongated ellipse whose interpolated curve turns no tighter than `min_radius`.
 
-    An ellipse with semi-axes a and b has its smallest radius b²/a at the ends of the long axis;
-    its curvature is smooth, so the interpolated curve keeps that minimum closely.
+    An ellipse with semi-axes a and b has its smallest radius b²/a at the ends of the long axis.
+    The cubic through n of its points turns a little tighter there (0.239 m for 0.25 m, n = 32),
+    so b is corrected until the interpolated curve's smallest radius is `min_radius` to 0.1 %.
     """
-    b = np.sqrt(min_radius * half_length)
     t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
-    return _closed(np.column_stack([half_length * np.cos(t), b * np.sin(t)]))
+    b = np.sqrt(min_radius * half_length)
+    while True:
+        points = _closed(np.column_stack([half_length * np.cos(t), b * np.sin(t)]))
+        radius = _min_radius(interpolate(points))
+        if abs(radius / min_radius - 1) < 1e-3:
+            return points
+        b *= np.sqrt(min_radius / radius)
+
+
+def _min_radius(curve: Nurbs, samples: int = 4000) -> float:
+    u = np.linspace(*curve.domain, samples)
+    return float(1.0 / np.abs(curve.curvature(u)).max())
 
 
 def random_closed(seed: int, n: int = 7, min_radius: float = 0.3) -> np.ndarray:
@@ -60,9 +71,7 @@ def random_closed(seed: int, n: int = 7, min_radius: float = 0.3) -> np.ndarray:
         phi = np.cumsum(gaps) / gaps.sum() * 2 * np.pi
         radius = rng.uniform(1.2, 2.0, size=n)
         points = _closed(np.column_stack([radius * np.cos(phi), radius * np.sin(phi)]))
-        curve = interpolate(points)
-        u = np.linspace(*curve.domain, 2000)
-        if np.abs(curve.curvature(u)).max() <= 1.0 / min_radius:
+        if _min_radius(interpolate(points), 2000) >= min_radius:
             return points
 
 
