@@ -55,7 +55,10 @@ def test_batch_engine_equals_the_numpy_simulator(name: str, paper_reference) -> 
 
 
 def test_robots_are_independent_of_the_batch_size(paper_reference) -> None:
-    """Robot 0 of a batch of 50 does exactly what it does alone (same seed stream)."""
+    """Batches of one and of 50 run; the same seed gives the same batch, another robot differs.
+
+    (Robot i's initial weights come from one generator for the whole batch, so robot 0 of a
+    batch of 50 does not start like a robot alone: docs/benchmark.md.)"""
     alone = simulate_nn_pid(NnPidConfig(), paper_reference, n_robots=1, seed=3)
     many = simulate_nn_pid(NnPidConfig(), paper_reference, n_robots=50, seed=3)
     assert many.metrics.shape == (50, 1, len(METRICS))
@@ -71,6 +74,25 @@ def test_unsupported_networks_are_refused(paper_reference) -> None:
     assert not supported(config)
     with pytest.raises(ValueError, match="batch engine"):
         simulate_nn_pid(config, paper_reference)
+
+
+def test_a_diverging_network_gives_nan_metrics_as_the_numpy_simulator(paper_reference) -> None:
+    """Without the supervisor a huge learning rate blows up: NaN must reach every metric."""
+    config = NnPidConfig(trust_region=None, learning_rate=1e3, output_scale=(10.0, 10.0))
+    ref = paper_reference.laps(2)
+    fast = simulate_nn_pid(config, ref, robot=Robot(max_wheel_speed=6.5), n_robots=3, seed=5)
+    with np.errstate(all="ignore"):
+        slow = simulate(NnPid(config), KinematicPlant(Robot(max_wheel_speed=6.5)), ref,
+                        robot=Robot(max_wheel_speed=6.5), n_robots=3, seed=5)  # fmt: skip
+        expected = [[summarize(slow.robot(i).select(slow.lap == lap)).as_dict() for lap in (0, 1)]
+                    for i in range(3)]  # fmt: skip
+    assert np.isnan(fast.metrics).any()
+    for i in range(3):
+        for lap in (0, 1):
+            for j, key in enumerate(METRICS):
+                assert fast.metrics[i, lap, j] == pytest.approx(
+                    expected[i][lap][key], rel=1e-6, nan_ok=True
+                ), (i, lap, key)
 
 
 def test_every_block_of_lanes_equals_the_numpy_simulator(paper_reference) -> None:

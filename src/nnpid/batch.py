@@ -122,6 +122,12 @@ def _wrap(a: float) -> float:
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
+def _max(a: float, b: float) -> float:
+    """max(a, b) that keeps a NaN from either side, as numpy's max does."""
+    return a if a >= b or a != a else b
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _exp_neg(a, out, bits, scale):
     """out = exp(−a) lane by lane, a >= 0 (NaN stays NaN), with no library call, so that the
     compiler vectorises it: 2^−k · exp(r), |r| <= ln 2 / 2, exp(r) by its Taylor series to r¹³
@@ -363,12 +369,12 @@ def _kernel(
                     vl, oml, wl_, wr_ = vl * f, oml * f, wl_ * f, wr_ * f
                 v[lane], om[lane], wl[lane], wr[lane] = vl, oml, wl_, wr_
                 delta2 = e[0, lane] * e[0, lane] + e[1, lane] * e[1, lane]
-                acc[0, lane] = max(acc[0, lane], delta2)
+                acc[0, lane] = _max(acc[0, lane], delta2)
                 acc[1, lane] += delta2
-                acc[2, lane] = max(acc[2, lane], abs(e[2, lane]))
-                acc[3, lane] = max(acc[3, lane], abs(v_cmd[lane] - v_d))
-                acc[4, lane] = max(acc[4, lane], abs(om_cmd[lane] - om_d))
-                acc[5, lane] = max(acc[5, lane], abs(wl_ - wdl), abs(wr_ - wdr))
+                acc[2, lane] = _max(acc[2, lane], abs(e[2, lane]))
+                acc[3, lane] = _max(acc[3, lane], abs(v_cmd[lane] - v_d))
+                acc[4, lane] = _max(acc[4, lane], abs(om_cmd[lane] - om_d))
+                acc[5, lane] = _max(_max(acc[5, lane], abs(wl_ - wdl)), abs(wr_ - wdr))
             if k == n_steps - 1 or lap[k + 1] != lap[k]:
                 for lane in range(real):
                     metrics[rob[lane], lap[k]] = acc[:, lane]

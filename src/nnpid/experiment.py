@@ -161,8 +161,8 @@ def run_experiment(
             continue
         frozen = controller.with_config(mode="frozen", trust_region=None)
         frozen_run = simulate(
-            frozen, config.make_plant(), lap, robot=config.robot, reset=False,
-            name=f"{name}_frozen",
+            frozen, config.make_plant(), lap, robot=config.robot, seed=config.seed,
+            reset=False, name=f"{name}_frozen",
         )  # fmt: skip
         parts = {
             f"{name}_first_lap": run.select(run.lap == 0),
