@@ -245,3 +245,38 @@ def test_throughput_document_has_every_field() -> None:
     assert doc["steps_per_run"] == Config().reference(Config().curve()).laps(2).n_samples
     assert doc["per_robot_loop_robot_steps_per_s"] > 0  # type: ignore[operator]
     assert doc["paper_two_laps_one_robot_s"] > 0  # type: ignore[operator]
+
+
+def test_a_bench_killed_after_moving_its_outputs_finishes_on_the_same_command(
+    tmp_path: Path, finished: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "late"
+
+    def killed(self: runner.Store) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner.Store, "remove", killed)
+    assert main(["bench", "--out", str(out), *SMALL]) == 130
+    assert (out / "results.csv").exists() and (tmp_path / ".late.bench-partial").exists()
+    monkeypatch.undo()
+    assert main(["bench", "--out", str(out), *SMALL]) == 0  # no --overwrite needed
+    assert (out / "results.csv").read_bytes() == (finished / "results.csv").read_bytes()
+    assert not (tmp_path / ".late.bench-partial").exists()
+
+
+def test_unit_keys_stay_short_for_any_path_name() -> None:
+    long = runner.Unit("x" * 240, "nominal", "pid_tv", 0, 0, 1)
+    odd = runner.Unit("my path|v2", "nominal", "pid_tv", 0, 0, 1)
+    assert len(long.key) < 80 and "|" not in odd.key and " " not in odd.key
+    assert runner.Unit("circle", "nominal", "pid_tv", 3, 300, 100).key == (
+        "circle__nominal__pid_tv__00003"
+    )
+
+
+def test_the_current_folder_is_never_an_output(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["bench", "--out", ".", "--overwrite", *SMALL]) == 2
+    assert "is the current folder" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

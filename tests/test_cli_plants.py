@@ -62,6 +62,7 @@ def test_a_disturbed_kinematic_scenario_is_selected_by_name(tmp_path: Path, loop
         (["--plant", "mujoco"], "[physics]\nchassis_mass = -1.0\n", "physics.chassis_mass"),
         (["--plant", "mujoco"], "[physics]\nfriction = 0.0\n", "physics.friction"),
         ([], '[plant]\nkind = "bullet"\n', "plant.kind must be one of"),
+        (["--plant", "mujoco"], "[physics]\ntimestep = 0.0015\n", "physics.timestep: the control"),
     ],
 )
 def test_bad_plant_settings_exit_2_with_one_line(
@@ -97,3 +98,18 @@ def test_bench_on_mujoco_uses_physics_scenarios(tmp_path: Path) -> None:
     assert main(args) == 0
     rows = (out / "results.csv").read_text().splitlines()
     assert len(rows) == 2 and ",circle/nominal," in rows[1] and rows[1].endswith(",0,")
+
+
+def test_an_unstable_physics_run_fails_with_one_line_and_writes_nothing(
+    tmp_path: Path, loop: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "c.toml"
+    config.write_text("[physics]\nservo_gain = 1000.0\nservo_force_limit = 1000.0\n"
+                      "timestep = 0.01\ncontact_timeconst = 0.02\n")  # fmt: skip
+    out = tmp_path / "out"
+    args = ["track", "--points", str(loop), "--controller", "pid_tv", "--plant", "mujoco",
+            "--config", str(config), "--out", str(out), "--quiet"]  # fmt: skip
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: the run failed: MuJoCo plant, robot 0") and err.count("\n") == 1
+    assert not out.exists() and not list(tmp_path.glob(".*partial"))

@@ -207,7 +207,7 @@ def test_servo_force_limit_caps_the_wheel_acceleration():
 def test_nan_command_raises_plant_failure():
     plant = MujocoPlant()
     plant.step(np.array([0.1]), np.array([0.0]), DT)
-    with pytest.raises(PlantFailure, match=r"non-finite command V = \[nan\]"):
+    with pytest.raises(PlantFailure, match=r"robot 0, t = 0.100 s: non-finite command V = nan"):
         plant.step(np.array([np.nan]), np.array([0.0]), DT)
 
 
@@ -218,10 +218,21 @@ def test_diverged_and_unstable_states_raise_plant_failure():
         PlantFailure, match="robot 0, step ending at t = 0.100 s: the physics diverged"
     ):
         plant.step(np.array([0.1]), np.array([0.0]), DT)
-    plant.reset(np.zeros((2, 3)))
+
+
+def test_in_a_batch_a_failed_robot_stops_and_the_others_go_on():
+    plant = MujocoPlant()
+    plant.reset(np.zeros((3, 3)))
     plant.data[1].qvel[0] = 1e3  # 1 km/s: blown up, not a robot any more
-    with pytest.raises(PlantFailure, match="robot 1.*unstable step, chassis speed"):
-        plant.step(np.zeros(2), np.zeros(2), DT)
+    plant.step(np.full(3, 0.2), np.zeros(3), DT)
+    plant.step(np.array([0.2, 0.2, np.nan]), np.zeros(3), DT)
+    assert set(plant.failures) == {1, 2}
+    assert "robot 1, step ending at t = 0.100 s: unstable step, chassis speed" in plant.failures[1]
+    assert "robot 2, t = 0.100 s: non-finite command" in plant.failures[2]
+    pose = plant.true_pose()
+    assert np.isnan(pose[1:]).all() and pose[0, 0] > 0.02  # robot 0 drove on
+    with pytest.raises(PlantFailure, match="robot 0"):  # the last one left fails: all failed
+        plant.step(np.array([np.nan, 0.2, 0.2]), np.zeros(3), DT)
 
 
 def test_control_period_must_be_a_multiple_of_the_timestep():

@@ -10,10 +10,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from nnpid.bench.runner import Bench, run_bench
+from nnpid.batch import supported
+from nnpid.bench.runner import Bench, Store, run_bench
 from nnpid.bench.suite import SUITES
 from nnpid.config import Config, PlantConfig, load_config
 from nnpid.experiment import ALL_CONTROLLERS, Reproduction, run_experiment
+from nnpid.plants.base import PlantFailure
 from nnpid.report.animation import animate, preferred_suffix
 from nnpid.report.outputs import check_out_dir, staged, write_outputs
 from nnpid.trajectory.paths import path_points
@@ -128,6 +130,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except PlantFailure as exc:  # the run failed (unstable physics): nothing was written
+        print(f"error: the run failed: {exc}", file=sys.stderr)
+        return 1
 
 
 def _config(args: argparse.Namespace) -> Config:
@@ -232,7 +237,13 @@ def _bench(args: argparse.Namespace) -> int:
         config=config,
         config_text=args.config.read_text() if args.config else "",
     )
-    check_out_dir(args.out, args.overwrite)
+    if not args.no_throughput and not supported(config.nn_pid):
+        raise ValueError(
+            "[nn_pid]: the throughput measurement needs the batch engine's network (2 hidden "
+            "layers, bipolar/logistic/linear); pass --no-throughput"
+        )
+    # A bench killed after its outputs were moved into place finishes on the same command.
+    check_out_dir(args.out, args.overwrite or Store.unfinished(args.out, bench.manifest()))
     refs = bench.references()  # timing errors surface here, before any simulation
     total = sum(u.count * refs[u.path].n_samples for u in bench.units())
     try:

@@ -135,9 +135,7 @@ class Config:
         """The scenario names the configured plant kind accepts."""
         if self.plant.kind == "kinematic":
             return DISTURBANCES
-        from nnpid.plants.mujoco import PHYSICS_SCENARIOS  # the optional [physics] extra
-
-        return tuple(PHYSICS_SCENARIOS)
+        return tuple(_mujoco().PHYSICS_SCENARIOS)
 
     def make_plant(self, scenario: str | None = None) -> Plant:
         """A fresh plant of the configured kind in `scenario` (default: plant.scenario)."""
@@ -149,9 +147,12 @@ class Config:
             )
         if self.plant.kind == "kinematic":
             return make_plant(name, self.robot)
-        from nnpid.plants.mujoco import make_mujoco_plant
-
-        return make_mujoco_plant(name, self.robot, self.physics, self.plant.odometry)
+        plant = _mujoco().make_mujoco_plant(name, self.robot, self.physics, self.plant.odometry)
+        try:
+            plant.substeps(self.timing.dt)
+        except ValueError as exc:
+            raise ValueError(f"physics.timestep: {exc}") from None
+        return plant
 
     def reference(self, curve: Nurbs) -> Reference:
         """One lap (or the whole open path) of the configured time parametrisation."""
@@ -159,6 +160,17 @@ class Config:
         if t.law == "paper":
             return paper_timing(curve, t.dt, t.v_max)
         return profile_timing(curve, t.dt, t.v_max, t.a_max, t.omega_max, self.robot)
+
+
+def _mujoco() -> types.ModuleType:
+    """nnpid.plants.mujoco, which needs the optional [physics] extra (the mujoco package)."""
+    try:
+        import nnpid.plants.mujoco as module
+    except ImportError as exc:
+        raise ValueError(
+            f"plant.kind = 'mujoco' needs the physics extra: pip install 'nnpid[physics]' ({exc})"
+        ) from None
+    return module
 
 
 def _convert(value: Any, hint: Any, where: str) -> Any:

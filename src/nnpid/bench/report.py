@@ -120,8 +120,10 @@ def _target(groups: dict[tuple[str, str], dict[str, list]]) -> list[str]:
         ("max_position_error_final_m", "final lap (after one lap of learning and settling)"),
     ):
         a, b = _stat(_values(nn, metric), 95), _stat(_values(pid, metric), 95)
-        ratio = a / b if b > 0 else float("inf")
+        ratio = a / b if 0 < b < np.inf else float("inf")
         verdict = "met" if ratio <= TARGET_RATIO else "MISSED"
+        if not np.isfinite(b):
+            verdict = "undefined: pid_tv has no value"
         lines.append(
             f"- p95 max δ, {label}: nn_pid {_mm(a)} mm, pid_tv {_mm(b)} mm, ratio {ratio:.3f} "
             f"(target ≤ {TARGET_RATIO}: {verdict})"
@@ -172,7 +174,9 @@ def write_summary(rows: Sequence[dict[str, Any]], header: dict[str, Any], path: 
         "final lap (the second half of an open path). Settling: δ below "
         f"{header['settle_threshold']} m for good. A run fails when δ "
         f"exceeds {header['failure_threshold']} m, a signal is not finite or a solver fails. "
-        "Percentiles count failed and never-settled runs as ∞. Why the controllers win and lose "
+        "Percentiles count a run without a value (never settled, or failed before it could be "
+        "scored) as ∞; a run that lost the path keeps its (large) values. Why the controllers win "
+        "and lose "
         "where they do: docs/benchmark.md.",
         "",
         "## Target",
@@ -209,7 +213,8 @@ def write_box_plots(rows: Sequence[dict[str, Any]], folder: Path) -> list[Path]:
             data = [_finite(_values(cell[c], "max_position_error_final_m")) * 1e3 for c in names]
             ax.boxplot(data, showfliers=True)
             ax.set_xticks(range(1, len(names) + 1), names, rotation=60, fontsize=7)
-            ax.set_yscale("log")
+            if any(np.isfinite(d).any() and (d > 0).any() for d in data):
+                ax.set_yscale("log")  # else every run failed: an empty panel
             ax.set_title(p, fontsize=9)
             ax.set_ylabel("final-lap max δ [mm]", fontsize=7)
         for ax in list(axes.flat)[len(paths) :]:

@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +50,7 @@ class Bench:
 
     def manifest(self) -> dict[str, Any]:
         return {
+            "nnpid": version("nnpid"),
             "suite": asdict(self.suite),
             "runs": self.runs,
             "seed": self.seed,
@@ -90,6 +92,8 @@ def run_unit(bench: Bench, unit: Unit, ref: Reference) -> UnitResult:
             run = simulate(controller, plant, ref, robot=config.robot, n_robots=unit.count,
                            seed=seed)  # fmt: skip
         metrics, reasons = score(run, config.robot, bench.suite)
+        for i, why in getattr(plant, "failures", {}).items():  # robots a batch plant stopped
+            reasons[i] = why
     except (PlantFailure, ArithmeticError, np.linalg.LinAlgError, ValueError) as exc:
         message = f"{type(exc).__name__}: {exc}".splitlines()[0]
         metrics = {}
@@ -136,6 +140,15 @@ class Store:
         self.units.mkdir(parents=True, exist_ok=True)
         if not path.exists():
             _write_atomic(path, json.dumps(manifest, indent=1))
+
+    @staticmethod
+    def unfinished(out: Path, manifest: dict[str, Any]) -> bool:
+        """Whether `out` has a partial folder of a bench with exactly this manifest."""
+        path = out.parent / f".{out.name}.bench-partial" / "manifest.json"
+        try:
+            return bool(json.loads(path.read_text()) == json.loads(json.dumps(manifest)))
+        except (OSError, json.JSONDecodeError):
+            return False
 
     def load(self, key: str) -> UnitResult | None:
         path = self.units / f"{key}.json"

@@ -10,6 +10,7 @@ split over processes or interrupted.
 
 from __future__ import annotations
 
+import re
 import zlib
 from dataclasses import dataclass
 
@@ -57,6 +58,9 @@ STANDARD = Suite(
 SUITES = {STANDARD.name: STANDARD}
 
 
+_SAFE = re.compile(r"[A-Za-z0-9_.-]{1,64}")  # path names used as they are in unit file names
+
+
 @dataclass(frozen=True)
 class Unit:
     """One batch: seeds [first, first + count) of one cell, simulated together."""
@@ -70,8 +74,9 @@ class Unit:
 
     @property
     def key(self) -> str:
-        """A file-name-safe identifier, unique within a bench."""
-        return f"{self.path}__{self.disturbance}__{self.controller}__{self.chunk:05d}"
+        """A short file-name-safe identifier, unique within a bench."""
+        path = self.path if _SAFE.fullmatch(self.path) else f"p{zlib.crc32(self.path.encode()):08x}"
+        return f"{path}__{self.disturbance}__{self.controller}__{self.chunk:05d}"
 
 
 def units(suite: Suite, runs: int, paths: tuple[str, ...], disturbances: tuple[str, ...],

@@ -186,29 +186,37 @@ class MujocoPlant:
         self._angles = self._encoders()
         self._wheels = np.zeros((len(pose), 2))
         self._slip = np.zeros((len(pose), 2))
+        self.failures: dict[int, str] = {}
 
     def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> None:
         """Hold the wheel-speed targets of eq. (1) for dt (a whole number of physics steps).
 
-        Raises PlantFailure on a non-finite command or state, or an unphysical one (the chassis
-        too fast, spinning, tipped over or off the floor); ValueError if dt is not a whole
-        multiple of the physics timestep.
+        A robot fails on a non-finite command or state, or an unphysical one (the chassis too
+        fast, spinning, tipped over or off the floor). A single robot raises PlantFailure. In a
+        batch the failed robot stops, its pose becomes NaN and ``failures[i]`` says why, while
+        the others go on; PlantFailure is raised when every robot has failed. ValueError if dt
+        is not a whole multiple of the physics timestep.
         """
         m = len(self._data)
         v = np.broadcast_to(np.asarray(v, dtype=float), (m,))
         omega = np.broadcast_to(np.asarray(omega, dtype=float), (m,))
-        if not (np.isfinite(v).all() and np.isfinite(omega).all()):
-            raise PlantFailure(
-                f"MuJoCo plant at t = {self._data[0].time:.3f} s: non-finite command "
-                f"V = {v.tolist()}, Ω = {omega.tolist()}"
-            )
-        n = self._substeps(dt)
+        n = self.substeps(dt)
         targets = self.robot.wheel_speeds(*self.robot.saturate(v, omega))
         for i, data in enumerate(self._data):
+            if i in self.failures:
+                continue
+            if not (np.isfinite(v[i]) and np.isfinite(omega[i])):
+                self._fail(
+                    i, f"t = {data.time:.3f} s: non-finite command V = {v[i]}, Ω = {omega[i]}"
+                )
+                continue
             data.ctrl[self._servo] = targets[i]
             with _mujoco_warnings() as messages:
                 mujoco.mj_step(self.model, data, nstep=n)
-            self._check(i, data, messages)
+            reason = self._failure(data)
+            if reason is not None:
+                detail = f" (MuJoCo: {messages[0]})" if messages else ""
+                self._fail(i, f"step ending at t = {data.time:.3f} s: {reason}{detail}")
         before = self._true
         angles = self._encoders()
         turns = angles - self._angles
@@ -217,8 +225,18 @@ class MujocoPlant:
         self._true = self._measured(before)
         self._slip = wheel_slip(before, self._true, turns, self.robot, dt)
         self._odom = unicycle_step(self._odom, *self.robot.body_velocity(self._wheels), dt)
+        for i in self.failures:
+            for state in (self._true, self._odom, self._wheels, self._slip):
+                state[i] = np.nan
 
-    def _substeps(self, dt: float) -> int:
+    def _fail(self, i: int, reason: str) -> None:
+        """Stop robot i; raise PlantFailure for a single robot or when none is left."""
+        self.failures[i] = f"MuJoCo plant, robot {i}, {reason}"
+        if len(self.failures) == len(self._data):
+            raise PlantFailure(self.failures[min(self.failures)])
+
+    def substeps(self, dt: float) -> int:
+        """Physics steps per control period `dt`; ValueError unless dt is a whole multiple."""
         ts = self.params.timestep
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"the control period must be positive, got {dt!r}")

@@ -34,6 +34,9 @@ def check_out_dir(out: Path, overwrite: bool) -> None:
         raise ValueError(f"{out}: folder is not empty (pass --overwrite to replace it)")
     if not out.parent.exists():
         raise ValueError(f"{out.parent}: no such folder")
+    here = Path.cwd().resolve()
+    if out.resolve() == here or out.resolve() in here.parents:
+        raise ValueError(f"{out}: is the current folder or contains it; choose another --out")
 
 
 @contextmanager
@@ -174,10 +177,11 @@ def plant_comparison(repro: Reproduction, baseline: Reproduction) -> str:
             f"| {k.rms_position_error_m * 1e3:.3f} | {m.rms_position_error_m * 1e3:.3f} "
             f"| {k.max_heading_error_rad:.4g} | {m.max_heading_error_rad:.4g} |"
         )
-    lines += [
-        "",
-        "The physics plant starts the robot from rest and its servos need a few periods to reach "
-        "the first commanded speed, so the first lap's maximum falls in the first second; "
-        "docs/mujoco.md explains the differences.",
-    ]
+    if b.startswith("mujoco"):
+        lines += [
+            "",
+            "The physics plant starts the robot from rest and its servos need a few periods to "
+            "reach the first commanded speed, so the first lap's maximum falls in the first "
+            "second; docs/mujoco.md explains the differences.",
+        ]
     return "\n".join(lines)
