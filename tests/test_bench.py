@@ -280,3 +280,14 @@ def test_the_current_folder_is_never_an_output(
     assert main(["bench", "--out", ".", "--overwrite", *SMALL]) == 2
     assert "is the current folder" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_missing_parent_folders_are_created_and_a_file_parent_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "new" / "deeper" / "bench"  # as the README's `--out out/paper`
+    assert main(["bench", "--out", str(out), *SMALL]) == 0
+    assert (out / "results.csv").exists()
+    (tmp_path / "file").write_text("x")
+    assert main(["bench", "--out", str(tmp_path / "file" / "bench"), *SMALL]) == 2
+    assert "exists and is not a folder" in capsys.readouterr().err

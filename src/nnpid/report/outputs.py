@@ -27,13 +27,15 @@ from nnpid.report.tables import (
 
 
 def check_out_dir(out: Path, overwrite: bool) -> None:
-    """Refuse (ValueError) to write into an existing non-empty folder without --overwrite."""
+    """Refuse (ValueError) to write into an existing non-empty folder without --overwrite, or
+    below a file; missing parent folders are fine (they are created when the outputs are)."""
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise ValueError(f"{out}: folder is not empty (pass --overwrite to replace it)")
-    if not out.parent.exists():
-        raise ValueError(f"{out.parent}: no such folder")
+    parent = next((p for p in out.absolute().parents if p.exists()), None)
+    if parent is not None and not parent.is_dir():
+        raise ValueError(f"{parent}: exists and is not a folder")
     here = Path.cwd().resolve()
     if out.resolve() == here or out.resolve() in here.parents:
         raise ValueError(f"{out}: is the current folder or contains it; choose another --out")
@@ -41,7 +43,11 @@ def check_out_dir(out: Path, overwrite: bool) -> None:
 
 @contextmanager
 def staged(out: Path) -> Iterator[Path]:
-    """Yield a temporary sibling folder; on success replace `out` with it, on failure delete it."""
+    """Yield a temporary sibling folder; on success replace `out` with it, on failure delete it.
+
+    Missing parent folders of `out` are created (like ``mkdir -p``).
+    """
+    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
         yield tmp
