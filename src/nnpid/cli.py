@@ -152,7 +152,8 @@ def _config(args: argparse.Namespace) -> Config:
         config = replace(config, plant=plant)
         config.make_plant()  # an unknown scenario or bad [physics] fails here, before any work
     except ValueError as exc:
-        raise ValueError(f"--plant/--scenario: {exc}") from None
+        where = f"{args.config} or --plant/--scenario" if args.config else "--plant/--scenario"
+        raise ValueError(f"{where}: {exc}") from None
     return config
 
 
