@@ -5,6 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from nnpid.controllers.base import Controller
+from nnpid.plants.kinematic import KinematicPlant
+from nnpid.sim import Run, simulate
 from nnpid.trajectory.nurbs import interpolate
 from nnpid.trajectory.points import PAPER_POINTS
 from nnpid.trajectory.reference import Reference, from_samples
@@ -28,3 +31,26 @@ def circle_reference(radius: float = 1.0, speed: float = 0.3, dt: float = 0.1, l
 @pytest.fixture(scope="session")
 def circle() -> Reference:
     return circle_reference()
+
+
+def assert_batch_contract(controller: Controller, ref: Reference, starts: np.ndarray) -> Run:
+    """A batch of robots moves exactly as each robot alone, repeatably, mutating no input.
+
+    Returns the batch run (M = len(starts)) for further checks.
+    """
+    before_ref, before_starts = ref.pose.copy(), starts.copy()
+    batch = simulate(controller, KinematicPlant(), ref, initial_pose=starts, n_robots=len(starts))
+    np.testing.assert_array_equal(ref.pose, before_ref)
+    np.testing.assert_array_equal(starts, before_starts)
+    assert np.all(np.isfinite(batch.v)) and np.all(np.isfinite(batch.omega))
+    for i in range(len(starts)):
+        single = simulate(controller, KinematicPlant(), ref, initial_pose=starts[i])
+        np.testing.assert_array_equal(batch.v[i], single.v)
+        np.testing.assert_array_equal(batch.pose[i], single.pose)
+    again = simulate(controller, KinematicPlant(), ref, initial_pose=starts, n_robots=len(starts))
+    np.testing.assert_array_equal(again.omega, batch.omega)
+    pose = starts.copy()
+    controller.reset(len(starts))
+    controller.command(0, pose, ref)
+    np.testing.assert_array_equal(pose, before_starts)
+    return batch

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import circle_reference
+from conftest import assert_batch_contract, circle_reference
 
 from nnpid.controllers.base import Controller
 from nnpid.controllers.pure_pursuit import (
@@ -149,21 +149,7 @@ def test_contract_batch_deterministic_pure(paper_reference: Reference) -> None:
     controller = RegulatedPurePursuit()
     assert isinstance(controller, Controller)
     starts = np.stack([offset_start(ref, 0.1, 0.3), offset_start(ref, -0.05, -0.2), ref.pose[0]])
-    before_ref, before_starts = ref.pose.copy(), starts.copy()
-    batch = simulate(controller, KinematicPlant(), ref, initial_pose=starts, n_robots=3)
-    np.testing.assert_array_equal(ref.pose, before_ref)
-    np.testing.assert_array_equal(starts, before_starts)
-    assert np.all(np.isfinite(batch.v)) and np.all(np.isfinite(batch.omega))
-    for i in range(3):
-        single = simulate(controller, KinematicPlant(), ref, initial_pose=starts[i])
-        np.testing.assert_array_equal(batch.v[i], single.v)
-        np.testing.assert_array_equal(batch.pose[i], single.pose)
-    again = simulate(controller, KinematicPlant(), ref, initial_pose=starts, n_robots=3)
-    np.testing.assert_array_equal(again.omega, batch.omega)
-    pose = starts.copy()
-    controller.reset(3)
-    controller.command(0, pose, ref)
-    np.testing.assert_array_equal(pose, before_starts)
+    assert_batch_contract(controller, ref, starts)
 
 
 def test_lookahead_above_the_offset_avoids_the_overshoot() -> None:
