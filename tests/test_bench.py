@@ -22,7 +22,7 @@ from nnpid.plants.base import PlantFailure
 from nnpid.plants.disturbances import make_plant
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.sim import simulate
-from nnpid.trajectory.paths import path_curve
+from nnpid.trajectory.paths import path_curve, path_points
 
 SMALL = ["--runs", "3", "--paths", "circle", "--disturbances", "nominal,offset",
          "--controllers", "pid_tv,nn_pid", "--no-throughput", "--quiet"]  # fmt: skip
@@ -98,10 +98,29 @@ def test_final_window_is_the_last_lap_or_the_second_half() -> None:
     assert final_window(np.zeros(4, int)).tolist() == [False, False, True, True]
 
 
-def test_batch_seed_is_paired_across_controllers_and_differs_across_cells() -> None:
-    seeds = {batch_seed(0, p, d, c) for p in ("paper", "circle") for d in ("a", "b")
-             for c in (0, 1)}  # fmt: skip
-    assert len(seeds) == 8
+def test_every_controller_of_a_cell_meets_the_same_draws_and_cells_differ(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Paired runs: the batch seed of a cell is the same for each controller, another cell's not."""
+    seeds: list[int] = []
+    real = runner.simulate
+
+    def record(*args: object, **kwargs: object) -> object:
+        seeds.append(kwargs["seed"])  # type: ignore[arg-type]
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(runner, "simulate", record)
+    circle = tuple(map(tuple, path_points("circle")))
+    bench = runner.Bench(STANDARD, 2, 0, {"circle": circle}, ("odometry_noise", "slip"),
+                         ("pid_tv", "kanayama"), Config())  # fmt: skip
+    ref = Config().reference(path_curve("circle")).laps(2)
+    rows = [runner.run_unit(bench, unit, ref).rows for unit in bench.units()]
+    assert [u.disturbance for u in bench.units()] == ["odometry_noise"] * 2 + ["slip"] * 2
+    assert seeds[0] == seeds[1] != seeds[2] == seeds[3]
+    assert rows[0][0]["max_position_error_m"] != rows[1][0]["max_position_error_m"]
+    seeds_all = {batch_seed(0, p, d, c) for p in ("paper", "circle") for d in ("a", "b")
+                 for c in (0, 1)}  # fmt: skip
+    assert len(seeds_all) == 8
 
 
 def test_a_plant_failure_is_recorded_not_raised(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -117,7 +117,7 @@ def _summary(repro: Reproduction) -> str:
         f"{ref.duration:.1f} s"
     )
     speed = ", ".join(f"{n} {repro.real_time_factor(n):.0f}×" for n in repro.wall_s)
-    rows.append(f"plant: {repro.plant}; simulated/wall-clock time: {speed}")
+    rows.append(f"plant: {repro.plant.label}; simulated/wall-clock time: {speed}")
     return "\n".join(rows)
 
 

@@ -88,6 +88,11 @@ class PlantConfig:
     scenario: str = "nominal"
     odometry: bool = False
 
+    @property
+    def label(self) -> str:
+        """e.g. "kinematic/combined" or "mujoco/low_friction (odometry)"."""
+        return f"{self.kind}/{self.scenario}" + (" (odometry)" if self.odometry else "")
+
     def __post_init__(self) -> None:
         if self.kind not in ("kinematic", "mujoco"):
             raise ValueError(f"plant.kind must be kinematic or mujoco, got {self.kind!r}")

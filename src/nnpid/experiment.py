@@ -1,6 +1,6 @@
 """The paper's experiment (§4-5) as a library call: path, timing, every controller, every lap.
 
-from nnpid.config import Config
+from nnpid.config import Config, PlantConfig
 from nnpid.experiment import reproduce
 result = reproduce(Config())
 result.metrics["nn_pid"].max_position_error_m
@@ -15,7 +15,7 @@ from functools import partial
 
 import numpy as np
 
-from nnpid.config import Config
+from nnpid.config import Config, PlantConfig
 from nnpid.controllers.base import Controller
 from nnpid.controllers.kanayama import Kanayama
 from nnpid.controllers.mlp import parameter_names
@@ -73,7 +73,7 @@ class Reproduction:
     runs: dict[str, Run]
     evaluations: dict[str, Evaluation]
     parameter_names: list[str]
-    plant: str = "kinematic/nominal"  # the plant kind and scenario the runs were driven on
+    plant: PlantConfig = field(default_factory=PlantConfig)  # the plant the runs were driven on
     wall_s: dict[str, float] = field(default_factory=dict)  # wall time of each controller's runs
 
     def real_time_factor(self, name: str) -> float:
@@ -172,9 +172,7 @@ def run_experiment(
         for label, part in parts.items():
             evaluations[label] = evaluate(label, part, changes, config.cost_threshold)
     names = parameter_names(config.nn_pid.network.sizes)
-    plant = f"{config.plant.kind}/{config.plant.scenario}"
-    plant += " (odometry)" if config.plant.odometry else ""
-    return Reproduction(pts, lap, runs, evaluations, names, plant, wall_s)
+    return Reproduction(pts, lap, runs, evaluations, names, config.plant, wall_s)
 
 
 def _simulate(

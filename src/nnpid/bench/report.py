@@ -44,9 +44,8 @@ def write_results(rows: Sequence[dict[str, Any]], path: Path) -> None:
 
 
 def _values(rows: Sequence[dict[str, Any]], metric: str) -> np.ndarray:
-    """A metric over runs; a failed run without the value counts as +inf (it pushes p95 up)."""
-    out = np.array([row.get(metric, np.inf) for row in rows], dtype=float)
-    return np.where(np.isnan(out) & np.array([r["failed"] for r in rows]), np.inf, out)
+    """A metric over runs; NaN where a run has no value (failed before scoring, never settled)."""
+    return np.array([row.get(metric, np.nan) for row in rows], dtype=float)
 
 
 def _stat(values: np.ndarray, q: float) -> float:

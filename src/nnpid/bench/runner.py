@@ -122,32 +122,24 @@ class Store:
     """The partial folder of a bench: its manifest and one JSON file per finished unit."""
 
     def __init__(self, out: Path, manifest: dict[str, Any]) -> None:
-        self.root = out.parent / f".{out.name}.bench-partial"
+        self.root = _partial_root(out)
         self.units = self.root / "units"
-        path = self.root / "manifest.json"
-        if path.exists():
-            try:
-                found = json.loads(path.read_text())
-            except (OSError, json.JSONDecodeError) as exc:
-                raise ValueError(
-                    f"{path}: unreadable ({exc}); delete {self.root} to restart"
-                ) from None
-            if found != json.loads(json.dumps(manifest)):
-                raise ValueError(
-                    f"{self.root}: an unfinished bench with other arguments is there; rerun it "
-                    "with the same arguments to finish it, or delete that folder"
-                )
+        if _stored_matches(out, manifest) is False:
+            raise ValueError(
+                f"{self.root}: an unfinished bench with other arguments is there; rerun it "
+                "with the same arguments to finish it, or delete that folder"
+            )
         self.units.mkdir(parents=True, exist_ok=True)
+        path = self.root / "manifest.json"
         if not path.exists():
             _write_atomic(path, json.dumps(manifest, indent=1))
 
     @staticmethod
     def unfinished(out: Path, manifest: dict[str, Any]) -> bool:
         """Whether `out` has a partial folder of a bench with exactly this manifest."""
-        path = out.parent / f".{out.name}.bench-partial" / "manifest.json"
         try:
-            return bool(json.loads(path.read_text()) == json.loads(json.dumps(manifest)))
-        except (OSError, json.JSONDecodeError):
+            return _stored_matches(out, manifest) is True
+        except ValueError:
             return False
 
     def load(self, key: str) -> UnitResult | None:
@@ -162,6 +154,25 @@ class Store:
 
     def remove(self) -> None:
         shutil.rmtree(self.root)
+
+
+def _partial_root(out: Path) -> Path:
+    return out.parent / f".{out.name}.bench-partial"
+
+
+def _stored_matches(out: Path, manifest: dict[str, Any]) -> bool | None:
+    """Whether the partial folder of `out` was started with `manifest` (None: there is none).
+
+    Raises ValueError if its manifest cannot be read.
+    """
+    path = _partial_root(out) / "manifest.json"
+    if not path.exists():
+        return None
+    try:
+        found = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: unreadable ({exc}); delete {path.parent} to restart") from None
+    return bool(found == json.loads(json.dumps(manifest)))
 
 
 def _write_atomic(path: Path, text: str) -> None:

@@ -49,4 +49,4 @@ def true_pose_of(plant: Plant) -> np.ndarray:
 
     Controllers see ``pose()`` (what the robot measures); errors are scored on the true pose.
     """
-    return plant.true_pose() if isinstance(plant, _Observed) else plant.pose()
+    return true_pose_source(plant)()

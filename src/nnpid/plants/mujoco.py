@@ -157,7 +157,9 @@ class MujocoPlant:
             mujoco.mj_step(
                 self.model, data, nstep=max(1, round(SETTLE_TIME / self.params.timestep))
             )
-        self._check(0, data, messages)
+        reason = self._step_failure(data, messages)
+        if reason is not None:
+            raise PlantFailure(f"MuJoCo plant, settling at rest, {reason}")
         return data
 
     def _placed(self, pose: np.ndarray) -> mujoco.MjData:
@@ -213,10 +215,9 @@ class MujocoPlant:
             data.ctrl[self._servo] = targets[i]
             with _mujoco_warnings() as messages:
                 mujoco.mj_step(self.model, data, nstep=n)
-            reason = self._failure(data)
+            reason = self._step_failure(data, messages)
             if reason is not None:
-                detail = f" (MuJoCo: {messages[0]})" if messages else ""
-                self._fail(i, f"step ending at t = {data.time:.3f} s: {reason}{detail}")
+                self._fail(i, reason)
         before = self._true
         angles = self._encoders()
         turns = angles - self._angles
@@ -248,14 +249,13 @@ class MujocoPlant:
             )
         return n
 
-    def _check(self, i: int, data: mujoco.MjData, messages: list[str]) -> None:
-        """Raise PlantFailure if robot i's state is not finite or not physical any more."""
+    def _step_failure(self, data: mujoco.MjData, messages: list[str]) -> str | None:
+        """Why the step just taken left the state non-finite or unphysical (None: it did not)."""
         reason = self._failure(data)
-        if reason is not None:
-            detail = f" (MuJoCo: {messages[0]})" if messages else ""
-            raise PlantFailure(
-                f"MuJoCo plant, robot {i}, step ending at t = {data.time:.3f} s: {reason}{detail}"
-            )
+        if reason is None:
+            return None
+        detail = f" (MuJoCo: {messages[0]})" if messages else ""
+        return f"step ending at t = {data.time:.3f} s: {reason}{detail}"
 
     def _failure(self, data: mujoco.MjData) -> str | None:
         if any(data.warning[w].number for w in _BAD_STATE) or not (

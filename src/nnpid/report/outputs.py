@@ -71,7 +71,7 @@ def metrics_document(repro: Reproduction, baseline: Reproduction | None = None) 
     """
     ref = repro.reference
     document = {
-        "plant": repro.plant,
+        "plant": repro.plant.label,
         "trajectory": {
             "n_points": ref.n_samples,
             "duration_s": ref.duration,
@@ -92,7 +92,7 @@ def metrics_document(repro: Reproduction, baseline: Reproduction | None = None) 
         "paper": PAPER,
     }
     if baseline is not None:
-        document["baseline_plant"] = baseline.plant
+        document["baseline_plant"] = baseline.plant.label
         document["baseline_runs"] = {
             n: e.metrics.as_dict() for n, e in baseline.evaluations.items()
         }
@@ -166,7 +166,7 @@ def differences(repro: Reproduction) -> str:
 
 def plant_comparison(repro: Reproduction, baseline: Reproduction) -> str:
     """A section with every evaluation's metrics on both plants, side by side."""
-    a, b = baseline.plant, repro.plant
+    a, b = baseline.plant.label, repro.plant.label
     lines = [
         f"## On both plants: {a} and {b}",
         "",
@@ -183,7 +183,7 @@ def plant_comparison(repro: Reproduction, baseline: Reproduction) -> str:
             f"| {k.rms_position_error_m * 1e3:.3f} | {m.rms_position_error_m * 1e3:.3f} "
             f"| {k.max_heading_error_rad:.4g} | {m.max_heading_error_rad:.4g} |"
         )
-    if b.startswith("mujoco"):
+    if repro.plant.kind == "mujoco":
         lines += [
             "",
             "The physics plant starts the robot from rest and its servos need a few periods to "
