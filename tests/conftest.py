@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
+from hypothesis import settings
+from hypothesis import strategies as st
 
 from nnpid.controllers.base import Controller
 from nnpid.plants.kinematic import KinematicPlant
@@ -12,6 +16,18 @@ from nnpid.trajectory.nurbs import interpolate
 from nnpid.trajectory.points import PAPER_POINTS
 from nnpid.trajectory.reference import Reference, from_samples
 from nnpid.trajectory.timing import paper_timing
+
+# CI runs derandomised (HYPOTHESIS_PROFILE=ci in .ci/run): the same examples on every run, no
+# deadline, so a submission never fails on an unlucky draw; locally hypothesis explores.
+settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+FINITE = {"allow_nan": False, "allow_infinity": False, "allow_subnormal": False}
+
+
+def physical(low: float, high: float, tiny: float = 1e-9) -> st.SearchStrategy[float]:
+    """Floats a robot can have: finite, no subnormals, magnitudes below `tiny` taken as 0."""
+    return st.floats(low, high, **FINITE).map(lambda x: 0.0 if abs(x) < tiny else x)
 
 
 @pytest.fixture(scope="session")

@@ -159,8 +159,9 @@ def finished(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_bench_writes_every_output(finished: Path) -> None:
-    assert {p.name for p in finished.iterdir()} == {"results.csv", "summary.md", "bench.json",
-                                                    "figures"}  # fmt: skip
+    assert {p.name for p in finished.iterdir()} == {
+        "results.csv", "summary.md", "bench.json", "figures", ".nnpid.json"
+    }  # fmt: skip
     rows = _rows(finished / "results.csv")
     assert len(rows) == 2 * 2 * 3  # disturbances x controllers x runs
     assert {r["seed"] for r in rows} == {"0", "1", "2"}

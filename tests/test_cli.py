@@ -87,15 +87,15 @@ def test_track_open_path_with_nn_reports_both_laps(tmp_path: Path) -> None:
     assert runs["nn_pid"]["max_position_error_m"] < 0.01
 
 
-def test_overwrite_replaces_and_refusal_keeps(tmp_path: Path, capsys) -> None:
+def test_overwrite_never_replaces_a_user_folder(tmp_path: Path, capsys) -> None:
     out = tmp_path / "out"
     out.mkdir()
     (out / "mine.txt").write_text("keep me")
-    assert main(["reproduce", "--out", str(out), "--quiet"]) == 2
-    assert "not empty" in capsys.readouterr().err
-    assert (out / "mine.txt").read_text() == "keep me"
-    assert main(["reproduce", "--out", str(out), "--quiet", "--overwrite"]) == 0
-    assert (out / "metrics.json").exists() and not (out / "mine.txt").exists()
+    for extra in ([], ["--overwrite"]):
+        assert main(["reproduce", "--out", str(out), "--quiet", *extra]) == 2
+        assert "not written by nnpid" in capsys.readouterr().err
+        assert [p.name for p in out.iterdir()] == ["mine.txt"]
+        assert (out / "mine.txt").read_text() == "keep me"
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
 
 

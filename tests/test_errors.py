@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import FINITE, physical
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
@@ -21,7 +22,7 @@ from nnpid.errors import (
     wrap_angle,
 )
 
-finite = {"allow_nan": False, "allow_infinity": False}
+finite = FINITE
 BELOW_MINUS_PI = float(np.nextafter(-np.pi, -np.inf))
 
 
@@ -87,7 +88,7 @@ def test_wrap_angle_stays_in_half_open_interval_at_the_boundary(angle):
 
 
 @settings(max_examples=200, deadline=None)
-@given(angle=st.floats(-1e3, 1e3, **finite))
+@given(angle=physical(-1e3, 1e3))
 @example(angle=BELOW_MINUS_PI)
 def test_wrap_angle_in_interval_and_equal_modulo_two_pi(angle):
     w = float(wrap_angle(angle))
@@ -141,10 +142,10 @@ def test_eq4_target_ahead_is_positive_e_x():
 
 @settings(max_examples=60, deadline=None)
 @given(
-    ex=st.floats(-10, 10, **finite),
-    ey=st.floats(-10, 10, **finite),
-    eth=st.floats(-3, 3, **finite),
-    theta=st.floats(-20, 20, **finite),
+    ex=physical(-10, 10),
+    ey=physical(-10, 10),
+    eth=physical(-3, 3),
+    theta=physical(-20, 20),
 )
 def test_eq4_rotation_preserves_norm_and_heading_error(ex, ey, eth, theta):
     e_r = to_robot_frame(np.array([ex, ey, eth]), theta)
@@ -195,16 +196,12 @@ def test_eq5_zero_error_and_matching_commands_is_an_equilibrium():
 
 @settings(max_examples=60, deadline=None)
 @given(
-    pose_d=st.tuples(
-        st.floats(-3, 3, **finite), st.floats(-3, 3, **finite), st.floats(-math.pi, math.pi)
-    ),
-    offset=st.tuples(
-        st.floats(-0.5, 0.5, **finite), st.floats(-0.5, 0.5, **finite), st.floats(-1.5, 1.5)
-    ),
-    v_d=st.floats(-0.5, 0.5, **finite),
-    omega_d=st.floats(-2, 2, **finite),
-    v=st.floats(-0.5, 0.5, **finite),
-    omega=st.floats(-2, 2, **finite),
+    pose_d=st.tuples(physical(-3, 3), physical(-3, 3), st.floats(-math.pi, math.pi)),
+    offset=st.tuples(physical(-0.5, 0.5), physical(-0.5, 0.5), st.floats(-1.5, 1.5)),
+    v_d=physical(-0.5, 0.5),
+    omega_d=physical(-2, 2),
+    v=physical(-0.5, 0.5),
+    omega=physical(-2, 2),
 )
 def test_eq5_error_dynamics_equals_finite_difference_of_true_error(
     pose_d, offset, v_d, omega_d, v, omega

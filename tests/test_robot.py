@@ -10,13 +10,13 @@ import math
 
 import numpy as np
 import pytest
+from conftest import FINITE, physical
 from hypothesis import given, settings
-from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from nnpid.robot import Robot, unicycle_step
 
-finite = {"allow_nan": False, "allow_infinity": False}
+finite = FINITE
 
 
 def arc_closed_form(pose: np.ndarray, v: float, omega: float, t: np.ndarray) -> np.ndarray:
@@ -83,10 +83,10 @@ def test_eq1_pure_rotation_and_pure_translation():
 
 @settings(max_examples=60, deadline=None)
 @given(
-    v=st.floats(-2, 2, **finite),
-    omega=st.floats(-5, 5, **finite),
-    r=st.floats(0.01, 0.5, **finite),
-    track=st.floats(0.05, 1.0, **finite),
+    v=physical(-2, 2),
+    omega=physical(-5, 5),
+    r=physical(0.01, 0.5),
+    track=physical(0.05, 1.0),
 )
 def test_eq1_round_trip_body_wheels_body(v, omega, r, track):
     robot = Robot(wheel_radius=r, track_width=track)
@@ -97,10 +97,10 @@ def test_eq1_round_trip_body_wheels_body(v, omega, r, track):
 
 @settings(max_examples=60, deadline=None)
 @given(
-    left=st.floats(-50, 50, **finite),
-    right=st.floats(-50, 50, **finite),
-    r=st.floats(0.01, 0.5, **finite),
-    track=st.floats(0.05, 1.0, **finite),
+    left=physical(-50, 50),
+    right=physical(-50, 50),
+    r=physical(0.01, 0.5),
+    track=physical(0.05, 1.0),
 )
 def test_eq1_round_trip_wheels_body_wheels(left, right, r, track):
     robot = Robot(wheel_radius=r, track_width=track)
@@ -197,10 +197,10 @@ def test_eq2_step_is_continuous_in_omega_across_zero():
 
 @settings(max_examples=30, deadline=None)
 @given(
-    v=st.floats(-1, 1, **finite),
-    omega=st.floats(-3, 3, **finite),
-    theta=st.floats(-math.pi, math.pi, **finite),
-    dt=st.floats(0.01, 1.0, **finite),
+    v=physical(-1, 1),
+    omega=physical(-3, 3),
+    theta=physical(-math.pi, math.pi),
+    dt=physical(0.01, 1.0),
 )
 def test_eq2_exact_step_matches_solve_ivp(v, omega, theta, dt):
     pose0 = np.array([0.4, -0.3, theta])
@@ -272,9 +272,9 @@ def test_saturate_without_limit_is_identity():
 
 @settings(max_examples=60, deadline=None)
 @given(
-    v=st.floats(-3, 3, **finite),
-    omega=st.floats(-20, 20, **finite),
-    limit=st.floats(0.5, 30, **finite),
+    v=physical(-3, 3),
+    omega=physical(-20, 20),
+    limit=physical(0.5, 30),
 )
 def test_saturate_caps_wheels_and_keeps_curvature_property(v, omega, limit):
     robot = Robot(max_wheel_speed=limit)

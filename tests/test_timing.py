@@ -20,7 +20,7 @@ from nnpid.trajectory.points import PAPER_POINTS
 from nnpid.trajectory.reference import Reference, consistent_feedforward, from_samples
 from nnpid.trajectory.timing import paper_timing, profile_timing, speed_limit
 
-finite = {"allow_nan": False, "allow_infinity": False}
+finite = {"allow_nan": False, "allow_infinity": False, "allow_subnormal": False}
 DT, V_MAX = 0.1, 0.3  # paper §4
 
 

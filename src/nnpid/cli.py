@@ -15,9 +15,10 @@ from nnpid.bench.runner import Bench, Store, run_bench
 from nnpid.bench.suite import SUITES
 from nnpid.config import Config, PlantConfig, load_config
 from nnpid.experiment import ALL_CONTROLLERS, Reproduction, run_experiment
+from nnpid.outdir import OutputError, check_out_dir, staged
 from nnpid.plants.base import PlantFailure
 from nnpid.report.animation import animate, preferred_suffix
-from nnpid.report.outputs import check_out_dir, staged, write_outputs
+from nnpid.report.outputs import write_outputs
 from nnpid.trajectory.paths import path_points
 from nnpid.trajectory.points import read_points
 
@@ -43,7 +44,9 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument("--out", type=Path, required=True, help="output folder (created)")
     common.add_argument("--config", type=Path, help="TOML file; defaults are the paper's")
     common.add_argument("--seed", type=int, help="seed of the network initialisation")
-    common.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    common.add_argument(
+        "--overwrite", action="store_true", help="replace an earlier nnpid output folder --out"
+    )
     common.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     common.add_argument(
         "--plant", choices=("kinematic", "mujoco"), help="plant kind (default: [plant] kind)"
@@ -133,6 +136,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PlantFailure as exc:  # the run failed (unstable physics): nothing was written
         print(f"error: the run failed: {exc}", file=sys.stderr)
         return 1
+    except OutputError as exc:  # writing the outputs failed: nothing half-written is left
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
 
 
 def _config(args: argparse.Namespace) -> Config:
@@ -177,16 +183,16 @@ def _reproduce(args: argparse.Namespace) -> int:
     if args.command == "track":
         points = read_points(args.points, config.path.degree)
         controllers = _names("--controller", args.controller, ALL_CONTROLLERS)
-    check_out_dir(args.out, args.overwrite)
+    out = check_out_dir(args.out, args.overwrite)
     curve = config.curve(points if points is not None else config.points())
     config.reference(curve)  # timing errors surface here, before any simulation
     progress = _Progress(not args.quiet)
-    repro = run_experiment(config, controllers, points, progress)
-    baseline = None
-    if config.plant != PlantConfig():  # the same experiment on the ideal plant, side by side
-        baseline = run_experiment(replace(config, plant=PlantConfig()), controllers, points)
-    progress.close()
-    with staged(args.out) as tmp:
+    with staged(out, args.overwrite, args.command) as tmp:  # an unwritable --out fails now
+        repro = run_experiment(config, controllers, points, progress)
+        baseline = None
+        if config.plant != PlantConfig():  # the same experiment on the ideal plant, side by side
+            baseline = run_experiment(replace(config, plant=PlantConfig()), controllers, points)
+        progress.close()
         write_outputs(repro, tmp, baseline)
         if args.animate:
             _animate(repro, config, tmp, args.quiet)
@@ -244,13 +250,16 @@ def _bench(args: argparse.Namespace) -> int:
             "layers, bipolar/logistic/linear); pass --no-throughput"
         )
     # A bench killed after its outputs were moved into place finishes on the same command.
-    check_out_dir(args.out, args.overwrite or Store.unfinished(args.out, bench.manifest()))
+    overwrite = args.overwrite or Store.unfinished(args.out, bench.manifest())
+    out = check_out_dir(args.out, overwrite)
     refs = bench.references()  # timing errors surface here, before any simulation
     total = sum(u.count * refs[u.path].n_samples for u in bench.units())
     try:
         with tqdm(total=total, unit="robot-step", unit_scale=True, desc="bench",
                   disable=True if args.quiet else None) as bar:  # fmt: skip
-            rows = run_bench(bench, args.out, args.jobs or 1, not args.no_throughput, bar.update)
+            rows = run_bench(
+                bench, out, overwrite, args.jobs or 1, not args.no_throughput, bar.update
+            )
     except KeyboardInterrupt:
         print("interrupted: run the same command again to resume", file=sys.stderr)
         return 130

@@ -29,8 +29,8 @@ from nnpid.bench.suite import Suite, Unit, batch_seed, reference, units
 from nnpid.bench.throughput import measure
 from nnpid.config import Config
 from nnpid.experiment import make_controller
+from nnpid.outdir import staged
 from nnpid.plants.base import PlantFailure
-from nnpid.report.outputs import staged
 from nnpid.sim import simulate
 from nnpid.trajectory.reference import Reference
 
@@ -247,11 +247,17 @@ def per_step_us(bench: Bench, results: list[UnitResult]) -> dict[str, float]:
 
 
 def run_bench(
-    bench: Bench, out: Path, jobs: int, throughput: bool, tick: Tick | None = None
+    bench: Bench,
+    out: Path,
+    overwrite: bool,
+    jobs: int,
+    throughput: bool,
+    tick: Tick | None = None,
 ) -> list[dict[str, Any]]:
     """Run (or finish) `bench` and write its outputs into `out`; returns the rows of results.csv.
 
-    The caller has checked that `out` may be written (check_out_dir).
+    The caller has checked that `out` may be written (outdir.check_out_dir, which returns it
+    resolved); `overwrite` allows replacing an earlier nnpid output folder there.
     """
     store = Store(out, bench.manifest())
     results = execute(bench, store, jobs, tick)
@@ -269,7 +275,7 @@ def run_bench(
     header = {"suite": suite.name, "version": suite.version, "runs": bench.runs,
               "seed": bench.seed, "settle_threshold": suite.settle_threshold,
               "failure_threshold": suite.failure_threshold}  # fmt: skip
-    with staged(out) as tmp:
+    with staged(out, overwrite, "bench") as tmp:
         write_results(rows, tmp / "results.csv")
         write_summary(rows, header, tmp / "summary.md")
         (tmp / "figures").mkdir()

@@ -1,17 +1,11 @@
 """Everything `nnpid reproduce` / `nnpid track` write into their output folder.
 
-Files are written into a temporary sibling of the target folder and moved into place only when
-complete, so an interrupted or failed run never leaves a half-written folder behind.
+The folder itself (a temporary sibling moved into place when complete) is `nnpid.outdir`'s.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -24,43 +18,6 @@ from nnpid.report.tables import (
     write_timeseries_csv,
     write_trajectory_csv,
 )
-
-
-def check_out_dir(out: Path, overwrite: bool) -> None:
-    """Refuse (ValueError) to write into an existing non-empty folder without --overwrite, or
-    below a file; missing parent folders are fine (they are created when the outputs are)."""
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"{out}: exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise ValueError(f"{out}: folder is not empty (pass --overwrite to replace it)")
-    parent = next((p for p in out.absolute().parents if p.exists()), None)
-    if parent is not None and not parent.is_dir():
-        raise ValueError(f"{parent}: exists and is not a folder")
-    here = Path.cwd().resolve()
-    if out.resolve() == here or out.resolve() in here.parents:
-        raise ValueError(f"{out}: is the current folder or contains it; choose another --out")
-
-
-@contextmanager
-def staged(out: Path) -> Iterator[Path]:
-    """Yield a temporary sibling folder; on success replace `out` with it, on failure delete it.
-
-    Missing parent folders of `out` are created (like ``mkdir -p``).
-    """
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old = None
-    if out.exists():
-        old = out.with_name(f".{out.name}.old.{os.getpid()}")
-        out.rename(old)
-    tmp.rename(out)
-    if old is not None:
-        shutil.rmtree(old)
 
 
 def metrics_document(repro: Reproduction, baseline: Reproduction | None = None) -> dict[str, Any]:
