@@ -75,7 +75,7 @@ def test_pid_tv_anti_windup_stops_integration_while_saturated() -> None:
     for _ in range(50):
         u = pid.sample(np.array([[0.5, 0.5, 0.5]]), 0.3, 0.0, 0.1)
     np.testing.assert_allclose(np.abs(u), 0.01)
-    np.testing.assert_array_equal(pid._integral, 0.0)
+    np.testing.assert_array_equal(pid.states.integral, 0.0)
 
 
 def test_pid_tv_integral_removes_a_constant_velocity_bias(circle) -> None:

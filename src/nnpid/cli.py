@@ -14,7 +14,10 @@ from nnpid.batch import supported
 from nnpid.bench.runner import Bench, Store, run_bench
 from nnpid.bench.suite import SUITES
 from nnpid.config import Config, PlantConfig, load_config
-from nnpid.experiment import ALL_CONTROLLERS, Reproduction, run_experiment
+from nnpid.experiment import ALL_CONTROLLERS, FROZEN, Reproduction, run_experiment
+from nnpid.learning.model import load_model
+from nnpid.learning.report import write_report as write_training_report
+from nnpid.learning.train import train
 from nnpid.outdir import OutputError, check_out_dir, staged
 from nnpid.plants.base import PlantFailure
 from nnpid.report.animation import animate, preferred_suffix
@@ -55,6 +58,9 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument(
         "--odometry", action="store_true", help="mujoco: pose from the wheel encoders"
     )
+    common.add_argument(
+        "--model", type=Path, help=f"model.json of nnpid train: adds the controller {FROZEN}"
+    )
     reproduce = sub.add_parser(
         "reproduce", parents=[common], help="the paper's experiment, figures and table"
     )
@@ -67,6 +73,12 @@ def _parser() -> argparse.ArgumentParser:
         command.add_argument(
             "--animate", action="store_true", help="also write a top-view animation of each run"
         )
+    training = sub.add_parser("train", help="train the stand-alone network on the PID-TV")
+    training.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    training.add_argument("--config", type=Path, help="TOML file; [train] sets the training")
+    training.add_argument("--seed", type=int, help="seed of the data set and the training")
+    training.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    training.add_argument("--quiet", action="store_true", help="no summary")
     bench = sub.add_parser("bench", parents=[common], help="compare controllers over a suite")
     bench.add_argument("--suite", default="standard", help="scenario suite (default: standard)")
     bench.add_argument("--runs", type=int, help="seeded runs per cell (default: the suite's)")
@@ -129,6 +141,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "bench":
             return _bench(args)
+        if args.command == "train":
+            return _train(args)
         return _reproduce(args)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -154,6 +168,9 @@ def _config(args: argparse.Namespace) -> Config:
         plant = replace(plant, scenario=args.scenario)
     if args.odometry:
         plant = replace(plant, odometry=True)
+    if args.model is not None:
+        load_model(args.model)  # a bad model file fails here, before any work
+        config = replace(config, model=str(args.model.resolve()))
     try:
         config = replace(config, plant=plant)
         config.make_plant()  # an unknown scenario or bad [physics] fails here, before any work
@@ -179,10 +196,10 @@ def _names(option: str, text: str | None, valid: Sequence[str]) -> tuple[str, ..
 def _reproduce(args: argparse.Namespace) -> int:
     config = _config(args)
     points = None
-    controllers: tuple[str, ...] = ALL_CONTROLLERS
+    controllers: tuple[str, ...] = ALL_CONTROLLERS + ((FROZEN,) if config.model else ())
     if args.command == "track":
         points = read_points(args.points, config.path.degree)
-        controllers = _names("--controller", args.controller, ALL_CONTROLLERS)
+        controllers = _names("--controller", args.controller, (*ALL_CONTROLLERS, FROZEN))
     out = check_out_dir(args.out, args.overwrite)
     curve = config.curve(points if points is not None else config.points())
     config.reference(curve)  # timing errors surface here, before any simulation
@@ -240,7 +257,11 @@ def _bench(args: argparse.Namespace) -> int:
         seed=config.seed,
         paths=paths,
         disturbances=_names("--disturbances", args.disturbances, scenarios),
-        controllers=_names("--controllers", args.controllers, suite.controllers),
+        controllers=_names(
+            "--controllers",
+            args.controllers,
+            suite.controllers + ((FROZEN,) if config.model else ()),
+        ),
         config=config,
         config_text=args.config.read_text() if args.config else "",
     )
@@ -266,6 +287,20 @@ def _bench(args: argparse.Namespace) -> int:
     if not args.quiet:
         failures = sum(row["failed"] for row in rows)
         print(f"{len(rows)} runs, {failures} failed; wrote {args.out}/ (summary.md, results.csv)")
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    out = check_out_dir(args.out, args.overwrite)
+    with staged(out, args.overwrite, "train") as tmp:  # an unwritable --out fails now
+        model, history, valid = train(config, args.seed)
+        model.save(tmp / "model.json")
+        write_training_report(model, history, valid, tmp / "report.html")
+    if not args.quiet:
+        r2 = ", ".join(f"{v:.4f}" for v in model.info["validation"]["r2"])
+        print(f"held-out R² (u_1, u_2): {r2}; {history.seconds:.1f} s")
+        print(f"wrote {args.out}/ (model.json, report.html)")
     return 0
 
 

@@ -1,7 +1,8 @@
 """One typed, validated configuration: TOML in, defaults = the paper (§4).
 
 Sections mirror the dataclasses they fill: [robot], [path], [timing], [pid_tv], [kanayama],
-[nn_pid], [nn_pid_paper], [rpp], [mpc], [plant], [physics]; top-level keys `seed` and `laps`.
+[nn_pid], [nn_pid_paper], [rpp], [mpc], [plant], [physics], [train]; top-level keys `seed`,
+`laps` and `model`.
 An unknown key, a wrong type or an out-of-range value raises ValueError naming the file and the
 field.
 """
@@ -24,6 +25,7 @@ from nnpid.controllers.mpc import MpcParams
 from nnpid.controllers.nn_pid import NnPidConfig, paper_variant
 from nnpid.controllers.pid_tv import PidTvGains
 from nnpid.controllers.pure_pursuit import RppParams
+from nnpid.learning.settings import TrainSettings
 from nnpid.plants.base import Plant
 from nnpid.plants.disturbances import DISTURBANCES, make_plant
 from nnpid.plants.mjcf import PhysicsParams
@@ -116,6 +118,8 @@ class Config:
     mpc: MpcParams = field(default_factory=MpcParams)
     plant: PlantConfig = field(default_factory=PlantConfig)
     physics: PhysicsParams = field(default_factory=PhysicsParams)
+    train: TrainSettings = field(default_factory=TrainSettings)
+    model: str | None = None  # model.json of `nnpid train`, for nn_pid_frozen (--model)
 
     def __post_init__(self) -> None:
         if self.laps < 2:

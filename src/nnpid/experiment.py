@@ -12,6 +12,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 
@@ -20,9 +21,11 @@ from nnpid.controllers.base import Controller
 from nnpid.controllers.kanayama import Kanayama
 from nnpid.controllers.mlp import parameter_names
 from nnpid.controllers.mpc import LtvMpc
+from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.nn_pid import NnPid
 from nnpid.controllers.pid_tv import PidTv
 from nnpid.controllers.pure_pursuit import RegulatedPurePursuit
+from nnpid.learning.model import load_model
 from nnpid.metrics import Metrics, direction_change_table, settling_time, summarize
 from nnpid.sim import Run, concat_runs, simulate
 from nnpid.trajectory.reference import Reference
@@ -106,6 +109,7 @@ Progress = Callable[[str, int, int], None]
 CONTROLLERS = ("pid_tv", "kanayama", "nn_pid", "nn_pid_paper")
 BASELINES = ("rpp", "mpc")
 ALL_CONTROLLERS = CONTROLLERS + BASELINES
+FROZEN = "nn_pid_frozen"  # the network of `nnpid train` driving alone; needs config.model
 
 
 def make_controller(name: str, config: Config) -> Controller:
@@ -118,6 +122,10 @@ def make_controller(name: str, config: Config) -> Controller:
         return NnPid(config.nn_pid, name="nn_pid")
     if name == "nn_pid_paper":
         return NnPid(config.nn_pid_paper, name="nn_pid_paper")
+    if name == FROZEN:
+        if config.model is None:
+            raise ValueError(f"{FROZEN} needs a trained model (--model FILE from nnpid train)")
+        return NnFrozen(load_model(Path(config.model)), name=FROZEN)
     if name == "rpp":
         return RegulatedPurePursuit(config.rpp)
     if name == "mpc":

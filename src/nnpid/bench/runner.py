@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
+from hashlib import sha256
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any
@@ -49,7 +50,12 @@ class Bench:
     config_text: str = ""  # the TOML the config came from, part of the manifest
 
     def manifest(self) -> dict[str, Any]:
+        model = self.config.model  # a trained network (nn_pid_frozen) is identified by content
+        extra = (
+            {} if model is None else {"model_sha256": sha256(Path(model).read_bytes()).hexdigest()}
+        )
         return {
+            **extra,
             "nnpid": version("nnpid"),
             "suite": asdict(self.suite),
             "runs": self.runs,

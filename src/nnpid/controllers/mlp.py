@@ -102,6 +102,35 @@ class Mlp:
         cost = 0.5 * np.sum((target - acts[-1]) ** 2, axis=1)
         return grad_w, s, cost
 
+    def forward_shared(
+        self, weights: Sequence[np.ndarray], biases: Sequence[np.ndarray], x: np.ndarray
+    ) -> list[np.ndarray]:
+        """Eq. (8) for ONE network (W_m: (s_m, s_{m-1}), b_m: (s_m,)) on a batch x (B, s_0)."""
+        out = [x]
+        for w, b, name in zip(weights, biases, self.activations, strict=True):
+            out.append(ACTIVATIONS[name][0](out[-1] @ w.T + b))
+        return out
+
+    def backward_shared(
+        self, weights: Sequence[np.ndarray], acts: Sequence[np.ndarray], grad_out: np.ndarray
+    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Eq. (10)'s sensitivities for one network, summed over a batch (offline training).
+
+        grad_out: ∂L/∂a_N per sample (B, s_N) of any loss L = Σ_samples ℓ(a_N). With
+        grad_out = -(target - a_N) this is the sum over the batch of :meth:`gradients`.
+        Returns (∂L/∂W_m, ∂L/∂b_m) with the shapes of the weights and biases.
+        """
+        n_layers = len(weights)
+        grad_w: list[np.ndarray] = [np.empty(0)] * n_layers
+        grad_b: list[np.ndarray] = [np.empty(0)] * n_layers
+        s = ACTIVATIONS[self.activations[-1]][1](acts[-1]) * grad_out
+        for m in range(n_layers - 1, -1, -1):
+            grad_w[m] = s.T @ acts[m]
+            grad_b[m] = s.sum(axis=0)
+            if m:
+                s = ACTIVATIONS[self.activations[m - 1]][1](acts[m]) * (s @ weights[m])
+        return grad_w, grad_b
+
     def n_parameters(self) -> int:
         return sum(i * o + o for i, o in zip(self.sizes[:-1], self.sizes[1:], strict=True))
 

@@ -63,6 +63,50 @@ class PidTvGains:
         return k, self.g * v_d, k
 
 
+class PidStates:
+    """The PID-TV's internal signals of the robot-frame error, for M robots.
+
+    integral: the clamped integral of e_r (m·s, m·s, rad·s), grown only while the command is
+    free (conditional-integration anti-windup). derivative: the first-order-filtered rate of e_r.
+    The teacher and the networks that imitate it (controllers/nn_frozen.py) share this law.
+    """
+
+    def __init__(self, gains: PidTvGains, n_robots: int = 1) -> None:
+        self.gains = gains
+        self.integral = np.zeros((n_robots, 3))
+        self.derivative = np.zeros((n_robots, 3))
+        self._previous: np.ndarray | None = None
+
+    def advance(self, e_r: np.ndarray, dt: float) -> None:
+        """Update the filtered rate with this step's error (before the law uses it)."""
+        rate = np.zeros_like(e_r) if self._previous is None else (e_r - self._previous) / dt
+        self._previous = e_r.copy()
+        self.derivative += dt / (self.gains.tau_d + dt) * (rate - self.derivative)
+
+    def integrate(self, e_r: np.ndarray, dt: float, free: np.ndarray) -> None:
+        """Grow the integral of robots whose command did not clip (free: (M, 1) booleans)."""
+        gains = self.gains
+        if gains.t_i is not None:
+            grown = np.clip(self.integral + e_r * dt, -gains.i_max, gains.i_max)
+            self.integral = np.where(free, grown, self.integral)
+
+
+def pid_law(
+    gains: PidTvGains,
+    e_r: np.ndarray,
+    derivative: np.ndarray,
+    integral: np.ndarray,
+    v_d: np.ndarray | float,
+    omega_d: np.ndarray | float,
+) -> np.ndarray:
+    """The unclipped PID-TV output u (M, 2) for errors, filtered rates and integrals (M, 3)."""
+    kx, ky, kth = gains.scheduled(np.asarray(v_d), np.asarray(omega_d))
+    blend = e_r + gains.t_d * derivative
+    if gains.t_i is not None:
+        blend = blend + integral / gains.t_i
+    return -np.stack([kx * blend[:, 0], ky * blend[:, 1] + kth * blend[:, 2]], axis=1)
+
+
 class PidTv:
     """Time-varying PID tracking controller; also the NN-PID's teacher (:meth:`sample`)."""
 
@@ -73,32 +117,17 @@ class PidTv:
         self.reset()
 
     def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
-        self._integral = np.zeros((n_robots, 3))
-        self._previous: np.ndarray | None = None
-        self._derivative = np.zeros((n_robots, 3))
+        self.states = PidStates(self.gains, n_robots)
         self._last_u = np.zeros((n_robots, 2))
 
     def sample(self, e_r: np.ndarray, v_d: float, omega_d: float, dt: float) -> np.ndarray:
         """u_m of eq. (12) for robot-frame errors e_r (M, 3); advances the I and D states."""
-        gains = self.gains
-        kx, ky, kth = gains.scheduled(np.asarray(v_d), np.asarray(omega_d))
-        if self._previous is None:
-            rate = np.zeros_like(e_r)
-        else:
-            rate = (e_r - self._previous) / dt
-        self._previous = e_r.copy()
-        self._derivative += dt / (gains.tau_d + dt) * (rate - self._derivative)
-        blend = e_r + gains.t_d * self._derivative
-        if gains.t_i is not None:
-            blend = blend + self._integral / gains.t_i
-        u = -np.stack([kx * blend[:, 0], ky * blend[:, 1] + kth * blend[:, 2]], axis=1)
-        u_max = np.asarray(gains.u_max)
+        states = self.states
+        states.advance(e_r, dt)
+        u = pid_law(self.gains, e_r, states.derivative, states.integral, v_d, omega_d)
+        u_max = np.asarray(self.gains.u_max)
         clipped = np.clip(u, -u_max, u_max)
-        if gains.t_i is not None:
-            free = np.all(clipped == u, axis=1, keepdims=True)
-            self._integral = np.where(
-                free, np.clip(self._integral + e_r * dt, -gains.i_max, gains.i_max), self._integral
-            )
+        states.integrate(e_r, dt, np.all(clipped == u, axis=1, keepdims=True))
         self._last_u = clipped
         return clipped
 

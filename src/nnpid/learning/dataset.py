@@ -1,0 +1,138 @@
+"""The training data set: (network input, teacher output u_m) over excited states.
+
+Each rollout drives M robots around one path on the kinematic plant with one disturbance
+(plants/disturbances.py), half of them from a random offset, every other robot with Gaussian
+command noise. In the first round the teacher (PID-TV) drives; in each DAgger round the current
+network drives (controllers/nn_frozen.py) and the teacher labels every state the network
+visits (Ross et al., 2011), so the data covers the states the network itself gets into.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nnpid.config import Config
+from nnpid.controllers.nn_frozen import NnFrozen
+from nnpid.controllers.pid_tv import PidTv
+from nnpid.errors import robot_frame_error
+from nnpid.learning.model import Model, features
+from nnpid.learning.settings import TrainSettings
+from nnpid.plants.disturbances import make_plant
+from nnpid.sim import simulate
+from nnpid.trajectory.nurbs import interpolate
+from nnpid.trajectory.paths import path_points
+from nnpid.trajectory.reference import Reference
+
+MAX_LABELLED_ERROR = 1.0  # m: states further than this from the path are not labelled
+
+
+class Labelled:
+    """Drives with the teacher or a network and records the teacher's label at every state.
+
+    Telemetry: "x", the raw network input (the teacher's own rate and integral states), and
+    "u_m", the teacher's output for it (eq. 12).
+    """
+
+    name = "labelled"
+
+    def __init__(self, config: Config, driver: Model | None, noise: tuple[float, float]) -> None:
+        self.teacher = PidTv(config.pid_tv)
+        self.driver = None if driver is None else NnFrozen(driver)
+        self.noise = np.asarray(noise)
+        self._telemetry: dict[str, np.ndarray] = {}
+
+    def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
+        self.teacher.reset(n_robots)
+        if self.driver is not None:
+            self.driver.reset(n_robots)
+        self.rng = np.random.default_rng(seed)
+        self.noisy = (np.arange(n_robots) % 2 == 1)[:, None]
+
+    def command(self, k: int, pose: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
+        e_r = robot_frame_error(ref.pose[k], pose)
+        integral = self.teacher.states.integral  # before this step's integration
+        u_m = self.teacher.sample(e_r, ref.v[k], ref.omega[k], ref.dt)
+        x = features(e_r, self.teacher.states.derivative, integral, ref.v[k], ref.omega[k])
+        self._telemetry = {"x": x, "u_m": u_m}
+        if self.driver is None:
+            v, omega = ref.v[k] - u_m[:, 0], ref.omega[k] - u_m[:, 1]
+        else:
+            v, omega = self.driver.command(k, pose, ref)
+        kick = self.rng.normal(size=(len(pose), 2)) * self.noise * self.noisy
+        return v + kick[:, 0], omega + kick[:, 1]
+
+    def telemetry(self) -> dict[str, np.ndarray]:
+        return self._telemetry
+
+
+@dataclass(frozen=True)
+class DataSet:
+    """Inputs x (N, 11), labels u_m (N, 2) and the trajectory each sample came from (N,)."""
+
+    x: np.ndarray
+    u_m: np.ndarray
+    group: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+    def join(self, other: DataSet) -> DataSet:
+        offset = self.group.max() + 1 if len(self) else 0
+        return DataSet(
+            np.vstack([self.x, other.x]),
+            np.vstack([self.u_m, other.u_m]),
+            np.concatenate([self.group, other.group + offset]),
+        )
+
+
+def start_poses(ref: Reference, settings: TrainSettings, rng: np.random.Generator) -> np.ndarray:
+    """Start poses (M, 3): the first desired pose, offset for a share of the robots."""
+    m = settings.robots
+    lateral, along, heading = (
+        rng.uniform(-1, 1, size=(3, m)) * np.array(settings.max_offset)[:, None]
+    )
+    off = np.arange(m) < round(settings.offset_fraction * m)
+    x, y, theta = ref.pose[0]
+    c, s = np.cos(theta), np.sin(theta)
+    pose = np.tile(ref.pose[0], (m, 1))
+    pose[:, 0] += np.where(off, c * along - s * lateral, 0.0)
+    pose[:, 1] += np.where(off, s * along + c * lateral, 0.0)
+    pose[:, 2] += np.where(off, heading, 0.0)
+    return pose
+
+
+def rollouts(
+    config: Config, settings: TrainSettings, seed: int, driver: Model | None = None
+) -> DataSet:
+    """One round of the data set: every (path, disturbance) rollout, labelled by the teacher."""
+    seq = np.random.SeedSequence(seed)
+    xs, us, groups = [], [], []
+    n_groups = 0
+    for path in settings.paths:
+        curve = interpolate(path_points(path), config.path.degree, config.path.parametrization)
+        lap = config.reference(curve)
+        ref = lap.laps(settings.laps) if lap.closed and settings.laps > 1 else lap
+        for disturbance in settings.disturbances:
+            child = seq.spawn(1)[0]
+            rng = np.random.default_rng(child)
+            run_seed = int(rng.integers(2**62))
+            with np.errstate(all="ignore"):
+                run = simulate(
+                    Labelled(config, driver, settings.command_noise),
+                    make_plant(disturbance, config.robot), ref, robot=config.robot,
+                    initial_pose=start_poses(ref, settings, rng), n_robots=settings.robots,
+                    seed=run_seed,
+                )  # fmt: skip
+            x = run.extra["x"][:, :: settings.stride]
+            u = run.extra["u_m"][:, :: settings.stride]
+            delta = np.hypot(x[..., 0], x[..., 1])
+            keep = np.isfinite(x).all(axis=2) & np.isfinite(u).all(axis=2)
+            keep &= delta < MAX_LABELLED_ERROR
+            group = np.broadcast_to(n_groups + np.arange(settings.robots)[:, None], keep.shape)
+            xs.append(x[keep])
+            us.append(u[keep])
+            groups.append(group[keep])
+            n_groups += settings.robots
+    return DataSet(np.vstack(xs), np.vstack(us), np.concatenate(groups))

@@ -1,0 +1,224 @@
+"""`nnpid train`: loss gradient, model.json round-trip and refusals, nn_pid_frozen, determinism."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nnpid.cli import main
+from nnpid.config import Config
+from nnpid.controllers.mlp import Mlp
+from nnpid.controllers.nn_frozen import NnFrozen
+from nnpid.learning.dataset import rollouts
+from nnpid.learning.model import INPUTS, Model, load_model
+from nnpid.learning.settings import TrainSettings
+from nnpid.learning.train import loss_and_gradients
+from nnpid.plants.kinematic import KinematicPlant
+from nnpid.sim import simulate
+from nnpid.trajectory.paths import circle as circle_points
+from nnpid.trajectory.reference import Reference
+
+TINY = """
+seed = 3
+[train]
+paths = ["circle"]
+disturbances = ["nominal", "offset"]
+robots = 2
+stride = 4
+dagger_rounds = 1
+hidden = [6]
+activations = ["tanh", "linear"]
+epochs = 3
+batch_size = 64
+"""
+
+
+def _random_model(rng: np.random.Generator, hidden: tuple[int, ...] = (5, 4)) -> Model:
+    network = Mlp((len(INPUTS), *hidden, 2), ("tanh",) * len(hidden) + ("linear",))
+    weights, biases = network.init(rng, 1)
+    return Model(
+        network=network,
+        weights=tuple(w[0] for w in weights),
+        biases=tuple(rng.normal(scale=0.3, size=b[0].shape) for b in biases),
+        input_offset=rng.normal(scale=0.1, size=len(INPUTS)),
+        input_scale=rng.uniform(0.5, 2.0, size=len(INPUTS)),
+        output_scale=np.array([0.3, 2.0]),
+        teacher=Config().pid_tv,
+    )
+
+
+def test_training_loss_gradient_matches_central_differences() -> None:
+    rng = np.random.default_rng(0)
+    model = _random_model(rng)
+    raw = rng.normal(scale=0.1, size=(7, len(INPUTS)))
+    u_m = rng.normal(scale=0.1, size=(7, 2))
+    w = rng.uniform(0.5, 2.0, size=7)
+    _, grad_w, grad_b = loss_and_gradients(model, raw, u_m, w)
+    h = 1e-6
+    for params, grads in ((model.weights, grad_w), (model.biases, grad_b)):
+        for p, g in zip(params, grads, strict=True):
+            numeric = np.zeros_like(p)
+            for idx in np.ndindex(p.shape):
+                old = p[idx]
+                p[idx] = old + h
+                up = loss_and_gradients(model, raw, u_m, w)[0]
+                p[idx] = old - h
+                down = loss_and_gradients(model, raw, u_m, w)[0]
+                p[idx] = old
+                numeric[idx] = (up - down) / (2 * h)
+            np.testing.assert_allclose(g, numeric, rtol=1e-5, atol=1e-9)
+
+
+def test_batch_backpropagation_is_the_sum_of_the_per_network_eq10() -> None:
+    net = Mlp((4, 5, 3, 2), ("bipolar", "logistic", "linear"))
+    rng = np.random.default_rng(1)
+    weights, biases = net.init(rng, 1)
+    x, target = rng.normal(size=(6, 4)), rng.normal(size=(6, 2))
+    tiled_w = [np.repeat(w, 6, axis=0) for w in weights]
+    tiled_b = [np.repeat(b, 6, axis=0) for b in biases]
+    per_w, per_b, _ = net.gradients(tiled_w, tiled_b, x, target)
+    shared_w, shared_b = [w[0] for w in weights], [b[0] for b in biases]
+    acts = net.forward_shared(shared_w, shared_b, x)
+    np.testing.assert_allclose(acts[-1], net.forward(tiled_w, tiled_b, x)[-1], rtol=1e-13)
+    grad_w, grad_b = net.backward_shared(shared_w, acts, -(target - acts[-1]))
+    for a, b in zip(grad_w + grad_b, per_w + per_b, strict=True):
+        np.testing.assert_allclose(a, b.sum(axis=0), rtol=1e-12, atol=1e-14)
+
+
+def test_anchored_output_is_zero_on_the_path() -> None:
+    model = _random_model(np.random.default_rng(2))
+    raw = np.zeros((3, len(INPUTS)))
+    raw[:, 9], raw[:, 10] = [0.1, 0.2, 0.3], [0.0, -0.5, 1.0]
+    np.testing.assert_array_equal(model.predict(raw), 0.0)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("train")
+    (root / "tiny.toml").write_text(TINY)
+    out = root / "model"
+    assert main(["train", "--out", str(out), "--config", str(root / "tiny.toml"), "--quiet"]) == 0
+    return out
+
+
+def test_train_writes_a_model_that_loads_and_predicts_exactly(trained: Path) -> None:
+    assert {"model.json", "report.html"} <= {p.name for p in trained.iterdir()}
+    doc = json.loads((trained / "model.json").read_text())
+    for key in ("architecture", "inputs", "outputs", "teacher", "weights", "biases",
+                "training", "dataset", "validation", "nnpid_version"):  # fmt: skip
+        assert key in doc
+    assert doc["architecture"]["sizes"] == [11, 6, 2]
+    assert len(doc["dataset"]["samples_per_round"]) == 2  # the teacher's round and one DAgger
+    model = load_model(trained / "model.json")
+    config = Config(seed=3)
+    settings = replace(config.train, paths=("circle",), disturbances=("nominal",), robots=2)
+    data = rollouts(config, settings, 11)
+    weights = [np.array(w) for w in doc["weights"]]
+    biases = [np.array(b) for b in doc["biases"]]
+    again = replace(model, weights=tuple(weights), biases=tuple(biases))
+    np.testing.assert_array_equal(model.predict(data.x), again.predict(data.x))
+    assert len(doc["validation"]["r2"]) == 2 and doc["validation"]["loss"] > 0
+    assert "data:image/png;base64," in (trained / "report.html").read_text()
+
+
+def test_same_seed_gives_a_byte_identical_model(trained: Path, tmp_path: Path) -> None:
+    (tmp_path / "tiny.toml").write_text(TINY)
+    out = tmp_path / "again"
+    assert main(["train", "--out", str(out), "--config", str(tmp_path / "tiny.toml"),
+                 "--quiet"]) == 0  # fmt: skip
+    assert (out / "model.json").read_bytes() == (trained / "model.json").read_bytes()
+    other = tmp_path / "other"
+    assert main(["train", "--out", str(other), "--config", str(tmp_path / "tiny.toml"),
+                 "--seed", "4", "--quiet"]) == 0  # fmt: skip
+    assert (other / "model.json").read_bytes() != (trained / "model.json").read_bytes()
+
+
+def _edit(doc: dict, change: str) -> None:
+    if change == "version":
+        doc["format_version"] = 2
+    elif change == "shape":
+        doc["weights"][0] = doc["weights"][0][:-1]
+    elif change == "nan":
+        doc["biases"][-1][0] = float("nan")
+    elif change == "sizes":
+        doc["architecture"]["sizes"][0] = 5
+    elif change == "missing":
+        del doc["teacher"]
+    elif change == "scale":
+        doc["inputs"]["scale"][0] = 0.0
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [("version", "format_version: unknown version 2"), ("shape", "weights[0] has shape"),
+     ("nan", "biases[1] has a non-finite value"), ("sizes", "architecture.sizes must start"),
+     ("missing", "missing field 'teacher'"), ("scale", "inputs.scale must be positive")],
+)  # fmt: skip
+def test_loading_refuses_a_malformed_model_in_one_line(
+    trained: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], change: str, message: str
+) -> None:
+    doc = json.loads((trained / "model.json").read_text())
+    _edit(doc, change)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="^" + str(bad).replace(".", r"\.")) as info:
+        load_model(bad)
+    assert message in str(info.value) and "\n" not in str(info.value)
+    out = tmp_path / "out"
+    code = main(["track", "--points", str(bad), "--controller", "nn_pid_frozen", "--model",
+                 str(bad), "--out", str(out), "--quiet"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and message in err
+    assert not out.exists()
+
+
+def test_loading_refuses_what_is_not_a_model(tmp_path: Path) -> None:
+    for text, message in (("{", "not a JSON model file"), ("[]", "not an nnpid-model file")):
+        path = tmp_path / "m.json"
+        path.write_text(text)
+        with pytest.raises(ValueError, match=message):
+            load_model(path)
+
+
+def test_nn_pid_frozen_through_the_command_line(trained: Path, tmp_path: Path) -> None:
+    points = tmp_path / "circle.csv"
+    points.write_text("x,y\n" + "\n".join(f"{x},{y}" for x, y in circle_points(1.0, 12)) + "\n")
+    out = tmp_path / "track"
+    code = main(["track", "--points", str(points), "--controller", "pid_tv,nn_pid_frozen",
+                 "--model", str(trained / "model.json"), "--out", str(out), "--quiet"])  # fmt: skip
+    assert code == 0
+    runs = json.loads((out / "metrics.json").read_text())["runs"]
+    assert set(runs) == {"pid_tv", "nn_pid_frozen"}
+    assert np.isfinite(runs["nn_pid_frozen"]["max_position_error_m"])
+
+
+def test_nn_pid_frozen_needs_a_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    points = tmp_path / "circle.csv"
+    points.write_text("x,y\n" + "\n".join(f"{x},{y}" for x, y in circle_points(1.0, 12)) + "\n")
+    code = main(["track", "--points", str(points), "--controller", "nn_pid_frozen",
+                 "--out", str(tmp_path / "o"), "--quiet"])  # fmt: skip
+    assert code == 2 and "needs a trained model" in capsys.readouterr().err
+
+
+def test_the_frozen_network_drives_not_the_teacher(circle: Reference) -> None:
+    """A network whose last layer is zero commands exactly the feedforward (eq. 9, u_n = 0)."""
+    ref = circle
+    model = _random_model(np.random.default_rng(4))
+    silent = replace(model, weights=(*model.weights[:-1], np.zeros_like(model.weights[-1])))
+    start = ref.pose[0] + np.array([0.0, 0.1, 0.1])
+    run = simulate(NnFrozen(silent), KinematicPlant(), ref, initial_pose=start)
+    np.testing.assert_array_equal(run.v, ref.v)
+    np.testing.assert_array_equal(run.omega, ref.omega)
+    moved = simulate(NnFrozen(model), KinematicPlant(), ref, initial_pose=start)
+    assert not np.allclose(moved.v, ref.v)
+
+
+def test_train_settings_are_validated() -> None:
+    with pytest.raises(ValueError, match="train.paths: unknown"):
+        TrainSettings(paths=("nowhere",))
+    with pytest.raises(ValueError, match="train.activations needs 2"):
+        TrainSettings(hidden=(4,), activations=("tanh",))
