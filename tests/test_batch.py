@@ -18,7 +18,9 @@ CONFIGS = {
     "default": NnPidConfig(),
     "paper": paper_variant(),
     "robot_ff": NnPidConfig(inputs="robot_ff"),
-    "act_then_update": NnPidConfig(update_before_act=False, learning_rate=1.0),
+    "decaying_rate_zero_output": NnPidConfig(
+        learning_rate=1.0, learning_rate_halflife=50.0, init="zero_output"
+    ),
     "teacher": NnPidConfig(mode="teacher"),
     "frozen": NnPidConfig(mode="frozen"),
     "no_supervisor_no_integral": replace(

@@ -164,3 +164,18 @@ def test_console_script_has_no_traceback_on_bad_input(tmp_path: Path) -> None:
     )  # fmt: skip
     assert proc.returncode == 2
     assert proc.stderr.strip().startswith("error:") and "Traceback" not in proc.stderr
+
+
+def test_reports_have_the_feedforward_baseline_and_the_discriminating_scenario(
+    reproduced: Path,
+) -> None:
+    doc = json.loads((reproduced / "metrics.json").read_text())
+    assert {"feedforward", "feedforward_paper"} <= set(doc["runs"])
+    assert "feedforward" in doc["discriminating"]["runs"]
+    paper = doc["spreads"]["ideal"]["nn_pid_paper"]["max_position_error_m"]
+    assert paper["min"] <= paper["median"] <= paper["max"]
+    report = (reproduced / "report.md").read_text()
+    assert "| feedforward |" in report and "## Discriminating scenario" in report
+    # from 0.1 m, 0.2 rad off the path with disturbances, feedforward alone loses the path
+    hard = doc["discriminating"]["runs"]
+    assert hard["feedforward"]["max_position_error_m"] > 10 * hard["pid_tv"]["max_position_error_m"]

@@ -6,14 +6,17 @@ import numpy as np
 import pytest
 
 from nnpid.controllers.base import Controller
+from nnpid.controllers.feedforward import Feedforward
 from nnpid.controllers.kanayama import Kanayama, KanayamaGains
 from nnpid.controllers.nn_pid import NnPid, NnPidConfig, paper_variant
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
+from nnpid.errors import global_error, to_robot_frame
 from nnpid.metrics import summarize
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.sim import simulate
 
 FACTORIES = {
+    "feedforward": Feedforward,
     "pid_tv": PidTv,
     "kanayama": Kanayama,
     "nn_pid": NnPid,
@@ -129,11 +132,58 @@ def test_nn_pid_online_updates_every_step_and_learns(paper_reference) -> None:
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
-def test_fresh_network_never_loses_the_path(seed: int, paper_reference) -> None:
-    """From fresh weights the supervised hand-over keeps lap 1 within 21.7 mm (the paper's δ)."""
-    for config in (NnPidConfig(), paper_variant()):
-        run = simulate(NnPid(config), KinematicPlant(), paper_reference, seed=seed)
-        assert summarize(run).max_position_error_m <= 0.0217
+def test_fresh_default_network_never_loses_the_path(seed: int, paper_reference) -> None:
+    """From fresh weights, its own predictions driving, lap 1 stays within 21.7 mm (paper's δ)."""
+    run = simulate(NnPid(), KinematicPlant(), paper_reference, seed=seed)
+    assert summarize(run).max_position_error_m <= 0.0217
+
+
+def test_applied_command_is_the_prediction_made_before_the_update(paper_reference) -> None:
+    """The command of step k is u_n(x_k) of the weights before step k's eq. (10) update: replaying
+    the recorded weights of step k-1 on step k's state gives exactly the applied command, and it
+    differs from the teacher's u_m (so the teacher is not what drives)."""
+    nn = NnPid(NnPidConfig(trust_region=None))
+    start = paper_reference.pose[0] + np.array([0.0, 0.03, 0.05])
+    run = simulate(nn, KinematicPlant(), paper_reference, seed=3, initial_pose=start)
+    u_applied = np.column_stack([run.v_d - run.v, run.omega_d - run.omega])
+    replay = NnPid(NnPidConfig(trust_region=None))
+    replay.reset(1, seed=3)
+    sizes = replay.network.sizes
+    for k in (1, 10, 100):
+        params = run.extra["params"][k - 1]  # after the update of step k-1
+        offset = 0
+        for m, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+            replay.weights_[m][0] = params[offset : offset + fan_in * fan_out].reshape(fan_out, -1)
+            offset += fan_in * fan_out
+            replay.biases_[m][0] = params[offset : offset + fan_out]
+            offset += fan_out
+        e = global_error(paper_reference.pose[k], run.pose[k][None])
+        x = replay.features(e, to_robot_frame(e, run.pose[k][None, 2]), paper_reference.v[k],
+                            paper_reference.omega[k])  # fmt: skip
+        np.testing.assert_allclose(replay.predict(x)[0], u_applied[k], rtol=0, atol=1e-12)
+        assert np.abs(u_applied[k] - run.extra["u_m"][k]).max() > 1e-6
+
+
+def test_clip_counter_counts_only_clipped_steps(paper_reference) -> None:
+    """`clipped` is true exactly where |u_n - u_m| > ε in a component."""
+    run = simulate(NnPid(), KinematicPlant(), paper_reference, seed=1,
+                   initial_pose=paper_reference.pose[0] + np.array([0.0, 0.1, 0.2]))  # fmt: skip
+    eps = np.asarray(NnPidConfig().trust_region)
+    expected = np.any(np.abs(run.extra["u_n"] - run.extra["u_m"]) > eps, axis=1)
+    np.testing.assert_array_equal(run.extra["clipped"], expected)
+    assert 0 < expected.sum() < len(expected)
+
+
+def test_warm_start_starts_every_robot_from_the_given_weights(paper_reference) -> None:
+    source = NnPid()
+    source.reset(1, seed=7)
+    single = ([w[0] for w in source.weights_], [b[0] for b in source.biases_])
+    warm = NnPid(initial=single)
+    warm.reset(3, seed=123)  # the seed does not matter with a warm start
+    for w, w0 in zip(warm.weights_, source.weights_, strict=True):
+        np.testing.assert_array_equal(w, np.repeat(w0, 3, axis=0))
+    with pytest.raises(ValueError, match="layer 1"):
+        NnPid(initial=([np.zeros((4, 5)), *single[0][1:]], single[1]))
 
 
 def test_supervisor_bounds_a_bad_network(paper_reference) -> None:
@@ -145,7 +195,7 @@ def test_supervisor_bounds_a_bad_network(paper_reference) -> None:
     u_applied = np.column_stack([run.v_d - run.v, run.omega_d - run.omega])
     eps = np.asarray(nn.config.trust_region)
     assert np.all(np.abs(u_applied - run.extra["u_m"]) <= eps + 1e-12)
-    assert run.extra["supervised"].all()
+    assert run.extra["clipped"].all()
     assert summarize(run).max_position_error_m < 0.1
 
 
@@ -157,6 +207,6 @@ def test_supervisor_falls_back_to_the_teacher_when_the_network_diverges(paper_re
     with np.errstate(invalid="ignore", over="ignore"):
         run = simulate(nn, KinematicPlant(), paper_reference, reset=False)
     pid = simulate(PidTv(), KinematicPlant(), paper_reference)
-    assert run.extra["supervised"].all()
+    assert run.extra["clipped"].all()
     np.testing.assert_array_equal(run.v, pid.v)
     np.testing.assert_array_equal(run.omega, pid.omega)

@@ -15,7 +15,7 @@ from matplotlib.image import imread
 
 from nnpid.controllers.mlp import parameter_names
 from nnpid.errors import global_error, to_robot_frame
-from nnpid.experiment import PAPER_TABLE3, Reproduction, evaluate
+from nnpid.experiment import PAPER_TABLE3, Reproduction, evaluate, nn_stats
 from nnpid.report import figures, html, tables
 from nnpid.robot import Robot
 from nnpid.sim import Run
@@ -54,7 +54,8 @@ def _run(ref: Reference, name: str, nn: bool, seed: int = 0) -> Run:
             "cost": cost,
             "u_m": rng.normal(size=(k, 2)),
             "u_n": rng.normal(size=(k, 2)),
-            "supervised": rng.random(k) < 0.25,
+            "u": rng.normal(size=(k, 2)),
+            "clipped": rng.random(k) < 0.25,
             "params": np.cumsum(rng.normal(size=(k, len(parameter_names(SIZES)))), axis=0),
         }
     e = global_error(ref.pose, pose)
@@ -88,14 +89,14 @@ def _reproduction() -> Reproduction:
         "nn_pid_paper": _run(two, "nn_pid_paper", nn=True, seed=2),
     }
     evaluations = {
-        "pid_tv": evaluate("pid_tv", runs["pid_tv"], changes, 1e-4),
-        ODD_NAME: evaluate(ODD_NAME, runs["pid_tv"].select(two.lap == 0), changes, 1e-4),
+        "pid_tv": evaluate("pid_tv", runs["pid_tv"], changes),
+        ODD_NAME: evaluate(ODD_NAME, runs["pid_tv"].select(two.lap == 0), changes),
     }
     for name in ("nn_pid", "nn_pid_paper"):
         run = runs[name]
-        first = evaluate(name, run.select(run.lap == 0), changes, 1e-4)
-        evaluations[f"{name}_first_lap"] = first
-        evaluations[name] = evaluate(name, run.select(run.lap == 1), changes, 1e-4)
+        for label, part in ((f"{name}_first_lap", run.select(run.lap == 0)),
+                            (name, run.select(run.lap == 1))):  # fmt: skip
+            evaluations[label] = evaluate(label, part, changes, nn_stats(part, run, 1e-4, True))
     points = np.vstack([lap.pose[5:-1:20, :2], lap.pose[5:6, :2]])  # last point repeats the first
     return Reproduction(points, lap, runs, evaluations, parameter_names(SIZES))
 
@@ -162,15 +163,15 @@ def test_table3_rows_and_csv(repro: Reproduction, tmp_path: Path) -> None:
 
 
 def test_metrics_markdown_has_every_evaluation_and_the_paper(repro: Reproduction) -> None:
-    text = tables.metrics_markdown(repro)
+    text = tables.metrics_markdown(repro.evaluations)
     lines = {line.split("|")[1].strip(): line for line in text.splitlines()[2:]}
     assert set(lines) == set(repro.evaluations) | {"paper"}
     assert "| 5.000 | 5.000 |" in lines["nn_pid"]  # max and RMS δ in mm
     assert "| 10.000 | 10.000 |" in lines["nn_pid_first_lap"]
     assert lines["paper"].startswith("| paper | 21.7 | — | 0.021 | 0.004 | 0.0007 | 0.07 |")
-    clipped = 100 * np.mean(repro.evaluations["nn_pid"].run.extra["supervised"])
-    assert f"{clipped:.1f} %" in lines["nn_pid"]
-    assert lines["pid_tv"].rstrip().endswith("| — | — |")
+    clipped = 100 * np.mean(repro.evaluations["nn_pid"].run.extra["clipped"])
+    assert lines["nn_pid"].rstrip().endswith(f"| {clipped:.1f} % |")
+    assert lines["pid_tv"].rstrip().endswith("| — | — | — |")
 
 
 # --- CSV exports ---------------------------------------------------------------------------------
@@ -179,7 +180,7 @@ def test_metrics_markdown_has_every_evaluation_and_the_paper(repro: Reproduction
 def test_timeseries_csv_round_trips_exactly(repro: Reproduction, tmp_path: Path) -> None:
     run = repro.runs["nn_pid"]
     header, body = _read_csv(tables.write_timeseries_csv(run, tmp_path / "run.csv"))
-    assert header[:4] == ["t", "lap", "x", "y"] and header[-1] == "supervised"
+    assert header[:4] == ["t", "lap", "x", "y"] and header[-1] == "clipped"
     assert len(body) == len(run.t)
     cols = {name: [row[i] for row in body] for i, name in enumerate(header)}
     expected = {
@@ -192,12 +193,12 @@ def test_timeseries_csv_round_trips_exactly(repro: Reproduction, tmp_path: Path)
         "wheel_right_d": run.wheel_d[:, 1],
         "cost": run.extra["cost"],
         "u_n_omega": run.extra["u_n"][:, 1],
-        "supervised": run.extra["supervised"],
+        "clipped": run.extra["clipped"],
     }
     for name, values in expected.items():
         read = np.array([float(c) for c in cols[name]])
         np.testing.assert_array_equal(read, np.asarray(values, dtype=float), err_msg=name)
-    assert set(cols["lap"]) == {"0", "1"} and set(cols["supervised"]) <= {"0", "1"}
+    assert set(cols["lap"]) == {"0", "1"} and set(cols["clipped"]) <= {"0", "1"}
     again = tables.write_timeseries_csv(run, tmp_path / "again.csv")
     assert again.read_bytes() == (tmp_path / "run.csv").read_bytes()
 

@@ -92,7 +92,7 @@ def simulate_nn_pid(
     _kernel(
         start, ref.pose, per_step, ref.lap.astype(np.int64), ref.dt,
         weights[0], biases[0], weights[1], biases[1], weights[2], biases[2],
-        _INPUTS[g.inputs], _MODES[g.mode], g.update_before_act, g.learning_rate,
+        _INPUTS[g.inputs], _MODES[g.mode], g.learning_rate, g.learning_rate_halflife or 0.0,
         np.asarray(g.input_scale, float), np.asarray(g.output_scale, float),
         g.trust_region is not None, np.asarray(g.trust_region or (0.0, 0.0), float),
         0.0 if t.t_i is None else t.t_i, t.t_d, t.tau_d, np.asarray(t.u_max, float), t.i_max,
@@ -200,12 +200,11 @@ def _forward(w1, b1, w2, b2, w3, b3, x, a1, a2, out, n, tmp, bits, scale):
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _backprop(w1, b1, w2, b2, w3, b3, x, a1, a2, out, target, alpha, s1, s2, s3, o1, o2,
-              refresh, n, tmp, bits, scale):  # fmt: skip
+def _backprop(w1, b1, w2, b2, w3, b3, x, a1, a2, out, target, alpha, s1, s2, s3):
     """One step of eq. (10) on E = ½‖target − out‖² (eq. 11), in place, for each lane.
 
-    s1, s2, s3 receive the sensitivities of eq. (10), o1, o2 the activations the update uses.
-    With `refresh`, the same pass over the weights re-runs eq. (8) with the updated weights.
+    a1, a2, out are the activations of the forward pass (eq. 8) that made the prediction;
+    s1, s2, s3 receive the sensitivities of eq. (10).
     """
     h1, h2 = a1.shape[0], a2.shape[0]
     for i in range(2):
@@ -223,45 +222,31 @@ def _backprop(w1, b1, w2, b2, w3, b3, x, a1, a2, out, target, alpha, s1, s2, s3,
             for j in range(h2):
                 back += w2[j, i, lane] * s2[j, lane]
             s1[i, lane] = 0.5 * (1.0 - a1[i, lane] * a1[i, lane]) * back
-    o1[:] = a1
-    o2[:] = a2
     for i in range(h1):
         for lane in range(LANES):
             b1[i, lane] -= alpha * s1[i, lane]
-            n[lane] = b1[i, lane]
         for j in range(x.shape[0]):
             for lane in range(LANES):
                 w1[i, j, lane] -= alpha * s1[i, lane] * x[j, lane]
-                n[lane] += w1[i, j, lane] * x[j, lane]
-        if refresh:
-            _bipolar(n, a1[i], tmp, bits, scale)
     for i in range(h2):
         for lane in range(LANES):
             b2[i, lane] -= alpha * s2[i, lane]
-            n[lane] = b2[i, lane]
         for j in range(h1):
             for lane in range(LANES):
-                w2[i, j, lane] -= alpha * s2[i, lane] * o1[j, lane]
-                n[lane] += w2[i, j, lane] * a1[j, lane]
-        if refresh:
-            _logistic(n, a2[i], tmp, bits, scale)
+                w2[i, j, lane] -= alpha * s2[i, lane] * a1[j, lane]
     for i in range(2):
         for lane in range(LANES):
             b3[i, lane] -= alpha * s3[i, lane]
-            n[lane] = b3[i, lane]
         for j in range(h2):
             for lane in range(LANES):
-                w3[i, j, lane] -= alpha * s3[i, lane] * o2[j, lane]
-                n[lane] += w3[i, j, lane] * a2[j, lane]
-        if refresh:
-            out[i] = n
+                w3[i, j, lane] -= alpha * s3[i, lane] * a2[j, lane]
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def _kernel(
     start, pose_d, per_step, lap, dt,
     W1, B1, W2, B2, W3, B3,
-    inputs, mode, update_first, alpha, in_scale, out_scale, has_tr, tr,
+    inputs, mode, alpha, halflife, in_scale, out_scale, has_tr, tr,
     t_i, t_d, tau_d, u_max, i_max,
     r, track, w_max,
     metrics, pose_rec, cmd_rec, cost_rec,
@@ -293,7 +278,6 @@ def _kernel(
         x = np.zeros((n_in, LANES))
         a1, a2, out = np.empty((h1, LANES)), np.empty((h2, LANES)), np.empty((2, LANES))
         s1, s2, s3 = np.empty((h1, LANES)), np.empty((h2, LANES)), np.empty((2, LANES))
-        o1, o2 = np.empty((h1, LANES)), np.empty((h2, LANES))
         n, tmp = np.empty(LANES), np.empty(LANES)
         bits = np.empty(LANES, np.int64)
         scale = bits.view(np.float64)
@@ -348,9 +332,6 @@ def _kernel(
                 for i in range(2):
                     cost[lane] += 0.5 * (u_m[i, lane] - out[i, lane] * out_scale[i]) ** 2
                     target[i, lane] = u_m[i, lane] / out_scale[i]
-            if learn:  # eq. (10) on this sample; u_n is then re-predicted or the one from before
-                _backprop(w1, b1, w2, b2, w3, b3, x, a1, a2, out, target, alpha, s1, s2, s3,
-                          o1, o2, update_first, n, tmp, bits, scale)  # fmt: skip
             for lane in range(LANES):
                 u0, u1 = out[0, lane] * out_scale[0], out[1, lane] * out_scale[1]
                 if mode == 1:
@@ -375,6 +356,9 @@ def _kernel(
                 acc[3, lane] = _max(acc[3, lane], abs(v_cmd[lane] - v_d))
                 acc[4, lane] = _max(acc[4, lane], abs(om_cmd[lane] - om_d))
                 acc[5, lane] = _max(_max(acc[5, lane], abs(wl_ - wdl)), abs(wr_ - wdr))
+            if learn:  # eq. (10) on this sample, after the prediction has driven
+                alpha_k = alpha if halflife <= 0 else alpha * halflife / (halflife + k)
+                _backprop(w1, b1, w2, b2, w3, b3, x, a1, a2, out, target, alpha_k, s1, s2, s3)
             if k == n_steps - 1 or lap[k + 1] != lap[k]:
                 for lane in range(real):
                     metrics[rob[lane], lap[k]] = acc[:, lane]

@@ -208,7 +208,9 @@ def _reproduce(args: argparse.Namespace) -> int:
         repro = run_experiment(config, controllers, points, progress)
         baseline = None
         if config.plant != PlantConfig():  # the same experiment on the ideal plant, side by side
-            baseline = run_experiment(replace(config, plant=PlantConfig()), controllers, points)
+            baseline = run_experiment(
+                replace(config, plant=PlantConfig()), controllers, points, discriminating=False
+            )
         progress.close()
         write_outputs(repro, tmp, baseline)
         if args.animate:

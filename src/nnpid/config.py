@@ -1,8 +1,8 @@
 """One typed, validated configuration: TOML in, defaults = the paper (§4).
 
-Sections mirror the dataclasses they fill: [robot], [path], [timing], [pid_tv], [kanayama],
-[nn_pid], [nn_pid_paper], [rpp], [mpc], [plant], [physics], [train]; top-level keys `seed`,
-`laps` and `model`.
+Sections mirror the dataclasses they fill: [robot], [path], [timing], [reference], [pid_tv],
+[kanayama], [nn_pid], [nn_pid_paper], [rpp], [mpc], [plant], [physics], [train]; top-level keys
+`seed`, `laps` and `model`.
 An unknown key, a wrong type or an out-of-range value raises ValueError naming the file and the
 field.
 """
@@ -79,6 +79,21 @@ class TimingConfig:
 
 
 @dataclass(frozen=True)
+class ReferenceConfig:
+    """feedforward: "consistent" (V_d, Ω_d that the exact step of eq. 2 turns into the next
+    desired sample, docs/reference.md) or "paper" (eq. 13's chord speed and Ω_d = V_d κ of
+    eqs. 14-15, as the paper writes them)."""
+
+    feedforward: Literal["consistent", "paper"] = "consistent"
+
+    def __post_init__(self) -> None:
+        if self.feedforward not in ("consistent", "paper"):
+            raise ValueError(
+                f"reference.feedforward must be consistent or paper, got {self.feedforward!r}"
+            )
+
+
+@dataclass(frozen=True)
 class PlantConfig:
     """kind: "kinematic" (the ideal model of eq. 2, optionally disturbed) or "mujoco" (the
     physics engine, docs/mujoco.md). scenario: a disturbance of the kinematic plant
@@ -110,6 +125,7 @@ class Config:
     robot: Robot = field(default_factory=Robot)
     path: PathConfig = field(default_factory=PathConfig)
     timing: TimingConfig = field(default_factory=TimingConfig)
+    reference_config: ReferenceConfig = field(default_factory=ReferenceConfig)  # [reference]
     pid_tv: PidTvGains = field(default_factory=PidTvGains)
     kanayama: KanayamaGains = field(default_factory=KanayamaGains)
     nn_pid: NnPidConfig = field(default_factory=NnPidConfig)
@@ -164,11 +180,16 @@ class Config:
         return plant
 
     def reference(self, curve: Nurbs) -> Reference:
-        """One lap (or the whole open path) of the configured time parametrisation."""
+        """One lap (or the whole open path) of the configured time parametrisation and
+        feedforward ([reference])."""
         t = self.timing
         if t.law == "paper":
-            return paper_timing(curve, t.dt, t.v_max)
-        return profile_timing(curve, t.dt, t.v_max, t.a_max, t.omega_max, self.robot)
+            ref = paper_timing(curve, t.dt, t.v_max)
+        else:
+            ref = profile_timing(curve, t.dt, t.v_max, t.a_max, t.omega_max, self.robot)
+        if self.reference_config.feedforward == "paper":
+            return ref.with_paper_feedforward()
+        return ref
 
 
 def _mujoco() -> types.ModuleType:
@@ -233,7 +254,7 @@ def _build(cls: type, table: dict[str, Any], where: str, base: Any = None) -> An
     values = {}
     for key, value in table.items():
         path = f"{where}.{key}" if where else key
-        if key not in names or key == "teacher":
+        if key not in names or key in ("teacher", "reference_config"):
             raise ValueError(f"unknown key {path!r}")
         values[key] = _convert(value, hints[key], path)
     if base is not None:
@@ -253,7 +274,11 @@ def load_config(path: Path | None = None) -> Config:
         raise ValueError(f"{path}: {exc}") from None
     try:
         paper = table.pop("nn_pid_paper", {})
+        reference = table.pop("reference", {})
         config = _build(Config, table, "")
+        if not isinstance(reference, dict):
+            raise ValueError("reference must be a table")
+        config = replace(config, reference_config=_build(ReferenceConfig, reference, "reference"))
         if paper:
             if not isinstance(paper, dict):
                 raise ValueError("nn_pid_paper must be a table")

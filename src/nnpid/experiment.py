@@ -4,6 +4,11 @@ from nnpid.config import Config, PlantConfig
 from nnpid.experiment import reproduce
 result = reproduce(Config())
 result.metrics["nn_pid"].max_position_error_m
+
+Two scenarios are run. "ideal" is the paper's: the robot starts on the path, on the configured
+plant (the ideal kinematic one by default). "discriminating" is the same path and robot starting
+0.1 m and 0.2 rad off the path, on the kinematic plant with the standard suite's combined
+disturbance: a scenario where feedforward alone fails, so it tells controllers apart.
 """
 
 from __future__ import annotations
@@ -16,17 +21,20 @@ from pathlib import Path
 
 import numpy as np
 
-from nnpid.config import Config, PlantConfig
+from nnpid.config import Config, PlantConfig, ReferenceConfig
 from nnpid.controllers.base import Controller
+from nnpid.controllers.feedforward import Feedforward
 from nnpid.controllers.kanayama import Kanayama
 from nnpid.controllers.mlp import parameter_names
 from nnpid.controllers.mpc import LtvMpc
 from nnpid.controllers.nn_frozen import NnFrozen
-from nnpid.controllers.nn_pid import NnPid
+from nnpid.controllers.nn_pid import NnPid, seeded_weights
 from nnpid.controllers.pid_tv import PidTv
 from nnpid.controllers.pure_pursuit import RegulatedPurePursuit
 from nnpid.learning.model import load_model
 from nnpid.metrics import Metrics, direction_change_table, settling_time, summarize
+from nnpid.plants.base import Plant
+from nnpid.plants.disturbances import make_plant
 from nnpid.sim import Run, concat_runs, simulate
 from nnpid.trajectory.reference import Reference
 
@@ -53,6 +61,34 @@ PAPER_TABLE3 = np.array(
         [9, 0.203, 19.624, 19.626],
     ]
 )
+# The discriminating start: (lateral m, heading rad) off the path's first pose.
+DISCRIMINATING_OFFSET = (0.1, 0.2)
+DISCRIMINATING_DISTURBANCE = "combined"
+SEEDS = tuple(range(10))  # the seeds every spread is taken over, counted from config.seed
+NOT_DISCRIMINATING = 2.0  # every controller within this factor of feedforward: says nothing
+
+
+@dataclass(frozen=True)
+class NnStats:
+    """What drove the robot, per run of a network (None where there is no such thing).
+
+    teacher_share: ‖u − u_m‖ / ‖u_m‖ of the applied command u against the teacher's u_m for the
+        same state (0: the teacher's command was applied), median and max over the steps where
+        u_m ≠ 0. prediction_error: ‖u_n − u_m‖ of the network's prediction before its update.
+    clipped_fraction: share of steps the supervisor changed the command (None: no supervisor).
+    cost_settling_s: time from the start of the whole run after which E stays below the
+        threshold (None: it never settles).
+    """
+
+    teacher_share_median: float
+    teacher_share_max: float
+    prediction_error_median: float
+    prediction_error_max: float
+    clipped_fraction: float | None
+    cost_settling_s: float | None
+
+    def as_dict(self) -> dict[str, float | None]:
+        return dict(self.__dict__)
 
 
 @dataclass(frozen=True)
@@ -63,13 +99,29 @@ class Evaluation:
     run: Run
     metrics: Metrics
     table3: np.ndarray  # rows (index, t, e_x mm, e_y mm, δ mm), see metrics.direction_change_table
-    cost_settling_s: float | None  # when the NN cost E settles (None: not an NN or never)
-    supervised_fraction: float | None  # share of steps the hand-over supervisor clipped
+    nn: NnStats | None = None
+
+
+@dataclass(frozen=True)
+class Spread:
+    """Metrics of one evaluation over seeds: name -> one value per seed (SEEDS order)."""
+
+    seeds: tuple[int, ...]
+    values: dict[str, np.ndarray]
+
+    def stats(self, key: str) -> tuple[float, float, float]:
+        """(min, median, max) of metric `key` over the seeds."""
+        v = self.values[key]
+        return float(np.min(v)), float(np.median(v)), float(np.max(v))
 
 
 @dataclass(frozen=True)
 class Reproduction:
-    """Everything `nnpid reproduce` reports. `runs` hold the full simulations (all laps)."""
+    """Everything `nnpid reproduce` reports. `runs` hold the full simulations (all laps).
+
+    evaluations: the ideal scenario, one seed; discriminating: the discriminating scenario, one
+    seed; spreads[scenario][evaluation]: metrics over SEEDS.
+    """
 
     points: np.ndarray  # the interpolation points (Table 2)
     reference: Reference  # one lap
@@ -78,6 +130,8 @@ class Reproduction:
     parameter_names: list[str]
     plant: PlantConfig = field(default_factory=PlantConfig)  # the plant the runs were driven on
     wall_s: dict[str, float] = field(default_factory=dict)  # wall time of each controller's runs
+    discriminating: dict[str, Evaluation] = field(default_factory=dict)
+    spreads: dict[str, dict[str, Spread]] = field(default_factory=dict)
 
     def real_time_factor(self, name: str) -> float:
         """Simulated seconds per wall-clock second of controller `name`'s closed loop."""
@@ -85,35 +139,56 @@ class Reproduction:
         return (run.t[-1] - run.t[0] + self.reference.dt) / self.wall_s[name]
 
 
-def evaluate(name: str, run: Run, changes: np.ndarray, cost_threshold: float) -> Evaluation:
-    """Metrics, Table 3 and NN statistics of `run`, already sliced to what is reported.
+def teacher_share(run: Run) -> np.ndarray:
+    """‖u − u_m‖ / ‖u_m‖ per step (NaN where u_m = 0) of a network's run."""
+    u, u_m = run.extra["u"], run.extra["u_m"]
+    norm = np.linalg.norm(u_m, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(norm > 0, np.linalg.norm(u - u_m, axis=-1) / norm, np.nan)
+
+
+def nn_stats(part: Run, whole: Run, cost_threshold: float, supervised: bool) -> NnStats:
+    """NnStats of the slice `part` of a network's single-robot run `whole`."""
+    share = teacher_share(part)
+    error = np.linalg.norm(part.extra["u_n"] - part.extra["u_m"], axis=-1)
+    finite = share[np.isfinite(share)]
+    return NnStats(
+        teacher_share_median=float(np.median(finite)) if len(finite) else float("nan"),
+        teacher_share_max=float(np.max(finite)) if len(finite) else float("nan"),
+        prediction_error_median=float(np.median(error)),
+        prediction_error_max=float(np.max(error)),
+        clipped_fraction=float(np.mean(part.extra["clipped"])) if supervised else None,
+        cost_settling_s=settling_time(whole.t - whole.t[0], whole.extra["cost"], cost_threshold),
+    )
+
+
+def evaluate(name: str, run: Run, changes: np.ndarray, nn: NnStats | None = None) -> Evaluation:
+    """Metrics and Table 3 of `run`, already sliced to what is reported.
 
     `changes` are the direction-change sample indices counted from the start of `run`.
     """
-    cost = run.extra.get("cost")
-    supervised = run.extra.get("supervised")
-    return Evaluation(
-        name=name,
-        run=run,
-        metrics=summarize(run),
-        table3=direction_change_table(run, changes[changes < len(run.t)]),
-        cost_settling_s=None if cost is None else settling_time(run.t, cost, cost_threshold),
-        supervised_fraction=None if supervised is None else float(np.mean(supervised)),
-    )
+    table3 = direction_change_table(run, changes[changes < len(run.t)])
+    return Evaluation(name=name, run=run, metrics=summarize(run), table3=table3, nn=nn)
 
 
 Progress = Callable[[str, int, int], None]
 
 
-# The controllers of the paper's experiment, and the stronger modern trackers to compare with.
-CONTROLLERS = ("pid_tv", "kanayama", "nn_pid", "nn_pid_paper")
+# The controllers of the paper's experiment (with the trivial baseline), and the stronger modern
+# trackers to compare with.
+CONTROLLERS = ("feedforward", "pid_tv", "kanayama", "nn_pid", "nn_pid_paper")
 BASELINES = ("rpp", "mpc")
 ALL_CONTROLLERS = CONTROLLERS + BASELINES
 FROZEN = "nn_pid_frozen"  # the network of `nnpid train` driving alone; needs config.model
+# Controllers too slow to run SEEDS robots at once in the discriminating scenario (one run each).
+SINGLE_CONTROLLERS = ("mpc",)
+PAPER_REFERENCE = "nn_pid_paper"  # the controller run on the paper's literal feedforward
 
 
 def make_controller(name: str, config: Config) -> Controller:
     """The controller called `name`, configured from `config`."""
+    if name == "feedforward":
+        return Feedforward()
     if name == "pid_tv":
         return PidTv(config.pid_tv)
     if name == "kanayama":
@@ -133,66 +208,189 @@ def make_controller(name: str, config: Config) -> Controller:
     raise ValueError(f"unknown controller {name!r} (one of {', '.join(ALL_CONTROLLERS)})")
 
 
+def controller_config(name: str, config: Config) -> Config:
+    """The config `name` runs with: nn_pid_paper on the paper's literal feedforward (eqs. 13-15)."""
+    if name == PAPER_REFERENCE or name == "feedforward_paper":
+        return replace(config, reference_config=ReferenceConfig(feedforward="paper"))
+    return config
+
+
+@dataclass(frozen=True)
+class _Scenario:
+    """How to build a fresh plant (an initial offset is one of its disturbance layers)."""
+
+    make_plant: Callable[[], Plant]
+
+
+def _discriminating(config: Config) -> _Scenario:
+    return _Scenario(
+        partial(make_plant, DISCRIMINATING_DISTURBANCE, config.robot, DISCRIMINATING_OFFSET)
+    )
+
+
 def run_experiment(
     config: Config,
     controllers: tuple[str, ...] = CONTROLLERS,
     points: np.ndarray | None = None,
     progress: Progress | None = None,
+    discriminating: bool = True,
 ) -> Reproduction:
-    """Track the configured path with each controller on the configured plant (config.plant).
+    """Track the configured path with each controller, in the ideal and discriminating scenarios.
 
     A closed path is driven `config.laps` laps in a row; an open path is driven `config.laps`
-    times from its start. Non-learning controllers are reported over the whole run. A network
-    is reported as NAME_first_lap (the first lap, from fresh weights), NAME (the last lap, after
-    online training, as in the paper) and NAME_frozen (one more lap from the start with the
-    learned weights frozen, no teacher and no supervisor: what the network alone has learned).
+    times from its start. Every controller is reported as NAME_first_lap (the first lap; for a
+    network, from fresh weights) and NAME (the last lap: the same window for every controller,
+    after online training for a network, as in the paper). A network is also reported as
+    NAME_frozen: one more lap from the start with the learned weights frozen, no teacher and no
+    supervisor: what the network alone has learned. With nn_pid_paper, "feedforward_paper" (the
+    paper's literal feedforward alone) is reported too. Spreads over SEEDS (robot i of a batch
+    has network seed config.seed + i) are run for the networks in the ideal scenario and for
+    every controller but SINGLE_CONTROLLERS in the discriminating one, whose single-seed
+    evaluations are robot 0 of those batches.
     """
     pts = config.points() if points is None else points
     for name in controllers:
         make_controller(name, config)  # unknown names fail before any work is done
     lap = config.reference(config.curve(pts))
-    ref = lap.laps(config.laps) if lap.closed else lap
     changes = lap.direction_changes()
+    names = list(controllers)
+    if PAPER_REFERENCE in names and "feedforward" in names:
+        names.insert(names.index("feedforward") + 1, "feedforward_paper")
     runs: dict[str, Run] = {}
     evaluations: dict[str, Evaluation] = {}
     wall_s: dict[str, float] = {}
-    for name in controllers:
-        controller = make_controller(name, config)
-        total = ref.n_samples * (1 if lap.closed else config.laps)
+    ideal = _Scenario(config.make_plant)
+    for name in names:
+        total = lap.n_samples * config.laps
         tick = None if progress is None else (lambda k, n=name, m=total: progress(n, k, m))
         start = time.perf_counter()
-        run = _simulate(controller, config, ref, lap, tick)
+        run, parts = _episode(name, config, pts, ideal, tick)
         wall_s[name] = time.perf_counter() - start
         runs[name] = run
-        if not isinstance(controller, NnPid):
-            evaluations[name] = evaluate(name, run, changes, config.cost_threshold)
-            continue
-        frozen = controller.with_config(mode="frozen", trust_region=None)
-        frozen_run = simulate(
-            frozen, config.make_plant(), lap, robot=config.robot, seed=config.seed,
-            reset=False, name=f"{name}_frozen",
-        )  # fmt: skip
-        parts = {
-            f"{name}_first_lap": run.select(run.lap == 0),
-            name: run.select(run.lap == config.laps - 1),
-            f"{name}_frozen": frozen_run,
+        evaluations |= {label: evaluate(label, part, changes, nn) for label, (part, nn) in parts}
+    # spreads run 10 robots at once: on the kinematic plants only (MuJoCo would take minutes)
+    spreads: dict[str, dict[str, Spread]] = {}
+    if config.plant.kind == "kinematic":  # 10 robots at once: MuJoCo would take minutes
+        spreads["ideal"] = {
+            label: spread
+            for name in names
+            if isinstance(_controller(name, config), NnPid)
+            for label, spread in _spread(name, config, pts, ideal)[1].items()
         }
-        for label, part in parts.items():
-            evaluations[label] = evaluate(label, part, changes, config.cost_threshold)
-    names = parameter_names(config.nn_pid.network.sizes)
-    return Reproduction(pts, lap, runs, evaluations, names, config.plant, wall_s)
+    hard: dict[str, Evaluation] = {}
+    if discriminating:
+        scenario = _discriminating(config)
+        spreads["discriminating"] = {}
+        for name in names:
+            if name == "feedforward_paper":
+                continue
+            if name in SINGLE_CONTROLLERS:
+                _, parts = _episode(name, config, pts, scenario, None, frozen=False)
+            else:
+                parts, spread = _spread(name, config, pts, scenario)
+                spreads["discriminating"] |= spread
+            hard |= {label: evaluate(label, part, changes, nn) for label, (part, nn) in parts}
+    params = parameter_names(config.nn_pid.network.sizes)
+    return Reproduction(pts, lap, runs, evaluations, params, config.plant, wall_s, hard, spreads)
+
+
+Parts = list[tuple[str, tuple[Run, NnStats | None]]]
+
+
+def _controller(name: str, config: Config, n_robots: int = 1) -> Controller:
+    base = "feedforward" if name == "feedforward_paper" else name
+    controller = make_controller(base, config)
+    if isinstance(controller, NnPid) and n_robots > 1:
+        seeds = [config.seed + s for s in SEEDS[:n_robots]]
+        initial = seeded_weights(controller.network, seeds, controller.config.init)
+        controller = NnPid(controller.config, controller.name, initial=initial)
+    if isinstance(controller, Feedforward):
+        controller.name = name
+    return controller
+
+
+def _episode(
+    name: str,
+    config: Config,
+    points: np.ndarray,
+    scenario: _Scenario,
+    tick: Callable[[int], None] | None,
+    frozen: bool = True,
+) -> tuple[Run, Parts]:
+    """One controller's run over every lap, and its reported slices with their NN statistics
+    (and, with `frozen`, a network's lap with its learned weights frozen)."""
+    own = controller_config(name, config)
+    lap = own.reference(own.curve(points))
+    controller = _controller(name, own)
+    run = _simulate(controller, own, lap, scenario, tick)
+    first, last = run.select(run.lap == 0), run.select(run.lap == own.laps - 1)
+    if not isinstance(controller, NnPid):
+        return run, [(f"{name}_first_lap", (first, None)), (name, (last, None))]
+    supervised = controller.config.trust_region is not None and controller.config.mode == "online"
+    threshold = own.cost_threshold
+    parts: Parts = [
+        (f"{name}_first_lap", (first, nn_stats(first, run, threshold, supervised))),
+        (name, (last, nn_stats(last, run, threshold, supervised))),
+    ]
+    if frozen:
+        alone = controller.with_config(mode="frozen", trust_region=None)
+        frozen_run = simulate(
+            alone, scenario.make_plant(), lap, robot=own.robot, seed=own.seed, reset=False,
+            name=f"{name}_frozen",
+        )  # fmt: skip
+        parts.append(
+            (f"{name}_frozen", (frozen_run, nn_stats(frozen_run, frozen_run, threshold, False)))
+        )
+    return run, parts
+
+
+def _spread(
+    name: str, config: Config, points: np.ndarray, scenario: _Scenario
+) -> tuple[Parts, dict[str, Spread]]:
+    """NAME_first_lap and NAME over SEEDS as one batch: robot 0's slices (with their NN
+    statistics) and every metric's spread."""
+    own = controller_config(name, config)
+    lap = own.reference(own.curve(points))
+    ref = lap.laps(own.laps) if lap.closed else lap
+    controller = _controller(name, own, len(SEEDS))
+    batch = simulate(controller, scenario.make_plant(), ref, robot=own.robot,
+                     n_robots=len(SEEDS), seed=own.seed)  # fmt: skip
+    labels = ((f"{name}_first_lap", 0), (name, own.laps - 1 if lap.closed else 0))
+    values: dict[str, dict[str, list[float]]] = {label: {} for label, _ in labels}
+    network = isinstance(controller, NnPid)
+    supervised = isinstance(controller, NnPid) and controller.config.trust_region is not None
+    parts: Parts = []
+    for i in range(len(SEEDS)):
+        whole = batch.robot(i)
+        for label, lap_index in labels:
+            part = whole.select(whole.lap == lap_index, name=label)
+            stats = nn_stats(part, whole, own.cost_threshold, supervised) if network else None
+            if i == 0:
+                parts.append((label, (part, stats)))
+            row = summarize(part).as_dict()
+            if stats is not None:
+                row |= {k: float("nan") if v is None else v for k, v in stats.as_dict().items()}
+            for key, value in row.items():
+                values[label].setdefault(key, []).append(float(value))
+    seeds = tuple(own.seed + s for s in SEEDS)
+    spreads = {
+        label: Spread(seeds, {k: np.array(v) for k, v in per.items()})
+        for label, per in values.items()
+    }
+    return parts, spreads
 
 
 def _simulate(
     controller: Controller,
     config: Config,
-    ref: Reference,
     lap: Reference,
+    scenario: _Scenario,
     tick: Callable[[int], None] | None,
 ) -> Run:
     """All laps in one closed loop; an open path restarts the robot (not the learning) each pass."""
-    plant = config.make_plant()
+    plant = scenario.make_plant()
     if lap.closed:
+        ref = lap.laps(config.laps)
         return simulate(controller, plant, ref, robot=config.robot, seed=config.seed, progress=tick)
     passes = []
     for i in range(config.laps):

@@ -50,7 +50,7 @@ class Suite:
 
 STANDARD = Suite(
     name="standard",
-    version=1,
+    version=2,
     paths=tuple(PATHS),
     disturbances=DISTURBANCES,
     controllers=ALL_CONTROLLERS,

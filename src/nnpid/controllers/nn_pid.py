@@ -1,24 +1,30 @@
 """NN-PID: the paper's perceptron that learns online to imitate the PID-TV (§3.1-3.2).
 
-At every control step the sample controller (PID-TV) computes u_m (eq. 12) on the robot's
-current state; the network computes u_n (eq. 8); the weights take one back-propagation step
-(eq. 10) on E = ½‖u_m - u_n‖² (eq. 11, read as the two components of u: the third term of the
-paper's sum would be the lateral velocity, which is zero for a non-holonomic robot). The robot is
-driven by the network, q̇_n = q̇_dR - u_n (eq. 9).
+At every control step k, in this order:
+1. the network predicts u_n (eq. 8) from the current state — it has not seen sample k yet;
+2. that prediction drives the robot, q̇_n = q̇_dR - u_n (eq. 9) (through the supervisor, if any);
+3. the sample controller (PID-TV) computes u_m (eq. 12) on the same state, and the weights take
+   one back-propagation step (eq. 10) on E = ½‖u_m - u_n‖² (eq. 11, read as the two components
+   of u: the third term of the paper's sum would be the lateral velocity, zero for this robot).
+So the command of step k never contains the teacher's answer for step k: what drives the robot
+is what the network predicted (test_controllers pins this down).
 
 Modes: "online" (the paper's: the network drives and learns), "teacher" (the PID-TV drives, the
 network learns), "frozen" (the network drives, no updates, no teacher).
 
-Safe hand-over: in online mode a supervisor keeps the applied command within a trust region
-around the teacher's, u = u_m + clip(u_n - u_m, -ε, ε). The network really drives (the states it
-visits are the ones its own commands create, so it sees and learns the error states the teacher
-alone would never show it), yet an untrained network cannot take the robot further than the
-bounded perturbation ε allows. Telemetry reports how often the supervisor clipped (docs/nn_pid.md).
+Supervisor (optional, `trust_region`): u = u_m + clip(u_n - u_m, -ε, ε). It truly bounds the
+applied command to within ε of the teacher's for the same state; telemetry reports on which
+steps it changed the command (|u_n - u_m| > ε in either component).
+
+Warm start: `NnPid(config, initial=(weights, biases))` starts every reset from the given weights
+(one network's, shapes (s_m, s_{m-1}) and (s_m,), copied to every robot; or one per robot with a
+leading (M,) axis) instead of fresh seeded ones.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -31,7 +37,9 @@ from nnpid.trajectory.reference import Reference
 
 Inputs = Literal["paper", "robot", "robot_ff"]
 Mode = Literal["online", "teacher", "frozen"]
+Init = Literal["glorot", "zero_output"]
 N_INPUTS: dict[str, int] = {"paper": 3, "robot": 3, "robot_ff": 5}
+Weights = tuple[Sequence[np.ndarray], Sequence[np.ndarray]]
 
 
 @dataclass(frozen=True)
@@ -40,25 +48,28 @@ class NnPidConfig:
 
     inputs: "paper" feeds the global-frame error e of eq. (3) unscaled, as the paper does;
         "robot" feeds the robot-frame error e_r of eq. (4) divided by `input_scale`;
-        "robot_ff" also feeds V_d/`v_scale` and Ω_d/`omega_scale` (a 5-4-4-2 network).
+        "robot_ff" also feeds V_d/`v_scale` and Ω_d/`omega_scale` (5 inputs), so that the
+        teacher's gain schedule (gains depend on V_d, Ω_d) is a function of the inputs.
     output_scale: u_n is the network output times this (m/s, rad/s); 1 for the paper variant.
-    learning_rate: α of eq. (10).
-    trust_region: ε of the hand-over supervisor (m/s, rad/s), or None for no supervisor.
-    update_before_act: take the step's update before computing the applied u_n (online
-        learning on the current sample) rather than after.
+    learning_rate: α of eq. (10); with `learning_rate_halflife` τ (steps) the k-th update uses
+        α τ / (τ + k) (a decaying schedule), else α every step.
+    trust_region: ε of the supervisor (m/s, rad/s), or None for no supervisor.
+    init: "glorot" (every layer Glorot-uniform, biases zero) or "zero_output" (the same, but
+        the output layer starts at zero, so a fresh network commands the feedforward alone).
     """
 
     inputs: Inputs = "robot"
     mode: Mode = "online"
     learning_rate: float = 0.5
+    learning_rate_halflife: float | None = None
     input_scale: tuple[float, float, float] = (0.01, 0.01, 0.05)
     v_scale: float = 0.3
     omega_scale: float = 1.0
     output_scale: tuple[float, float] = (0.02, 0.1)
     trust_region: tuple[float, float] | None = (0.02, 0.1)
-    update_before_act: bool = True
     hidden: tuple[int, ...] = (4, 4)
     activations: tuple[str, ...] = ("bipolar", "logistic", "linear")
+    init: Init = "glorot"
     teacher: PidTvGains = field(default_factory=PidTvGains)
 
     def __post_init__(self) -> None:
@@ -68,14 +79,18 @@ class NnPidConfig:
             )
         if self.mode not in ("online", "teacher", "frozen"):
             raise ValueError(f"nn_pid.mode must be online, teacher or frozen, got {self.mode!r}")
+        if self.init not in ("glorot", "zero_output"):
+            raise ValueError(f"nn_pid.init must be glorot or zero_output, got {self.init!r}")
         positives = {
             "learning_rate": [self.learning_rate],
+            "learning_rate_halflife": [] if self.learning_rate_halflife is None
+            else [self.learning_rate_halflife],
             "input_scale": list(self.input_scale),
             "output_scale": list(self.output_scale),
             "v_scale": [self.v_scale],
             "omega_scale": [self.omega_scale],
             "trust_region": list(self.trust_region or ()),
-        }
+        }  # fmt: skip
         for name, values in positives.items():
             if not all(math.isfinite(x) and x > 0 for x in values):
                 raise ValueError(f"nn_pid.{name} must be positive, got {values}")
@@ -85,32 +100,87 @@ class NnPidConfig:
     def network(self) -> Mlp:
         return Mlp((N_INPUTS[self.inputs], *self.hidden, 2), self.activations)
 
+    def alpha(self, k: int) -> float:
+        """The learning rate of the k-th update (k = 0, 1, …)."""
+        tau = self.learning_rate_halflife
+        return self.learning_rate if tau is None else self.learning_rate * tau / (tau + k)
+
 
 def paper_variant(**overrides: object) -> NnPidConfig:
-    """The paper-faithful NN-PID: raw global-frame error in, raw u out (Table 1, eqs. 8-10)."""
+    """The paper as written: raw global-frame error e in (eq. 3), raw u out, 3-4-4-2 (Table 1),
+    eq. (10) with a constant α, no supervisor."""
     base = NnPidConfig(
-        inputs="paper", input_scale=(1.0, 1.0, 1.0), output_scale=(1.0, 1.0), learning_rate=0.5
-    )
+        inputs="paper", input_scale=(1.0, 1.0, 1.0), output_scale=(1.0, 1.0), learning_rate=0.5,
+        trust_region=None,
+    )  # fmt: skip
     return replace(base, **overrides)  # type: ignore[arg-type]
+
+
+def seeded_weights(network: Mlp, seeds: Sequence[int], init: Init = "glorot") -> Weights:
+    """One network per seed, stacked (M = len(seeds)): robot i starts as a run with seed i."""
+    parts = [initial_weights(network, np.random.default_rng(s), 1, init) for s in seeds]
+    weights = [np.concatenate([p[0][m] for p in parts]) for m in range(len(parts[0][0]))]
+    biases = [np.concatenate([p[1][m] for p in parts]) for m in range(len(parts[0][1]))]
+    return weights, biases
+
+
+def initial_weights(
+    network: Mlp, rng: np.random.Generator, n: int, init: Init = "glorot"
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Fresh weights of n networks (:meth:`Mlp.init`), the output layer zeroed for "zero_output"."""
+    weights, biases = network.init(rng, n)
+    if init == "zero_output":
+        weights[-1][:] = 0.0
+    return weights, biases
 
 
 class NnPid:
     """Online-trained NN-PID controller. Learned state ends in `_` and is cleared by reset()."""
 
-    def __init__(self, config: NnPidConfig | None = None, name: str = "nn_pid") -> None:
+    def __init__(
+        self,
+        config: NnPidConfig | None = None,
+        name: str = "nn_pid",
+        initial: Weights | None = None,
+    ) -> None:
         self.config = config or NnPidConfig()
         self.name = name
         self.network = self.config.network
         self.teacher = PidTv(self.config.teacher)
+        self.initial = None if initial is None else self._checked(initial)
         self.weights_: list[np.ndarray] = []
         self.biases_: list[np.ndarray] = []
         self.n_updates_ = 0
         self._telemetry: dict[str, np.ndarray] = {}
 
+    def _checked(self, initial: Weights) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """The warm-start weights as float arrays, refused (ValueError) if their shapes differ."""
+        sizes = self.network.sizes
+        weights = [np.array(w, dtype=float) for w in initial[0]]
+        biases = [np.array(b, dtype=float) for b in initial[1]]
+        if len(weights) != len(sizes) - 1 or len(biases) != len(sizes) - 1:
+            raise ValueError(f"initial weights need {len(sizes) - 1} layers for sizes {sizes}")
+        for m, (w, b) in enumerate(zip(weights, biases, strict=True)):
+            shape = (sizes[m + 1], sizes[m])
+            if w.shape[-2:] != shape or b.shape[-1:] != shape[:1] or w.ndim != b.ndim + 1:
+                raise ValueError(
+                    f"initial weights of layer {m + 1}: W {w.shape}, b {b.shape} do not fit "
+                    f"a {shape[1]}-input, {shape[0]}-neuron layer"
+                )
+        return weights, biases
+
     def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
-        """Fresh, seeded weights for each of `n_robots` networks and a fresh teacher."""
+        """Fresh seeded weights (or the warm start) for each of `n_robots` networks and a fresh
+        teacher."""
         self.teacher.reset(n_robots)
-        self.weights_, self.biases_ = self.network.init(np.random.default_rng(seed), n_robots)
+        if self.initial is None:
+            rng = np.random.default_rng(seed)
+            self.weights_, self.biases_ = initial_weights(
+                self.network, rng, n_robots, self.config.init
+            )
+        else:
+            self.weights_ = [_per_robot(w, n_robots, 2) for w in self.initial[0]]
+            self.biases_ = [_per_robot(b, n_robots, 1) for b in self.initial[1]]
         self.n_updates_ = 0
         self._telemetry = {}
 
@@ -127,7 +197,8 @@ class NnPid:
         other.teacher.reset(self.weights_[0].shape[0])
         return other
 
-    def _features(self, e: np.ndarray, e_r: np.ndarray, v_d: float, omega_d: float) -> np.ndarray:
+    def features(self, e: np.ndarray, e_r: np.ndarray, v_d: float, omega_d: float) -> np.ndarray:
+        """The network's input (M, n_inputs) for global and robot-frame errors e, e_r (M, 3)."""
         c = self.config
         if c.inputs == "paper":
             return e / np.asarray(c.input_scale)
@@ -137,15 +208,14 @@ class NnPid:
             x = np.concatenate([x, ff], axis=1)
         return x
 
-    def _update(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """One step of eq. (10) for every network; returns each network's E before the step."""
-        grad_w, grad_b, cost = self.network.gradients(self.weights_, self.biases_, x, target)
-        alpha = self.config.learning_rate
+    def _update(self, x: np.ndarray, target: np.ndarray) -> None:
+        """One step of eq. (10) for every network."""
+        grad_w, grad_b, _ = self.network.gradients(self.weights_, self.biases_, x, target)
+        alpha = self.config.alpha(self.n_updates_)
         for w, b, gw, gb in zip(self.weights_, self.biases_, grad_w, grad_b, strict=True):
             w -= alpha * gw
             b -= alpha * gb
         self.n_updates_ += 1
-        return cost
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         """u_n of eq. (8)-(9) in physical units (m/s, rad/s) for features x (M, n_inputs)."""
@@ -157,33 +227,40 @@ class NnPid:
         v_d, omega_d = ref.v[k], ref.omega[k]
         e = global_error(ref.pose[k], pose)
         e_r = to_robot_frame(e, pose[:, 2])
+        x = self.features(e, e_r, v_d, omega_d)
+        u_n = self.predict(x)  # made before the network sees sample k
         u_m = self.teacher.sample(e_r, v_d, omega_d, ref.dt)
-        x = self._features(e, e_r, v_d, omega_d)
-        scale = np.asarray(c.output_scale)
-        before = self.predict(x)
-        cost = 0.5 * np.sum((u_m - before) ** 2, axis=1)
-        learn = c.mode != "frozen"
-        if learn and c.update_before_act:
-            self._update(x, u_m / scale)
-        u_n = self.predict(x) if learn and c.update_before_act else before
-        if learn and not c.update_before_act:
-            self._update(x, u_m / scale)
+        clipped = np.zeros(len(x), dtype=bool)
         if c.mode == "teacher":
             u = u_m
         elif c.mode == "online" and c.trust_region is not None:
             eps = np.asarray(c.trust_region)
             deviation = u_n - u_m  # a diverged (non-finite) network falls back to the teacher
-            u = u_m + np.where(np.isfinite(deviation), np.clip(deviation, -eps, eps), 0.0)
+            finite = np.isfinite(deviation)
+            clipped = np.any(~finite | (np.abs(deviation) > eps), axis=1)
+            u = u_m + np.where(finite, np.clip(deviation, -eps, eps), 0.0)
         else:
             u = u_n
+        if c.mode != "frozen":
+            self._update(x, u_m / np.asarray(c.output_scale))
         self._telemetry = {
-            "cost": cost,
+            "cost": 0.5 * np.sum((u_m - u_n) ** 2, axis=1),
             "u_m": u_m,
             "u_n": u_n,
-            "supervised": np.any(u != u_n, axis=1),
+            "u": u,
+            "clipped": clipped,
             "params": flatten(self.weights_, self.biases_),
         }
         return v_d - u[:, 0], omega_d - u[:, 1]
 
     def telemetry(self) -> dict[str, np.ndarray]:
         return self._telemetry
+
+
+def _per_robot(array: np.ndarray, n_robots: int, ndim: int) -> np.ndarray:
+    """One copy per robot of a single network's array, or a per-robot array checked for M."""
+    if array.ndim == ndim:
+        return np.repeat(array[None], n_robots, axis=0)
+    if array.shape[0] != n_robots:
+        raise ValueError(f"initial weights are for {array.shape[0]} robots, not {n_robots}")
+    return array.copy()

@@ -443,16 +443,22 @@ COMBINED_ORDER: tuple[str, ...] = (
 """The layers of ``combined``, innermost first (the causal chain read from the robot outwards)."""
 
 
-def make_plant(name: str, robot: Robot | None = None) -> WheeledPlant:
+def make_plant(
+    name: str, robot: Robot | None = None, offset: tuple[float, float] | None = None
+) -> WheeledPlant:
     """A fresh plant with the benchmark's disturbance `name` (one of DISTURBANCES) at defaults.
 
     ``nominal`` is the bare KinematicPlant(robot); ``combined`` wraps it in every disturbance in
-    COMBINED_ORDER. Raises ValueError for an unknown name.
+    COMBINED_ORDER. offset: (lateral m, heading rad) of the ``offset`` layer instead of its
+    defaults. Raises ValueError for an unknown name.
     """
     if name not in DISTURBANCES:
         raise ValueError(f"unknown disturbance {name!r}; valid: {', '.join(DISTURBANCES)}")
     layers = {"nominal": (), "combined": COMBINED_ORDER}.get(name, (name,))
     plant: WheeledPlant = KinematicPlant(robot)
     for layer in layers:
-        plant = _WRAPPERS[layer](plant)
+        if layer == "offset" and offset is not None:
+            plant = InitialOffset(plant, *offset)
+        else:
+            plant = _WRAPPERS[layer](plant)
     return plant

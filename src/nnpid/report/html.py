@@ -16,13 +16,21 @@ from collections.abc import Mapping, Sequence
 from html import escape
 from pathlib import Path
 
-from nnpid.experiment import PAPER, Reproduction
+from nnpid.experiment import (
+    DISCRIMINATING_DISTURBANCE,
+    DISCRIMINATING_OFFSET,
+    PAPER,
+    Reproduction,
+    Spread,
+)
 from nnpid.metrics import Metrics
 from nnpid.report.tables import (
     MISSING,
+    discrimination,
     md_table,
     metrics_markdown,
     primary_name,
+    spread_markdown,
     table3_markdown,
 )
 
@@ -96,45 +104,65 @@ img { max-width: 100%; height: auto; }
 # --- content -------------------------------------------------------------------------------------
 
 
-def _headline_rows(ours: Metrics | None, n_points: int) -> list[list[str]]:
-    """'Paper vs nnpid' rows: quantity, paper, ours, whether ours is within the paper's."""
-    pairs = [
-        ("max position error δ (mm)", 1e3, "max_position_error_m", "max_position_error_m"),
-        (r"max heading error \|e_θ\| (rad)", 1, "max_heading_error_rad", "max_heading_error_rad"),
-        (
-            r"max linear velocity error \|V − V_d\| (m/s)",
-            1,
-            "max_linear_velocity_error_mps",
-            "max_linear_velocity_error_mps",
-        ),
-        (
-            r"max angular velocity error \|Ω − Ω_d\| (rad/s)",
-            1,
-            "max_angular_velocity_error_radps",
-            "max_angular_velocity_error_radps",
-        ),
-        ("wheel speed error (rad/s)", 1, "wheel_speed_error_radps", "max_wheel_speed_error_radps"),
-    ]
+HEADLINE = (
+    ("max position error δ (mm)", 1e3, "max_position_error_m", "max_position_error_m"),
+    (r"max heading error \|e_θ\| (rad)", 1, "max_heading_error_rad", "max_heading_error_rad"),
+    (
+        r"max linear velocity error \|V − V_d\| (m/s)",
+        1,
+        "max_linear_velocity_error_mps",
+        "max_linear_velocity_error_mps",
+    ),
+    (
+        r"max angular velocity error \|Ω − Ω_d\| (rad/s)",
+        1,
+        "max_angular_velocity_error_radps",
+        "max_angular_velocity_error_radps",
+    ),
+    ("wheel speed error (rad/s)", 1, "wheel_speed_error_radps", "max_wheel_speed_error_radps"),
+)
+
+
+def _headline_rows(ours: Metrics | None, spread: Spread | None, n_points: int) -> list[list[str]]:
+    """'Paper vs nnpid' rows: quantity, paper, ours (seed), min / median / max over the seeds,
+    whether the worst seed is within the paper's bound and by how much it misses."""
     rows = []
-    for label, scale, paper_key, ours_key in pairs:
+    for label, scale, paper_key, ours_key in HEADLINE:
         paper = PAPER[paper_key] * scale
-        value = None if ours is None else getattr(ours, ours_key) * scale
-        within = MISSING if value is None else ("yes" if value <= paper else "no")
-        rows.append([label, f"{paper:.4g}", MISSING if value is None else f"{value:.4g}", within])
-    rows.append(["reference points (one lap)", str(PAPER["n_points"]), str(n_points), MISSING])
+        value = MISSING if ours is None else f"{getattr(ours, ours_key) * scale:.4g}"
+        if spread is None:
+            rows.append([label, f"{paper:.4g}", value, MISSING, MISSING])
+            continue
+        lo, mid, hi = (scale * v for v in spread.stats(ours_key))
+        within = "yes" if hi <= paper else f"no ({hi / paper:.2g}× the paper's)"
+        rows.append([label, f"{paper:.4g}", value, f"{lo:.4g} / {mid:.4g} / {hi:.4g}", within])
+    rows.append(
+        ["reference points (one lap)", str(PAPER["n_points"]), str(n_points), MISSING, MISSING]
+    )
     return rows
 
 
 def _headline(repro: Reproduction) -> str:
     name = primary_name(repro)
     ours = None if name is None else repro.evaluations[name].metrics
-    rows = _headline_rows(ours, repro.reference.n_samples)
-    table = md_table(["quantity", "paper", "nnpid", "within paper's"], "lrrl", rows)
-    which = "no evaluation" if name is None else f"the reported lap of `{name}`"
+    spread = repro.spreads.get("ideal", {}).get(name or "")
+    rows = _headline_rows(ours, spread, repro.reference.n_samples)
+    n = len(spread.seeds) if spread else 0
+    header = ["quantity", "paper", "nnpid (this seed)", f"min / median / max over {n} seeds",
+              "worst seed within paper's"]  # fmt: skip
+    table = md_table(header, "lrrrl", rows)
+    which = "no evaluation" if name is None else f"the last (trained) lap of `{name}`"
     note = (
         f"Ours: maxima over {which}. The paper states δV and δΩ at the direction-change points "
         "and δ, e_θ as overall bounds (§5.2)."
     )
+    if name == "nn_pid_paper":
+        note += (
+            " `nn_pid_paper` is the paper as written: global-frame error e (eq. 3) in, unscaled; "
+            "the prediction made before the step's update drives; one eq. (10) step per sample; "
+            "no supervisor; the paper's literal feedforward (V_d of eq. 13, Ω_d = V_d κ of eqs. "
+            "14–15), against which its velocity errors are measured."
+        )
     return table + "\n\n" + note
 
 
@@ -145,6 +173,47 @@ def _setup(repro: Reproduction) -> str:
         f"Reference: {ref.n_samples} samples at Δt = {ref.dt:g} s over {ref.duration:.1f} s, "
         f"path length {ref.length:.3f} m. Evaluations: {runs}."
     )
+
+
+def _ideal_note(repro: Reproduction) -> str:
+    return (
+        f"Seed of the networks: one run each, on the {repro.plant.label} plant, the robot "
+        "starting on the path. NAME_first_lap is lap 1, NAME the last lap (the same window for "
+        "every controller), NAME_frozen one more lap of the learned network alone. Teacher "
+        "share: ‖u − u_m‖/‖u_m‖ of the applied command against the teacher's for the same state "
+        "(0 means the teacher's command was applied); prediction error: ‖u_n − u_m‖ before the "
+        "step's update (m/s and rad/s); clipped: steps on which the supervisor changed the "
+        "network's command. `feedforward_paper` is feedforward alone on the paper's literal "
+        "(V_d, Ω_d), the trivial baseline of `nn_pid_paper`."
+    )
+
+
+def _discriminating(repro: Reproduction) -> list[str]:
+    if not repro.discriminating:
+        return []
+    lateral, heading = DISCRIMINATING_OFFSET
+    return [
+        "## Discriminating scenario: metrics of every evaluation",
+        f"The same path and robot, starting {lateral:g} m and {heading:g} rad off the path, on "
+        f"the kinematic plant with the standard suite's `{DISCRIMINATING_DISTURBANCE}` "
+        "disturbance (mismatch, slip, wheel dynamics, jitter, latency, odometry noise).",
+        metrics_markdown(repro.discriminating, paper=False).strip(),
+        discrimination(repro.discriminating),
+    ]
+
+
+def _spreads(repro: Reproduction) -> list[str]:
+    out = []
+    for scenario, spreads in repro.spreads.items():
+        if spreads:
+            seeds = next(iter(spreads.values())).seeds
+            out += [
+                f"## Over seeds {seeds[0]}–{seeds[-1]}: {scenario} scenario",
+                "Robot i of one batch has network seed i; the disturbance draws of the batch "
+                "come from the first seed. The single-seed rows above are the first robot.",
+                spread_markdown(spreads),
+            ]
+    return out
 
 
 def _relative(path: Path, out_dir: Path) -> str:
@@ -182,8 +251,12 @@ def report_markdown(
         _setup(repro),
         "## Paper vs nnpid",
         _headline(repro),
-        "## Metrics of every evaluation",
-        metrics_markdown(repro).strip(),
+        "## Ideal scenario: metrics of every evaluation",
+        _ideal_note(repro),
+        metrics_markdown(repro.evaluations).strip(),
+        discrimination(repro.evaluations),
+        *_discriminating(repro),
+        *_spreads(repro),
         "## Table 3 — position error at the direction changes",
         table3_markdown(repro).strip(),
         "## Figures",

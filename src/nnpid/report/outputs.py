@@ -6,10 +6,18 @@ The folder itself (a temporary sibling moved into place when complete) is `nnpid
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from nnpid.experiment import PAPER, Reproduction
+from nnpid.experiment import (
+    DISCRIMINATING_DISTURBANCE,
+    DISCRIMINATING_OFFSET,
+    PAPER,
+    SEEDS,
+    Evaluation,
+    Reproduction,
+)
 from nnpid.report.figures import write_figures
 from nnpid.report.html import write_report
 from nnpid.report.tables import (
@@ -38,14 +46,27 @@ def metrics_document(repro: Reproduction, baseline: Reproduction | None = None) 
             "direction_changes": [int(i) for i in ref.direction_changes()],
         },
         "runs": {name: ev.metrics.as_dict() for name, ev in repro.evaluations.items()},
-        "nn": {
-            name: {
-                "cost_settling_s": ev.cost_settling_s,
-                "supervised_fraction": ev.supervised_fraction,
-            }
-            for name, ev in repro.evaluations.items()
-            if ev.cost_settling_s is not None or ev.supervised_fraction is not None
+        "nn": _nn(repro.evaluations),
+        "discriminating": {
+            "offset": {
+                "lateral_m": DISCRIMINATING_OFFSET[0],
+                "heading_rad": DISCRIMINATING_OFFSET[1],
+            },
+            "disturbance": DISCRIMINATING_DISTURBANCE,
+            "runs": {name: ev.metrics.as_dict() for name, ev in repro.discriminating.items()},
+            "nn": _nn(repro.discriminating),
         },
+        "spreads": {
+            scenario: {
+                name: {
+                    key: dict(zip(("min", "median", "max"), spread.stats(key), strict=True))
+                    for key in spread.values
+                }
+                for name, spread in spreads.items()
+            }
+            for scenario, spreads in repro.spreads.items()
+        },
+        "seeds": list(SEEDS),
         "paper": PAPER,
     }
     if baseline is not None:
@@ -54,6 +75,10 @@ def metrics_document(repro: Reproduction, baseline: Reproduction | None = None) 
             n: e.metrics.as_dict() for n, e in baseline.evaluations.items()
         }
     return document
+
+
+def _nn(evaluations: Mapping[str, Evaluation]) -> dict[str, Any]:
+    return {name: ev.nn.as_dict() for name, ev in evaluations.items() if ev.nn is not None}
 
 
 def write_outputs(repro: Reproduction, out: Path, baseline: Reproduction | None = None) -> None:
@@ -83,6 +108,10 @@ def _mm(value: float) -> str:
     return f"{value * 1e3:.3f} mm"
 
 
+def _ratio(a: Evaluation, b: Evaluation) -> str:
+    return f"{a.metrics.max_position_error_m / b.metrics.max_position_error_m:.2f}"
+
+
 def differences(repro: Reproduction) -> str:
     """The report's 'where and why we differ from the paper' section, from the measured numbers."""
     ev, ref = repro.evaluations, repro.reference
@@ -95,28 +124,73 @@ def differences(repro: Reproduction) -> str:
         "keeps V_d <= 0.3 m/s; the paper does not say how its 892 points were placed. 892 points "
         "on this path would mean a mean speed of "
         f"{ref.length / (PAPER['n_points'] * ref.dt):.3f} m/s.",
-        "- **Feedforward.** Our (V_d, Ω_d) are consistent with the exact zero-order-hold step of "
-        "eq. (2) (docs/reference.md), so a robot on the path stays within micrometres of it; "
-        "the paper's errors of centimetres include its own discretisation and start-up.",
     ]
+    if "feedforward" in ev:
+        ff = ev["feedforward"].metrics
+        lines.append(
+            "- **Feedforward.** By default our (V_d, Ω_d) are consistent with the exact "
+            "zero-order-hold step of eq. (2) (docs/reference.md): feedforward alone, no "
+            f"feedback, stays within {_mm(ff.max_position_error_m)} of the path on the ideal "
+            "plant, so the ideal scenario cannot tell controllers apart."
+        )
+    if "feedforward_paper" in ev:
+        ffp = ev["feedforward_paper"].metrics
+        lines.append(
+            "- **The paper's literal feedforward** (V_d = chord/Δt, eq. 13; Ω_d = V_d κ, "
+            "eqs. 14–15) is not what the exact step needs: alone it drifts to "
+            f"{_mm(ffp.max_position_error_m)}, and a robot that tracks the path exactly needs "
+            "Ω − Ω_d of up to "
+            f"{ffp.max_angular_velocity_error_radps:.2g} rad/s against it. `nn_pid_paper` is "
+            "run on it."
+        )
     if "pid_tv" in ev:
         lines.append(
             f"- **Sample controller.** Our PID-TV tracks with max δ = "
-            f"{_mm(ev['pid_tv'].metrics.max_position_error_m)}; [7]'s gains are not published, "
-            "so ours are the scheduled law of docs/pid_tv.md."
+            f"{_mm(ev['pid_tv'].metrics.max_position_error_m)} on the last lap; [7]'s gains are "
+            "not published, so ours are the scheduled law of docs/pid_tv.md."
         )
     for name in ("nn_pid", "nn_pid_paper"):
         if name not in ev:
             continue
         first, trained, frozen = ev[f"{name}_first_lap"], ev[name], ev[f"{name}_frozen"]
-        lines.append(
+        line = (
             f"- **{name}.** First lap from fresh weights: max δ = "
-            f"{_mm(first.metrics.max_position_error_m)}; after one lap of online training: "
+            f"{_mm(first.metrics.max_position_error_m)}; last lap: "
             f"{_mm(trained.metrics.max_position_error_m)} (paper: 21.7 mm). With the weights "
             "frozen and no teacher, one more lap gives "
-            f"{_mm(frozen.metrics.max_position_error_m)}: "
-            "online, the network follows its teacher step by step; what it keeps when learning "
-            "stops is what the errors it saw could teach it (docs/nn_pid.md)."
+            f"{_mm(frozen.metrics.max_position_error_m)}."
+        )
+        if "pid_tv" in ev and name == "nn_pid":
+            line += (
+                " Same-window ratios to `pid_tv`: first lap "
+                f"{_ratio(first, ev['pid_tv_first_lap'])}, "
+                f"last lap {_ratio(trained, ev['pid_tv'])}."
+            )
+        if trained.nn is not None:
+            line += (
+                " The applied command is the network's prediction made before the step's "
+                "update; it differs from the teacher's by a median "
+                f"{trained.nn.teacher_share_median:.3g} of the teacher's norm on the last lap"
+            )
+            clipped = trained.nn.clipped_fraction
+            line += (
+                "."
+                if clipped is None
+                else f", the supervisor clipping {100 * clipped:.1f} % of its steps."
+            )
+        lines.append(line)
+    spread = repro.spreads.get("ideal", {}).get("nn_pid_paper")
+    if spread is not None:
+        hi = spread.stats("max_position_error_m")[2]
+        lo, mid, top = repro.spreads["ideal"]["nn_pid_paper_first_lap"].stats(
+            "max_position_error_m"
+        )
+        lines.append(
+            f"- **The paper's numbers.** Over seeds {SEEDS[0]}–{SEEDS[-1]} the trained lap of "
+            f"`nn_pid_paper` reaches max δ ≤ {_mm(hi)} (paper: 21.7 mm); its first lap, from "
+            f"fresh weights, {_mm(lo)} to {_mm(top)} (median {_mm(mid)}): "
+            "an untrained 3-4-4-2 network fed the unscaled global error drives the robot until "
+            "it has learned, and the paper does not say how its network was initialised."
         )
     return "\n".join(lines)
 

@@ -7,18 +7,25 @@ float), so the files are exact and byte-for-byte deterministic.
 from __future__ import annotations
 
 import csv
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from nnpid.experiment import PAPER, PAPER_TABLE3, Evaluation, Reproduction
+from nnpid.experiment import (
+    NOT_DISCRIMINATING,
+    PAPER,
+    PAPER_TABLE3,
+    Evaluation,
+    Reproduction,
+    Spread,
+)
 from nnpid.sim import Run
 from nnpid.trajectory.reference import Reference
 
 # The evaluation the paper's headline numbers, Table 3 and Figures 8-12 are compared with, in
-# order of preference: the trained lap of our NN-PID, else the paper-faithful variant.
-PRIMARY = ("nn_pid", "nn_pid_paper")
+# order of preference: the trained lap of the paper as written, else our NN-PID.
+PRIMARY = ("nn_pid_paper", "nn_pid")
 # Evaluations exported to the Table 3 CSV (those present).
 TABLE3_RUNS = ("nn_pid", "nn_pid_paper", "pid_tv")
 TABLE3_COLUMNS = ("run", "point", "sample", "t_s", "e_x_mm", "e_y_mm", "delta_mm")
@@ -27,7 +34,8 @@ EXTRA_COLUMNS = {
     "cost": ("cost",),
     "u_m": ("u_m_v", "u_m_omega"),
     "u_n": ("u_n_v", "u_n_omega"),
-    "supervised": ("supervised",),
+    "u": ("u_v", "u_omega"),
+    "clipped": ("clipped",),
 }
 # A paper Table 3 row whose δ differs from sqrt(e_x² + e_y²) by more than this (mm) is flagged.
 PAPER_DELTA_TOLERANCE_MM = 0.01
@@ -37,7 +45,7 @@ Cell = str | int | float
 
 
 def primary_name(repro: Reproduction) -> str | None:
-    """The evaluation compared with the paper: nn_pid, else nn_pid_paper, else the first one."""
+    """The evaluation compared with the paper: nn_pid_paper, else nn_pid, else the first one."""
     for name in PRIMARY:
         if name in repro.evaluations:
             return name
@@ -190,15 +198,15 @@ METRICS_HEADER = (
     r"max \|V − V_d\| (m/s)",
     r"max \|Ω − Ω_d\| (rad/s)",
     "max wheel error (rad/s)",
-    "NN cost settling (s)",
-    "supervisor-clipped",
+    "teacher share median / max",
+    "prediction error median / max",
+    "supervisor clipped",
 )
 
 
 def _metrics_cells(name: str, ev: Evaluation) -> list[str]:
-    m = ev.metrics
-    clipped = None if ev.supervised_fraction is None else 100 * ev.supervised_fraction
-    return [
+    m, nn = ev.metrics, ev.nn
+    cells = [
         md_text(name),
         f"{m.max_position_error_m * 1e3:.3f}",
         f"{m.rms_position_error_m * 1e3:.3f}",
@@ -206,8 +214,14 @@ def _metrics_cells(name: str, ev: Evaluation) -> list[str]:
         f"{m.max_linear_velocity_error_mps:.4g}",
         f"{m.max_angular_velocity_error_radps:.4g}",
         f"{m.max_wheel_speed_error_radps:.4g}",
-        _fmt(ev.cost_settling_s, ".1f"),
-        MISSING if clipped is None else f"{clipped:.1f} %",
+    ]
+    if nn is None:
+        return cells + [MISSING] * 3
+    clipped = nn.clipped_fraction
+    return cells + [
+        f"{nn.teacher_share_median:.3g} / {nn.teacher_share_max:.3g}",
+        f"{nn.prediction_error_median:.3g} / {nn.prediction_error_max:.3g}",
+        MISSING if clipped is None else f"{100 * clipped:.1f} %",
     ]
 
 
@@ -222,14 +236,72 @@ def _paper_metrics_cells() -> list[str]:
         f"{PAPER['wheel_speed_error_radps']:.4g}",
         MISSING,
         MISSING,
+        MISSING,
     ]
 
 
-def metrics_markdown(repro: Reproduction) -> str:
-    """One row per evaluation (§5: δ, e_θ, Figure 11's δV, δΩ, Figure 12's wheel error) + paper."""
-    rows = [_metrics_cells(name, ev) for name, ev in repro.evaluations.items()]
-    rows.append(_paper_metrics_cells())
+def metrics_markdown(evaluations: Mapping[str, Evaluation], paper: bool = True) -> str:
+    """One row per evaluation (§5: δ, e_θ, Figure 11's δV, δΩ, Figure 12's wheel error, and what
+    drove a network's robot), then the paper's row."""
+    rows = [_metrics_cells(name, ev) for name, ev in evaluations.items()]
+    if paper:
+        rows.append(_paper_metrics_cells())
     return md_table(METRICS_HEADER, "l" + "r" * (len(METRICS_HEADER) - 1), rows)
+
+
+def discrimination(evaluations: Mapping[str, Evaluation]) -> str:
+    """Plain sentences on whether the scenario tells controllers apart (last laps compared):
+    when every controller's max δ is within NOT_DISCRIMINATING× of feedforward alone, and when
+    feedforward alone already meets the paper's 21.7 mm."""
+    if "feedforward" not in evaluations:
+        return ""
+    ff = evaluations["feedforward"].metrics.max_position_error_m
+    last = {
+        n: ev.metrics.max_position_error_m
+        for n, ev in evaluations.items()
+        if not n.endswith(("_first_lap", "_frozen")) and not n.startswith("feedforward")
+    }
+    ratios = ", ".join(f"`{n}` {v / ff:.2g}×" for n, v in last.items())
+    out = []
+    k = NOT_DISCRIMINATING
+    if last and all(ff / k <= v <= ff * k for v in last.values()):
+        out.append(
+            "**This scenario does not discriminate between controllers.** Every controller's "
+            f"max δ on the last lap is within {k:g}× of feedforward alone (no feedback, "
+            f"{ff * 1e3:.3f} mm): {ratios}."
+        )
+    else:
+        out.append(f"Last-lap max δ against feedforward alone ({ff * 1e3:.3f} mm): {ratios}.")
+    if ff <= PAPER["max_position_error_m"]:
+        out.append(
+            f"Feedforward alone stays within the paper's {PAPER['max_position_error_m'] * 1e3:.1f} "
+            "mm here, so meeting the paper's bound in this scenario shows nothing about feedback."
+        )
+    return " ".join(out)
+
+
+def spread_markdown(spreads: Mapping[str, Spread]) -> str:
+    """min / median / max over the seeds of each evaluation's main metrics."""
+    keys = [
+        ("max δ (mm)", "max_position_error_m", 1e3, ".3f"),
+        (r"max \|e_θ\| (rad)", "max_heading_error_rad", 1.0, ".4g"),
+        (r"max \|V − V_d\| (m/s)", "max_linear_velocity_error_mps", 1.0, ".4g"),
+        (r"max \|Ω − Ω_d\| (rad/s)", "max_angular_velocity_error_radps", 1.0, ".4g"),
+        ("teacher share (median)", "teacher_share_median", 1.0, ".3g"),
+        ("supervisor clipped", "clipped_fraction", 100.0, ".1f"),
+    ]
+    rows = []
+    for name, spread in spreads.items():
+        cells = [md_text(name)]
+        for _, key, scale, spec in keys:
+            if key not in spread.values or not np.isfinite(spread.values[key]).all():
+                cells.append(MISSING)
+                continue
+            lo, mid, hi = (scale * v for v in spread.stats(key))
+            cells.append(f"{lo:{spec}} / {mid:{spec}} / {hi:{spec}}")
+        rows.append(cells)
+    header = ["run (min / median / max)", *(label for label, *_ in keys)]
+    return md_table(header, "l" + "r" * len(keys), rows)
 
 
 # --- time series ---------------------------------------------------------------------------------
@@ -261,7 +333,8 @@ def write_timeseries_csv(run: Run, path: Path) -> Path:
 
     Columns: t, lap, x, y, theta, x_d, y_d, theta_d, e_x, e_y, e_theta (eq. 3), e_xr, e_yr,
     e_thetar (eq. 4), v, omega, v_d, omega_d, wheel_left, wheel_right, wheel_left_d,
-    wheel_right_d, then cost, u_m_v, u_m_omega, u_n_v, u_n_omega, supervised when recorded.
+    wheel_right_d, then cost, u_m_v, u_m_omega, u_n_v, u_n_omega, u_v, u_omega (the applied
+    u = q̇_dR − q̇), clipped when recorded.
     """
     return _write_columns(path, timeseries_columns(run))
 

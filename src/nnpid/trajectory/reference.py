@@ -64,6 +64,17 @@ class Reference:
         flips = nz[1:][sign[nz[1:]] != sign[nz[:-1]]]
         return flips
 
+    def with_paper_feedforward(self) -> Reference:
+        """The same desired poses with the paper's literal feedforward (eqs. 13-15).
+
+        V_d,k = |p_k+1 - p_k| / Δt (eq. 13: the chord), Ω_d,k = V_d,k κ_k (eqs. 14-15: V_d/ρ with
+        the sign of the turn). It is not what the exact step of eq. (2) needs, so a robot driven
+        by it alone drifts off the path; the last sample holds the previous values.
+        """
+        chord = np.linalg.norm(np.diff(self.pose[:, :2], axis=0), axis=1) / self.dt
+        v = np.append(chord, chord[-1])
+        return replace(self, v=v, omega=v * self.kappa)
+
     def laps(self, n: int) -> Reference:
         """The same closed path driven `n` times in a row (one lap is this reference)."""
         if not self.closed:
