@@ -50,7 +50,7 @@ def test_a_disturbed_kinematic_scenario_is_selected_by_name(tmp_path: Path, loop
     assert main(args) == 0
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["plant"] == "kinematic/offset"
-    assert doc["runs"]["pid_tv"]["max_position_error_m"] > 0.19  # starts 0.2 m off the path
+    assert doc["runs"]["pid_tv_first_lap"]["max_position_error_m"] > 0.19  # starts 0.2 m off
 
 
 @pytest.mark.parametrize(

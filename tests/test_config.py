@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from nnpid.config import Config, load_config
@@ -66,3 +67,21 @@ def test_bad_config_names_file_and_field(tmp_path: Path, text: str, match: str) 
 def test_missing_config_file(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="no such file"):
         load_config(tmp_path / "none.toml")
+
+
+def test_reference_feedforward_paper_is_eqs_13_to_15(tmp_path: Path) -> None:
+    """[reference] feedforward = "paper": V_d = chord/Δt (eq. 13), Ω_d = V_d κ (eqs. 14-15)."""
+    path = tmp_path / "c.toml"
+    path.write_text('[reference]\nfeedforward = "paper"\n')
+    config = load_config(path)
+    paper = config.reference(config.curve())
+    ours = Config().reference(Config().curve())
+    np.testing.assert_array_equal(paper.pose, ours.pose)
+    chord = np.hypot(*np.diff(ours.pose[:, :2], axis=0).T) / ours.dt
+    np.testing.assert_allclose(paper.v[:-1], chord, rtol=1e-15)
+    np.testing.assert_allclose(paper.omega, paper.v * ours.kappa, rtol=1e-15)
+    # the consistent V_d is the arc over the step, longer than the chord
+    assert np.all(ours.v[:-1] >= chord) and np.abs(paper.omega - ours.omega).max() > 1e-3
+    path.write_text('[reference]\nfeedforward = "exact"\n')
+    with pytest.raises(ValueError, match=r"c\.toml: reference\.feedforward must be one of"):
+        load_config(path)
