@@ -32,10 +32,8 @@ class TrainSettings:
     paths: tuple[str, ...] = (
         "paper", "circle", "lemniscate", "s_curve", "random_0", "random_1", "random_2",
     )  # fmt: skip
-    disturbances: tuple[str, ...] = (
-        "nominal", "odometry_noise", "mismatch", "wheel_dynamics", "latency", "slip", "combined",
-    )  # fmt: skip
-    robots: int = 8
+    disturbances: tuple[str, ...] = ("nominal", "mismatch", "latency", "slip", "combined")
+    robots: int = 16
     laps: int = 1
     offset_fraction: float = 0.5
     max_offset: tuple[float, float, float] = (0.25, 0.1, 0.4)
@@ -44,9 +42,9 @@ class TrainSettings:
     stride: int = 2
     hidden: tuple[int, ...] = (32, 32)
     activations: tuple[str, ...] = ("tanh", "tanh", "linear")
-    batch_size: int = 256
+    batch_size: int = 512
     learning_rate: float = 0.003
-    epochs: int = 40
+    epochs: int = 30
     patience: int = 6
     validation_fraction: float = 0.2
     relative_floor: float = 0.05
