@@ -241,8 +241,9 @@ def run_experiment(
     times from its start. Every controller is reported as NAME_first_lap (the first lap; for a
     network, from fresh weights) and NAME (the last lap: the same window for every controller,
     after online training for a network, as in the paper). A network is also reported as
-    NAME_frozen: one more lap from the start with the learned weights frozen, no teacher and no
-    supervisor: what the network alone has learned. With nn_pid_paper, "feedforward_paper" (the
+    NAME_online_frozen: one more lap from the start with the weights learned online frozen, no
+    teacher and no supervisor: what the network alone has learned (not to be confused with
+    nn_pid_frozen, the network of `nnpid train`). With nn_pid_paper, "feedforward_paper" (the
     paper's literal feedforward alone) is reported too. Spreads over SEEDS (robot i of a batch
     has network seed config.seed + i) are run for the networks in the ideal scenario and for
     every controller but SINGLE_CONTROLLERS in the discriminating one, whose single-seed
@@ -336,10 +337,13 @@ def _episode(
         alone = controller.with_config(mode="frozen", trust_region=None)
         frozen_run = simulate(
             alone, scenario.make_plant(), lap, robot=own.robot, seed=own.seed, reset=False,
-            name=f"{name}_frozen",
+            name=f"{name}_online_frozen",
         )  # fmt: skip
         parts.append(
-            (f"{name}_frozen", (frozen_run, nn_stats(frozen_run, frozen_run, threshold, False)))
+            (
+                f"{name}_online_frozen",
+                (frozen_run, nn_stats(frozen_run, frozen_run, threshold, False)),
+            )
         )
     return run, parts
 

@@ -179,7 +179,7 @@ def _ideal_note(repro: Reproduction) -> str:
     return (
         f"Seed of the networks: one run each, on the {repro.plant.label} plant, the robot "
         "starting on the path. NAME_first_lap is lap 1, NAME the last lap (the same window for "
-        "every controller), NAME_frozen one more lap of the learned network alone. Teacher "
+        "every controller), NAME_online_frozen one more lap of the learned network alone. Teacher "
         "share: ‖u − u_m‖/‖u_m‖ of the applied command against the teacher's for the same state "
         "(0 means the teacher's command was applied); prediction error: ‖u_n − u_m‖ before the "
         "step's update (m/s and rad/s); clipped: steps on which the supervisor changed the "

@@ -93,7 +93,7 @@ def write_outputs(repro: Reproduction, out: Path, baseline: Reproduction | None 
     for name, run in repro.runs.items():
         write_timeseries_csv(run, out / f"run_{name}.csv")
     for name, ev in repro.evaluations.items():
-        if name.endswith("_frozen"):
+        if name.endswith("_online_frozen"):
             write_timeseries_csv(ev.run, out / f"run_{name}.csv")
     write_table3_csv(repro, out / "table3.csv")
     (out / "table3.md").write_text(table3_markdown(repro) + "\n")
@@ -152,7 +152,7 @@ def differences(repro: Reproduction) -> str:
     for name in ("nn_pid", "nn_pid_paper"):
         if name not in ev:
             continue
-        first, trained, frozen = ev[f"{name}_first_lap"], ev[name], ev[f"{name}_frozen"]
+        first, trained, frozen = ev[f"{name}_first_lap"], ev[name], ev[f"{name}_online_frozen"]
         line = (
             f"- **{name}.** First lap from fresh weights: max δ = "
             f"{_mm(first.metrics.max_position_error_m)}; last lap: "

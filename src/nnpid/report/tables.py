@@ -259,7 +259,7 @@ def discrimination(evaluations: Mapping[str, Evaluation]) -> str:
     last = {
         n: ev.metrics.max_position_error_m
         for n, ev in evaluations.items()
-        if not n.endswith(("_first_lap", "_frozen")) and not n.startswith("feedforward")
+        if not n.endswith(("_first_lap", "_online_frozen")) and not n.startswith("feedforward")
     }
     ratios = ", ".join(f"`{n}` {v / ff:.2g}×" for n, v in last.items())
     out = []
