@@ -20,6 +20,8 @@ from nnpid.learning.report import write_report as write_training_report
 from nnpid.learning.train import train
 from nnpid.outdir import OutputError, check_out_dir, staged
 from nnpid.plants.base import PlantFailure
+from nnpid.recording import Topics, check_target, read_recording, record_run
+from nnpid.recording.recording import describe
 from nnpid.report.animation import animate, preferred_suffix
 from nnpid.report.outputs import write_outputs
 from nnpid.trajectory.paths import path_points
@@ -73,12 +75,25 @@ def _parser() -> argparse.ArgumentParser:
         command.add_argument(
             "--animate", action="store_true", help="also write a top-view animation of each run"
         )
+        command.add_argument(
+            "--record", type=Path, metavar="FILE",
+            help="also write the first controller's run as FILE.mcap (ROS 2) or FILE.csv",
+        )  # fmt: skip
     training = sub.add_parser("train", help="train the stand-alone network on the PID-TV")
     training.add_argument("--out", type=Path, required=True, help="output folder (created)")
     training.add_argument("--config", type=Path, help="TOML file; [train] sets the training")
     training.add_argument("--seed", type=int, help="seed of the data set and the training")
     training.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     training.add_argument("--quiet", action="store_true", help="no summary")
+    topic = _Parser(add_help=False)
+    topic.add_argument(
+        "--topic", action="append", default=[], metavar="KEY=/NAME",
+        help="ROS 2 topic of a recording, e.g. odom=/robot/odom (docs/recording.md)",
+    )  # fmt: skip
+    recording = sub.add_parser(
+        "recording", parents=[topic], help="check a recording (CSV, MCAP, bag) and summarise it"
+    )
+    recording.add_argument("file", type=Path, help="FILE.csv, FILE.mcap, FILE.db3 or a bag folder")
     bench = sub.add_parser("bench", parents=[common], help="compare controllers over a suite")
     bench.add_argument("--suite", default="standard", help="scenario suite (default: standard)")
     bench.add_argument("--runs", type=int, help="seeded runs per cell (default: the suite's)")
@@ -143,6 +158,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _bench(args)
         if args.command == "train":
             return _train(args)
+        if args.command == "recording":
+            rec = read_recording(args.file, Topics.parse(args.topic))
+            print(f"{args.file}: {describe(rec)}")
+            return 0
         return _reproduce(args)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -200,6 +219,8 @@ def _reproduce(args: argparse.Namespace) -> int:
     if args.command == "track":
         points = read_points(args.points, config.path.degree)
         controllers = _names("--controller", args.controller, (*ALL_CONTROLLERS, FROZEN))
+    if args.record is not None:
+        check_target(args.record)
     out = check_out_dir(args.out, args.overwrite)
     curve = config.curve(points if points is not None else config.points())
     config.reference(curve)  # timing errors surface here, before any simulation
@@ -213,11 +234,15 @@ def _reproduce(args: argparse.Namespace) -> int:
             )
         progress.close()
         write_outputs(repro, tmp, baseline)
+        if args.record is not None:
+            record_run(args.record, repro.runs[controllers[0]], config.robot)
         if args.animate:
             _animate(repro, config, tmp, args.quiet)
     if not args.quiet:
         print(_summary(repro))
         print(f"wrote {args.out}/ (report.html, metrics.json, figures, CSVs)")
+        if args.record is not None:
+            print(f"wrote {args.record} (the run of {controllers[0]}, docs/recording.md)")
     return 0
 
 

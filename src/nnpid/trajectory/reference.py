@@ -101,12 +101,13 @@ class Reference:
 
 
 def consistent_feedforward(
-    xy: np.ndarray, theta: np.ndarray, dt: float
+    xy: np.ndarray, theta: np.ndarray, dt: float | np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """(V_d, Ω_d) per step that the exact step of eq. (2) turns into the next desired sample.
 
     Ω_d,k = Δθ_k / Δt (eq. 14 with ρ the radius of the step's arc) and V_d,k = |chord_k| /
     (Δt sinc(Δθ_k / 2)) (eq. 13 with the arc length). The last sample holds the previous values.
+    dt: the period, or one per step (N - 1 of them) for samples not evenly spaced.
     """
     dtheta = np.diff(theta)
     chord = np.linalg.norm(np.diff(xy, axis=0), axis=1)

@@ -1,0 +1,379 @@
+"""Recordings: CSV and ROS 2 (MCAP) round trips, an independent MCAP reader, every bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import circle_reference
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from nnpid.cli import main
+from nnpid.config import Config
+from nnpid.controllers.pid_tv import PidTv
+from nnpid.errors import wrap_angle
+from nnpid.experiment import run_experiment
+from nnpid.plants.kinematic import KinematicPlant
+from nnpid.recording import Recording, RecordingError, Topics, read_recording, write_recording
+from nnpid.recording import bag as rosbag
+from nnpid.recording.recording import SIGNALS, from_run
+from nnpid.recording.table import COLUMNS
+from nnpid.robot import Robot
+from nnpid.sim import Run, simulate
+from nnpid.trajectory.points import read_points
+from nnpid.trajectory.reference import consistent_feedforward
+
+NS = 1e-9  # ROS 2 time stamps are integer nanoseconds
+
+
+@pytest.fixture(scope="module")
+def run() -> Run:
+    """PID-TV driving 40 samples of a circle from 5 cm and 0.1 rad off, so that nothing is zero."""
+    ref = circle_reference(laps=0.2)
+    start = ref.pose[0] + np.array([0.05, -0.03, 0.1])
+    return simulate(PidTv(), KinematicPlant(), ref, initial_pose=start)
+
+
+def twist_of(run: Run) -> np.ndarray:
+    return np.column_stack(Robot().body_velocity(run.wheel))
+
+
+def assert_same(a: Recording, b: Recording, t_tol: float = 0.0, angle_tol: float = 0.0) -> None:
+    ca, cb = a.columns(), b.columns()
+    np.testing.assert_allclose(cb["t"], ca["t"], rtol=0, atol=t_tol)
+    for name in SIGNALS[1:]:
+        if name.startswith("theta"):  # a quaternion holds the heading modulo 2π
+            np.testing.assert_allclose(wrap_angle(cb[name] - ca[name]), 0, atol=angle_tol)
+        else:
+            np.testing.assert_array_equal(cb[name], ca[name], err_msg=name)
+
+
+def test_csv_round_trip_is_bit_exact(run: Run, tmp_path: Path) -> None:
+    rec = from_run(run)
+    write_recording(tmp_path / "r.csv", rec)
+    header = (tmp_path / "r.csv").read_text().splitlines()[0]
+    assert header == ",".join(COLUMNS[s] for s in SIGNALS)
+    assert_same(rec, read_recording(tmp_path / "r.csv"))
+
+
+def test_csv_accepts_plain_names_any_order_and_semicolons(run: Run, tmp_path: Path) -> None:
+    rec = from_run(run)
+    columns = rec.columns()
+    names = list(reversed(SIGNALS)) + ["note"]
+    rows = [";".join(n.upper() if n == "t" else n for n in names)]
+    rows += [
+        ";".join([*(repr(float(columns[n][k])) for n in names[:-1]), "x"])
+        for k in range(len(rec.t))
+    ]
+    (tmp_path / "plain.csv").write_text("\n".join(rows) + "\n")
+    assert_same(rec, read_recording(tmp_path / "plain.csv"))
+
+
+def test_mcap_round_trip_through_rosbags(run: Run, tmp_path: Path) -> None:
+    rec = from_run(run)
+    write_recording(tmp_path / "r.mcap", rec, twist=twist_of(run))
+    assert [p.name for p in tmp_path.iterdir()] == ["r.mcap"]  # no temporary left behind
+    back = read_recording(tmp_path / "r.mcap")
+    # t: rounded to the nanosecond; θ: through a quaternion; everything else exactly.
+    assert_same(rec, back, t_tol=NS, angle_tol=1e-12)
+
+
+def decoded(path: Path) -> dict[str, list[tuple[int, object, str]]]:
+    """Every message by topic, decoded by Foxglove's own MCAP libraries from the file's schemas."""
+    topics: dict[str, list[tuple[int, object, str]]] = {}
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        for schema, channel, message, value in reader.iter_decoded_messages():
+            assert schema is not None and schema.encoding == "ros2msg"
+            topics.setdefault(channel.topic, []).append((message.log_time, value, schema.name))
+    return topics
+
+
+def yaw(q) -> np.ndarray:
+    return np.arctan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y**2 + q.z**2))
+
+
+def test_every_message_type_as_foxglove_reads_it(run: Run, tmp_path: Path) -> None:
+    """Each topic's type, frames (REP-105), stamps (simulated time) and values, one by one."""
+    rec = from_run(run)
+    twist = twist_of(run)
+    write_recording(tmp_path / "r.mcap", rec, twist=twist)
+    topics = decoded(tmp_path / "r.mcap")
+    types = {topic: {m[2] for m in messages} for topic, messages in topics.items()}
+    assert types == {
+        "/odom": {"nav_msgs/msg/Odometry"}, "/tf": {"tf2_msgs/msg/TFMessage"},
+        "/cmd_vel": {"geometry_msgs/msg/Twist"}, "/plan": {"nav_msgs/msg/Path"},
+        "/desired_pose": {"geometry_msgs/msg/PoseStamped"},
+        "/desired_twist": {"geometry_msgs/msg/TwistStamped"},
+    }  # fmt: skip
+    ns = np.round(rec.t * 1e9).astype(np.int64)
+    stamp = lambda h: h.stamp.sec * 10**9 + h.stamp.nanosec  # noqa: E731
+    for topic in ("/odom", "/tf", "/cmd_vel", "/desired_pose", "/desired_twist"):
+        np.testing.assert_array_equal([m[0] for m in topics[topic]], ns)
+    odom = [m[1] for m in topics["/odom"]]
+    assert {(o.header.frame_id, o.child_frame_id) for o in odom} == {("odom", "base_link")}
+    np.testing.assert_array_equal([stamp(o.header) for o in odom], ns)
+    np.testing.assert_array_equal([o.pose.pose.position.x for o in odom], rec.pose[:, 0])
+    np.testing.assert_array_equal([o.pose.pose.position.y for o in odom], rec.pose[:, 1])
+    theta = [yaw(o.pose.pose.orientation) for o in odom]
+    np.testing.assert_allclose(wrap_angle(theta - rec.pose[:, 2]), 0, atol=1e-12)
+    np.testing.assert_array_equal([o.twist.twist.linear.x for o in odom], twist[:, 0])
+    np.testing.assert_array_equal([o.twist.twist.angular.z for o in odom], twist[:, 1])
+    tf = [m[1].transforms for m in topics["/tf"]]
+    assert {len(t) for t in tf} == {1}
+    assert {(t[0].header.frame_id, t[0].child_frame_id) for t in tf} == {("odom", "base_link")}
+    np.testing.assert_array_equal([t[0].transform.translation.x for t in tf], rec.pose[:, 0])
+    np.testing.assert_array_equal([t[0].transform.translation.y for t in tf], rec.pose[:, 1])
+    np.testing.assert_allclose(
+        wrap_angle([yaw(t[0].transform.rotation) for t in tf] - rec.pose[:, 2]), 0, atol=1e-12
+    )
+    cmd = [m[1] for m in topics["/cmd_vel"]]
+    np.testing.assert_array_equal([c.linear.x for c in cmd], rec.v)
+    np.testing.assert_array_equal([c.angular.z for c in cmd], rec.omega)
+    (plan,) = [m[1] for m in topics["/plan"]]
+    assert plan.header.frame_id == "odom" and stamp(plan.header) == ns[0]
+    np.testing.assert_array_equal([stamp(p.header) for p in plan.poses], ns)
+    for poses in (plan.poses, [m[1] for m in topics["/desired_pose"]]):
+        assert {p.header.frame_id for p in poses} == {"odom"}
+        np.testing.assert_array_equal([p.pose.position.x for p in poses], rec.pose_d[:, 0])
+        np.testing.assert_array_equal([p.pose.position.y for p in poses], rec.pose_d[:, 1])
+        theta_d = [yaw(p.pose.orientation) for p in poses]
+        np.testing.assert_allclose(wrap_angle(theta_d - rec.pose_d[:, 2]), 0, atol=1e-12)
+    feedforward = [m[1] for m in topics["/desired_twist"]]
+    np.testing.assert_array_equal([f.twist.linear.x for f in feedforward], rec.v_d)
+    np.testing.assert_array_equal([f.twist.angular.z for f in feedforward], rec.omega_d)
+
+
+def test_the_reference_from_a_timed_plan_alone(run: Run, tmp_path: Path) -> None:
+    """Without /desired_pose and /desired_twist: the pose from /plan, the feedforward derived."""
+    rec = from_run(run)
+    elsewhere = Topics(desired_pose="/other_pose", desired_twist="/other_twist")
+    write_recording(tmp_path / "r.mcap", rec, topics=elsewhere)
+    back = read_recording(tmp_path / "r.mcap")
+    np.testing.assert_allclose(back.pose_d[:, :2], rec.pose_d[:, :2], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(wrap_angle(back.pose_d[:, 2] - rec.pose_d[:, 2]), 0, atol=1e-12)
+    # The circle's reference is the exact-step feedforward of its poses (trajectory/reference.py).
+    v_d, omega_d = consistent_feedforward(rec.pose_d[:, :2], rec.pose_d[:, 2], 0.1)
+    np.testing.assert_allclose(rec.v_d, v_d, rtol=1e-12)
+    np.testing.assert_allclose(back.v_d, rec.v_d, rtol=1e-6)
+    np.testing.assert_allclose(back.omega_d, rec.omega_d, rtol=1e-6)
+
+
+def test_renamed_topics_are_read_with_the_same_names(run: Run, tmp_path: Path) -> None:
+    rec = from_run(run)
+    topics = Topics.parse(["odom=/robot/odom", "cmd_vel=/robot/cmd_vel"])
+    write_recording(tmp_path / "r.mcap", rec, topics=topics)
+    assert_same(rec, read_recording(tmp_path / "r.mcap", topics), t_tol=NS, angle_tol=1e-12)
+    assert main(["recording", str(tmp_path / "r.mcap"), "--topic", "odom=/robot/odom",
+                 "--topic", "cmd_vel=/robot/cmd_vel"]) == 0  # fmt: skip
+    assert main(["recording", str(tmp_path / "r.mcap")]) == 2
+
+
+def test_a_ros2_bag_folder_with_sqlite_storage_is_read(run: Run, tmp_path: Path) -> None:
+    rec = from_run(run)
+    bag = tmp_path / "bag"
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.SQLITE3) as writer:
+        conns = {
+            key: writer.add_connection(getattr(Topics(), key), kind, typestore=rosbag.TYPESTORE)
+            for key, kind in rosbag.TYPES.items()
+        }
+        for key, ns, message in rosbag._messages(rec, np.zeros((rec.n_samples, 2))):
+            writer.write(conns[key], ns, rosbag.TYPESTORE.serialize_cdr(message, rosbag.TYPES[key]))
+    assert_same(rec, read_recording(bag), t_tol=NS, angle_tol=1e-12)
+
+
+def test_track_record_writes_the_first_controllers_run(tmp_path: Path, capsys) -> None:
+    csv = tmp_path / "s.csv"
+    xs = np.linspace(0, 1.5, 5)
+    csv.write_text("x,y\n" + "".join(f"{x},{0.3 * np.sin(2 * x)}\n" for x in xs))
+    args = ["track", "--points", str(csv), "--controller", "kanayama,pid_tv", "--quiet"]
+    for suffix in ("mcap", "csv"):
+        record = tmp_path / f"run.{suffix}"
+        assert main([*args, "--out", str(tmp_path / suffix), "--record", str(record)]) == 0
+        expected = from_run(
+            run_experiment(Config(), ("kanayama",), read_points(csv)).runs["kanayama"]
+        )
+        assert_same(expected, read_recording(record), t_tol=NS, angle_tol=1e-12)
+    # Never over an existing file, never half-written: exit 2 before any simulation.
+    before = record.read_bytes()
+    assert main([*args, "--out", str(tmp_path / "again"), "--record", str(record)]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert record.read_bytes() == before and not (tmp_path / "again").exists()
+    assert main([*args, "--out", str(tmp_path / "x"), "--record", str(tmp_path / "r.bag")]) == 2
+
+
+def write_raw(path: Path, messages: dict[str, list[tuple[int, object]]]) -> None:
+    """A bag of hand-made messages, by topic key of Topics: [(log time in ns, message), ...]."""
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        for key, items in messages.items():
+            conn = writer.add_connection(
+                getattr(Topics(), key), rosbag.TYPES[key], typestore=rosbag.TYPESTORE
+            )
+            for ns, message in items:
+                writer.write(conn, ns, rosbag.TYPESTORE.serialize_cdr(message, rosbag.TYPES[key]))
+
+
+def raw_messages(n: int = 20, dt: float = 0.1) -> dict[str, list[tuple[int, object]]]:
+    """A straight drive at 0.2 m/s: /odom, /cmd_vel and /desired_pose, n samples each."""
+    cov = np.zeros(36)
+    T = rosbag.T
+    out: dict[str, list[tuple[int, object]]] = {"odom": [], "cmd_vel": [], "desired_pose": []}
+    for k in range(n):
+        ns = rosbag._ns(k * dt)
+        pose = rosbag._pose(0.02 * k, 0.01, 0.0)
+        out["odom"].append((ns, T[rosbag.ODOMETRY](
+            rosbag._header(ns, "odom"), "base_link",
+            T["geometry_msgs/msg/PoseWithCovariance"](pose, cov),
+            T["geometry_msgs/msg/TwistWithCovariance"](rosbag._twist(0.2, 0.0), cov),
+        )))  # fmt: skip
+        out["cmd_vel"].append((ns, rosbag._twist(0.2, 0.0)))
+        desired = rosbag._pose(0.02 * k, 0.0, 0.0)
+        out["desired_pose"].append(
+            (ns, T[rosbag.POSE_STAMPED](rosbag._header(ns, "odom"), desired))
+        )
+    return out
+
+
+def test_a_hand_made_bag_is_read(tmp_path: Path) -> None:
+    write_raw(tmp_path / "b", raw_messages())
+    rec = read_recording(tmp_path / "b")
+    np.testing.assert_allclose(rec.t, np.arange(20) * 0.1, atol=NS)
+    np.testing.assert_allclose(rec.v_d, 0.2, rtol=1e-12)  # derived: eq. 13 on a straight line
+    np.testing.assert_array_equal(rec.omega_d, 0.0)
+
+
+def _restamp(messages, key, k, ns):
+    """Message k of topic `key` stamped at ns: its header, or its log time if it has none."""
+    log_ns, message = messages[key][k]
+    if hasattr(message, "header"):
+        message.header.stamp.sec, message.header.stamp.nanosec = divmod(ns, 10**9)
+    else:
+        log_ns = ns
+    messages[key][k] = (log_ns, message)
+
+
+def _bad_bags():
+    def missing_cmd_vel(m):
+        del m["cmd_vel"]
+
+    def missing_reference(m):
+        del m["desired_pose"]
+
+    def unsorted_odom(m):
+        _restamp(m, "odom", 5, rosbag._ns(0.35))
+
+    def repeated_cmd(m):
+        _restamp(m, "cmd_vel", 4, rosbag._ns(0.3))
+
+    def nan_odom(m):
+        m["odom"][7][1].pose.pose.position.x = float("nan")
+
+    def nan_cmd(m):
+        m["cmd_vel"][3][1].angular.z = float("nan")
+
+    def short(m):
+        for key in m:
+            m[key] = m[key][:6]
+
+    def late_reference(m):  # 10 reference poses from 1.1 s on: only 9 /odom samples overlap
+        m["desired_pose"] = m["desired_pose"][:10]
+        for k in range(10):
+            _restamp(m, "desired_pose", k, rosbag._ns(1.1 + 0.1 * k))
+
+    return [
+        ("missing /cmd_vel", missing_cmd_vel, "topic /cmd_vel: missing"),
+        ("missing reference", missing_reference, "topic /desired_pose (or /plan): missing"),
+        ("unsorted /odom", unsorted_odom, "topic /odom: time stamps not increasing"),
+        ("repeated /cmd_vel", repeated_cmd, "topic /cmd_vel: time stamps repeated"),
+        ("NaN pose", nan_odom, "topic /odom: nan at sample 7"),
+        ("NaN command", nan_cmd, "topic /cmd_vel: nan at sample 3"),
+        ("too short", short, "topic /odom: too short: 6 samples"),
+        ("late reference", late_reference, "topic /odom overlapping the other topics: too short"),
+    ]
+
+
+@pytest.mark.parametrize(("label", "spoil", "match"), _bad_bags(), ids=[b[0] for b in _bad_bags()])
+def test_bad_bag_is_one_line_exit_2(tmp_path: Path, capsys, label, spoil, match) -> None:
+    messages = raw_messages()
+    spoil(messages)
+    bag = tmp_path / "bad"
+    write_raw(bag, messages)
+    assert main(["recording", str(bag)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"error: {bag}: "), err
+    assert match in err, err
+
+
+def test_wrong_message_type_and_unreadable_files(tmp_path: Path, capsys) -> None:
+    messages = raw_messages()
+    messages["plan"] = messages.pop("desired_pose")  # PoseStamped on /plan
+    bag = tmp_path / "typed"
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        for key, kind in (("odom", rosbag.ODOMETRY), ("cmd_vel", rosbag.TWIST),
+                          ("plan", rosbag.POSE_STAMPED)):  # fmt: skip
+            conn = writer.add_connection(getattr(Topics(), key), kind, typestore=rosbag.TYPESTORE)
+            for ns, message in messages[key]:
+                writer.write(conn, ns, rosbag.TYPESTORE.serialize_cdr(message, kind))
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(b"\x89MCAP0\r\n not really")
+    cases = [
+        (bag, "topic /plan: type geometry_msgs/msg/PoseStamped, expected nav_msgs/msg/Path"),
+        (garbage, "not a readable ROS 2 bag or MCAP file"),
+        (tmp_path / "absent.mcap", "no such file"),
+    ]
+    for path, match in cases:
+        assert main(["recording", str(path)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith(f"error: {path}: ") and match in err, err
+
+
+def _bad_csvs():
+    header = "t_s,x_m,y_m,theta_rad,v_mps,omega_radps,x_d_m,y_d_m,theta_d_rad,v_d_mps,omega_d_radps"
+    rows = [f"{0.1 * k!r},{0.02 * k},0,0,0.2,0,{0.02 * k},0,0,0.2,0" for k in range(12)]
+
+    def spoiled(k: int, column: int, value: str) -> list[str]:
+        cells = rows[k].split(",")
+        cells[column] = value
+        return [header, *rows[:k], ",".join(cells), *rows[k + 1 :]]
+
+    return [
+        ("missing column", [header.replace(",v_mps", ""), *rows], "column v_mps (or v): missing"),
+        ("NaN", spoiled(4, 4, "nan"), "column v_mps: nan at sample 4"),
+        (
+            "not a number",
+            spoiled(4, 5, "fast"),
+            "column omega_radps: line 6: 'fast' is not a number",
+        ),
+        ("repeated t", spoiled(3, 0, "0.2"), "column t_s: time stamps repeated"),
+        ("unsorted t", spoiled(3, 0, "0.15"), "column t_s: time stamps not increasing"),
+        ("too short", [header, *rows[:5]], "column t_s: too short: 5 samples"),
+        ("ragged row", [header, *rows[:3], rows[3] + ",1", *rows[4:]], "line 5: 12 fields"),
+        ("empty", [], "the file is empty"),
+    ]
+
+
+@pytest.mark.parametrize(("label", "lines", "match"), _bad_csvs(), ids=[c[0] for c in _bad_csvs()])
+def test_bad_csv_is_one_line_exit_2(tmp_path: Path, capsys, label, lines, match) -> None:
+    path = tmp_path / "bad.csv"
+    path.write_text("\n".join(lines) + "\n")
+    assert main(["recording", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"error: {path}: "), err
+    assert match in err, err
+
+
+def test_recording_validates_at_construction(run: Run) -> None:
+    rec = from_run(run)
+    n = rec.n_samples
+    with pytest.raises(RecordingError, match=rf"recording\.omega: has {n - 1} samples, t has {n}"):
+        Recording.from_columns({**rec.columns(), "omega": rec.omega[:-1]})
+    with pytest.raises(RecordingError, match=r"recording\.pose: must have shape \(K, 3\)"):
+        Recording(rec.t, rec.pose[:, :2], rec.v, rec.omega, rec.pose_d, rec.v_d, rec.omega_d)
+    with pytest.raises(RecordingError, match=r"recording\.v_d: inf at sample 2"):
+        v_d = rec.v_d.copy()
+        v_d[2] = np.inf
+        Recording(rec.t, rec.pose, rec.v, rec.omega, rec.pose_d, v_d, rec.omega_d)
