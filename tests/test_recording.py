@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -16,9 +17,11 @@ from nnpid.config import Config
 from nnpid.controllers.pid_tv import PidTv
 from nnpid.errors import wrap_angle
 from nnpid.experiment import run_experiment
+from nnpid.learning.dataset import Labelled
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.recording import Recording, RecordingError, Topics, read_recording, write_recording
 from nnpid.recording import bag as rosbag
+from nnpid.recording.pairs import SEGMENT_S, training_pairs
 from nnpid.recording.recording import SIGNALS, from_run
 from nnpid.recording.table import COLUMNS
 from nnpid.robot import Robot
@@ -377,3 +380,41 @@ def test_recording_validates_at_construction(run: Run) -> None:
         v_d = rec.v_d.copy()
         v_d[2] = np.inf
         Recording(rec.t, rec.pose, rec.v, rec.omega, rec.pose_d, v_d, rec.omega_d)
+
+
+def test_training_pairs_are_what_a_live_teacher_labels(tmp_path: Path) -> None:
+    """Replayed along a PID-TV recording, the inputs and labels equal learning/dataset.py's
+    live labelling (the teacher driving, no noise) on the same states."""
+    config = Config()
+    ref = circle_reference(laps=0.5)
+    start = ref.pose[0] + np.array([0.08, -0.05, 0.15])
+    live = simulate(Labelled(config, None, (0.0, 0.0)), KinematicPlant(), ref, initial_pose=start)
+    write_recording(tmp_path / "r.mcap", from_run(live))
+    pairs = training_pairs(read_recording(tmp_path / "r.mcap"), config.pid_tv)
+    assert len(pairs) == ref.n_samples
+    # Only rounding: t to the nanosecond, the step Δt from differences of t, θ via a quaternion.
+    np.testing.assert_allclose(pairs.x, live.extra["x"], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(pairs.u_m, live.extra["u_m"], rtol=0, atol=1e-15)
+    assert np.abs(live.extra["x"][:, 3:9]).max() > 1e-3  # rate and integral states are exercised
+    np.testing.assert_array_equal(np.unique(pairs.group), np.arange(ref.duration // SEGMENT_S + 1))
+
+
+def test_train_from_recordings_only(tmp_path: Path, capsys) -> None:
+    rec = tmp_path / "r.csv"
+    ref = circle_reference(laps=1.0)
+    start = ref.pose[0] + np.array([0.05, 0.05, -0.1])
+    write_recording(rec, from_run(simulate(PidTv(), KinematicPlant(), ref, initial_pose=start)))
+    toml = tmp_path / "c.toml"
+    toml.write_text("[train]\nepochs = 3\n")
+    out = tmp_path / "model"
+    assert main(["train", "--from", str(rec), "--config", str(toml), "--out", str(out),
+                 "--quiet"]) == 0  # fmt: skip
+    dataset = json.loads((out / "model.json").read_text())["dataset"]
+    assert dataset["samples_per_round"] == [ref.n_samples]  # the recording alone, no DAgger
+    assert dataset["source"] == "recordings"
+    bad = tmp_path / "short.csv"
+    bad.write_text(rec.read_text().splitlines()[0] + "\n")
+    assert (
+        main(["train", "--from", str(rec), "--from", str(bad), "--out", str(tmp_path / "x")]) == 2
+    )
+    assert "column t_s: too short" in capsys.readouterr().err and not (tmp_path / "x").exists()

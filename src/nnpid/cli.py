@@ -21,6 +21,7 @@ from nnpid.learning.train import train
 from nnpid.outdir import OutputError, check_out_dir, staged
 from nnpid.plants.base import PlantFailure
 from nnpid.recording import Topics, check_target, read_recording, record_run
+from nnpid.recording.pairs import recorded_pairs
 from nnpid.recording.recording import describe
 from nnpid.report.animation import animate, preferred_suffix
 from nnpid.report.outputs import write_outputs
@@ -85,15 +86,19 @@ def _parser() -> argparse.ArgumentParser:
     training.add_argument("--seed", type=int, help="seed of the data set and the training")
     training.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     training.add_argument("--quiet", action="store_true", help="no summary")
-    topic = _Parser(add_help=False)
-    topic.add_argument(
-        "--topic", action="append", default=[], metavar="KEY=/NAME",
-        help="ROS 2 topic of a recording, e.g. odom=/robot/odom (docs/recording.md)",
+    training.add_argument(
+        "--from", dest="recordings", type=Path, action="append", metavar="RECORDING",
+        help="learn only from this recording (repeatable; docs/recording.md), not simulations",
     )  # fmt: skip
     recording = sub.add_parser(
-        "recording", parents=[topic], help="check a recording (CSV, MCAP, bag) and summarise it"
+        "recording", help="check a recording (CSV, MCAP, bag) and summarise it"
     )
     recording.add_argument("file", type=Path, help="FILE.csv, FILE.mcap, FILE.db3 or a bag folder")
+    for command in (training, recording):
+        command.add_argument(
+            "--topic", action="append", default=[], metavar="KEY=/NAME",
+            help="ROS 2 topic of a recording, e.g. odom=/robot/odom (docs/recording.md)",
+        )  # fmt: skip
     bench = sub.add_parser("bench", parents=[common], help="compare controllers over a suite")
     bench.add_argument("--suite", default="standard", help="scenario suite (default: standard)")
     bench.add_argument("--runs", type=int, help="seeded runs per cell (default: the suite's)")
@@ -319,9 +324,14 @@ def _bench(args: argparse.Namespace) -> int:
 
 def _train(args: argparse.Namespace) -> int:
     config = load_config(args.config)
+    recorded = None
+    if args.recordings:  # every recording is read and checked before any work
+        topics = Topics.parse(args.topic)
+        recorded = recorded_pairs([read_recording(f, topics) for f in args.recordings],
+                                  config.pid_tv)  # fmt: skip
     out = check_out_dir(args.out, args.overwrite)
     with staged(out, args.overwrite, "train") as tmp:  # an unwritable --out fails now
-        model, history, valid = train(config, args.seed)
+        model, history, valid = train(config, args.seed, recorded)
         model.save(tmp / "model.json")
         write_training_report(model, history, valid, tmp / "report.html")
     if not args.quiet:

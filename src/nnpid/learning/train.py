@@ -144,9 +144,13 @@ def initial_model(config: Config, settings: TrainSettings, data: DataSet, seed: 
     )
 
 
-def train(config: Config, seed: int | None = None) -> tuple[Model, History, DataSet]:
+def train(
+    config: Config, seed: int | None = None, recorded: DataSet | None = None
+) -> tuple[Model, History, DataSet]:
     """`nnpid train`: the data set, DAgger rounds and fits; returns (model, history, validation).
 
+    recorded: a data set from recordings (recording/pairs.py) used instead of the simulated
+    rollouts; then there are no DAgger rounds (a recording has no teacher to ask).
     Deterministic: the same config and seed give the same model to the bit.
     """
     settings = config.train
@@ -155,20 +159,25 @@ def train(config: Config, seed: int | None = None) -> tuple[Model, History, Data
     rng = np.random.default_rng(seeds[-1])
     start = time.perf_counter()
     history = History()
-    data = rollouts(config, settings, int(seeds[0].generate_state(1)[0]))
+    if recorded is None:
+        data = rollouts(config, settings, int(seeds[0].generate_state(1)[0]))
+    else:
+        data = recorded
     train_set, valid = split(data, settings.validation_fraction, rng)
     history.samples.append(len(data))
     model = initial_model(config, settings, train_set, int(seeds[0].generate_state(2)[1]))
     model = fit(model, train_set, valid, settings, rng, history, 0)
-    for round_ in range(1, settings.dagger_rounds + 1):
+    for round_ in range(1, (settings.dagger_rounds if recorded is None else 0) + 1):
         more = rollouts(config, settings, int(seeds[round_].generate_state(1)[0]), model)
         more_train, more_valid = split(more, settings.validation_fraction, rng)
         train_set, valid = train_set.join(more_train), valid.join(more_valid)
         history.samples.append(len(more))
         model = fit(model, train_set, valid, settings, rng, history, round_)
     history.seconds = time.perf_counter() - start
+    info = summary(model, settings, seed, history, train_set, valid)
+    info["dataset"]["source"] = "simulated rollouts" if recorded is None else "recordings"
     return (
-        replace(model, info=summary(model, settings, seed, history, train_set, valid)),
+        replace(model, info=info),
         history,
         valid,
     )
