@@ -452,3 +452,42 @@ def test_parameters_outside_the_domain_are_rejected() -> None:
         curve.point(np.nan)
     with pytest.raises(ValueError, match="order"):
         curve.derivatives(0.5, order=-1)
+
+
+@pytest.mark.parametrize("offset", [1e4, 1e5, -3e5])
+def test_arc_length_in_map_coordinates_finishes_and_matches(offset: float) -> None:
+    """Issue 7: Table 2 shifted 1e4 m never finished (an absolute tolerance below rounding)."""
+    near = interpolate(TABLE2).arc_length()
+    far = interpolate(TABLE2 + [offset, -0.5 * offset])
+    assert far.arc_length() == pytest.approx(near, rel=1e-9)
+    u = np.linspace(*far.domain, 7)
+    np.testing.assert_allclose(far.arc_length_table(u), interpolate(TABLE2).arc_length_table(u),
+                               rtol=1e-9, atol=1e-9)  # fmt: skip
+
+
+def test_closed_is_decided_relative_to_the_path_size() -> None:
+    """Issue 7: an open path far from the origin, or a 1e-9 m path, counted as closed."""
+    open_far = TABLE2[:-1] + 1e5
+    open_far[-1] = open_far[0] + [0.0, 1e-3]  # ends 1 mm apart: open
+    assert not interpolate(open_far, closed=False).closed
+    assert interpolate(TABLE2 + 1e5).closed
+    tiny = interpolate(TABLE2[:-1] * 1e-9, closed=False)
+    assert not tiny.closed
+    assert interpolate(TABLE2 * 1e-9).closed
+
+
+def test_large_closed_interpolation_is_sparse_and_exact() -> None:
+    """Above the dense-solve size the cyclic system is solved sparsely; C(ū_k) = Q_k still."""
+    t = np.linspace(0.0, 2 * np.pi, 3001)
+    pts = np.column_stack([3 * np.cos(t), 2 * np.sin(t) + 0.1 * np.sin(9 * t)])
+    pts[-1] = pts[0]
+    curve = interpolate(pts)
+    chords = np.hypot(*np.diff(pts, axis=0).T)
+    params = np.concatenate([[0.0], np.cumsum(chords)])[:-1] / chords.sum()
+    np.testing.assert_allclose(curve.point(params), pts[:-1], atol=1e-9)
+
+
+def test_derivatives_of_many_parameters_equal_those_in_small_batches() -> None:
+    curve = interpolate(TABLE2)
+    u = np.linspace(*curve.domain, 70001)
+    np.testing.assert_array_equal(curve.derivatives(u)[:, ::997], curve.derivatives(u[::997]))

@@ -9,7 +9,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nnpid.trajectory.points import PAPER_POINTS, check_points, read_points
+from nnpid.trajectory.points import (
+    PAPER_POINTS,
+    RECORDING_POINTS,
+    check_points,
+    is_recording,
+    read_points,
+)
 
 
 def _write(tmp_path: Path, text: str) -> Path:
@@ -51,7 +57,7 @@ def test_round_trip_of_any_finite_points(tmp_path_factory, pairs) -> None:
         ("x,y\n0,0\n1,abc\n2,0\n3,1\n", "line 3, column y: 'abc' is not a number"),
         ("x,y\n0,0\n1,nan\n2,0\n3,1\n", "line 3, column y.*not finite"),
         ("x,y\n0,0\ninf,1\n2,0\n3,1\n", "line 3, column x.*not finite"),
-        ("x,y\n0,0\n1,1\n1,1\n3,1\n", "points 2 and 3 are the same point"),
+        ("x,y\n0,0\n1,1\n1,1\n3,1\n", "lines 3 and 4 are the same point"),
         ("x,y\n0,0\n1,1\n2,0\n", "3 distinct points, a degree-3 curve needs 4"),
         ("x,y\n0,0\n1,1\n", "needs 4"),
         ("x,y\n0,0\n1,\n2,0\n3,1\n", "line 3, column y: '' is not a number"),
@@ -74,3 +80,46 @@ def test_closed_list_counts_distinct_points() -> None:
     square = [[0, 0], [1, 0], [1, 1], [0, 0]]
     with pytest.raises(ValueError, match="3 distinct points"):
         check_points(np.array(square, float), 3, "path.points")
+
+
+def test_line_numbers_count_blank_lines(tmp_path: Path) -> None:
+    """Issue 7: the message named line 3 for a bad value on line 6 of a file with blank lines."""
+    path = _write(tmp_path, "x,y\n\n0,0\n\n1,1\nabc,0\n3,1\n")
+    with pytest.raises(ValueError, match="line 6, column x: 'abc'"):
+        read_points(path)
+    path = _write(tmp_path, "x,y\n0,0\n\n\n1,1\n1,1\n3,1\n2,2\n")
+    with pytest.raises(ValueError, match="lines 5 and 6 are the same point"):
+        read_points(path)
+
+
+def _recording(count: int) -> np.ndarray:
+    s = np.linspace(0.0, 10.0, count)
+    return np.column_stack([s, np.sin(s)])
+
+
+def test_recording_drops_consecutive_duplicates_with_a_notice(tmp_path: Path, caplog) -> None:
+    pts = _recording(RECORDING_POINTS + 50)
+    stopped = np.insert(pts, 60, np.repeat(pts[59:60], 5, axis=0), axis=0)  # a 5-sample stop
+    path = tmp_path / "rec.csv"
+    path.write_text("x,y\n" + "".join(f"{x!r},{y!r}\n" for x, y in stopped.tolist()))
+    with caplog.at_level("WARNING", logger="nnpid"):
+        read = read_points(path)
+    np.testing.assert_array_equal(read, pts)
+    assert "dropped 5 consecutive duplicate point(s)" in caplog.text
+    assert "line 62" in caplog.text  # the first dropped one: header + 60 points + 1
+    with pytest.raises(ValueError, match="are the same point"):
+        read_points(path, fit="interpolate")  # the user asked for exact interpolation
+
+
+def test_short_path_with_duplicates_is_still_an_error() -> None:
+    pts = np.array([[0, 0], [1, 1], [1, 1], [2, 0], [3, 1]], float)
+    with pytest.raises(ValueError, match="path.points: points 2 and 3 are the same point"):
+        check_points(pts, 3, "path.points")
+    assert len(check_points(pts, 3, "path.points", fit="approximate")) == 4
+
+
+def test_recording_threshold() -> None:
+    assert not is_recording(RECORDING_POINTS, "auto")
+    assert is_recording(RECORDING_POINTS + 1, "auto")
+    assert not is_recording(10**6, "interpolate")
+    assert is_recording(5, "approximate")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -158,6 +159,7 @@ def _summary(repro: Reproduction) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    _notices(args.quiet)
     try:
         if args.command == "bench":
             return _bench(args)
@@ -177,6 +179,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OutputError as exc:  # writing the outputs failed: nothing half-written is left
         print(f"error: {exc}", file=sys.stderr)
         return 1
+
+
+def _notices(quiet: bool) -> None:
+    """The library's notices and progress lines (logger "nnpid") go to stderr, one line each;
+    --quiet keeps only warnings (e.g. dropped duplicates)."""
+    logger = logging.getLogger("nnpid")
+    if not logger.handlers:
+        logger.addHandler(logging.StreamHandler(sys.stderr))
+    logger.setLevel(logging.WARNING if quiet else logging.INFO)
 
 
 def _config(args: argparse.Namespace) -> Config:
@@ -222,7 +233,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     points = None
     controllers: tuple[str, ...] = ALL_CONTROLLERS + ((FROZEN,) if config.model else ())
     if args.command == "track":
-        points = read_points(args.points, config.path.degree)
+        points = read_points(args.points, config.path.degree, config.path.fit)
         controllers = _names("--controller", args.controller, (*ALL_CONTROLLERS, FROZEN))
     if args.record is not None:
         check_target(args.record)
@@ -280,7 +291,7 @@ def _bench(args: argparse.Namespace) -> int:
     for file in args.points or ():
         if file.stem in paths or file.stem in suite.paths:
             raise ValueError(f"{file}: path name {file.stem!r} is taken; rename the file")
-        paths[file.stem] = tuple(map(tuple, read_points(file, config.path.degree)))
+        paths[file.stem] = tuple(map(tuple, read_points(file, config.path.degree, config.path.fit)))
     # The disturbance axis: the suite's kinematic disturbances, or MuJoCo's physics scenarios.
     scenarios = suite.disturbances if config.plant.kind == "kinematic" else config.scenarios()
     bench = Bench(

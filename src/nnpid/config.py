@@ -30,8 +30,9 @@ from nnpid.plants.base import Plant
 from nnpid.plants.disturbances import DISTURBANCES, make_plant
 from nnpid.plants.mjcf import PhysicsParams
 from nnpid.robot import Robot
+from nnpid.trajectory.approximation import approximate
 from nnpid.trajectory.nurbs import Nurbs, interpolate
-from nnpid.trajectory.points import PAPER_POINTS, check_points
+from nnpid.trajectory.points import PAPER_POINTS, Fit, check_points, is_recording, log
 from nnpid.trajectory.reference import Reference
 from nnpid.trajectory.timing import paper_timing, profile_timing
 
@@ -39,15 +40,24 @@ from nnpid.trajectory.timing import paper_timing, profile_timing
 @dataclass(frozen=True)
 class PathConfig:
     """points: way-points [[x, y], ...] in metres (default: Table 2); a closed list (first =
-    last) gives a C²-closed curve. parametrization: "chord" (A9.1 default) or "centripetal"."""
+    last) gives a C²-closed curve. parametrization: "chord" (A9.1 default) or "centripetal".
+    fit: "interpolate" (A9.1 through every point), "approximate" (a recording, within
+    `tolerance` metres RMS, trajectory/approximation.py) or "auto" (approximate above
+    RECORDING_POINTS points)."""
 
     points: tuple[tuple[float, float], ...] | None = None
     degree: int = 3
     parametrization: Literal["chord", "centripetal"] = "chord"
+    fit: Fit = "auto"
+    tolerance: float = 0.01
 
     def __post_init__(self) -> None:
         if self.degree < 1:
             raise ValueError(f"path.degree must be >= 1, got {self.degree}")
+        if self.fit not in ("auto", "interpolate", "approximate"):
+            raise ValueError(f"path.fit must be auto, interpolate or approximate, got {self.fit!r}")
+        if not (math.isfinite(self.tolerance) and self.tolerance > 0):
+            raise ValueError(f"path.tolerance must be a positive number, got {self.tolerance!r}")
         if self.parametrization not in ("chord", "centripetal"):
             raise ValueError(
                 f"path.parametrization must be chord or centripetal, got {self.parametrization!r}"
@@ -150,10 +160,17 @@ class Config:
 
     def points(self) -> np.ndarray:
         pts = PAPER_POINTS if self.path.points is None else np.array(self.path.points, dtype=float)
-        return check_points(pts, self.path.degree, "path.points")
+        return check_points(pts, self.path.degree, "path.points", self.path.fit)
 
     def curve(self, points: np.ndarray | None = None) -> Nurbs:
+        """The path through (or, for a recording, near) the way-points."""
         pts = self.points() if points is None else points
+        if is_recording(len(pts), self.path.fit):
+            log.info("fitting %d recorded points to %g m", len(pts), self.path.tolerance)
+            try:
+                return approximate(pts, self.path.tolerance, self.path.degree)
+            except ValueError as exc:
+                raise ValueError(f"path.tolerance: {exc}") from None
         return interpolate(pts, self.path.degree, self.path.parametrization)
 
     def scenarios(self) -> tuple[str, ...]:

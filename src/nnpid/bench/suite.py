@@ -19,7 +19,6 @@ import numpy as np
 from nnpid.config import Config
 from nnpid.experiment import ALL_CONTROLLERS
 from nnpid.plants.disturbances import DISTURBANCES
-from nnpid.trajectory.nurbs import interpolate
 from nnpid.trajectory.paths import PATHS
 from nnpid.trajectory.reference import Reference
 
@@ -100,5 +99,5 @@ def batch_seed(seed: int, path: str, disturbance: str, chunk: int) -> int:
 
 def reference(config: Config, points: np.ndarray, laps: int) -> Reference:
     """The reference of one run: `laps` laps of a closed path, one pass of an open one."""
-    lap = config.reference(interpolate(points, config.path.degree, config.path.parametrization))
+    lap = config.reference(config.curve(points))
     return lap.laps(laps) if lap.closed else lap

@@ -22,6 +22,7 @@ from matplotlib.patches import Rectangle
 from nnpid.experiment import PAPER, Evaluation, Reproduction
 from nnpid.report.tables import primary_name
 from nnpid.sim import Run
+from nnpid.trajectory.points import RECORDING_POINTS
 
 DPI = 110
 # NN simulations (all laps) used for the training figures, in order of preference.
@@ -142,14 +143,18 @@ def fig03(repro: Reproduction) -> Figure:
     ax = _axes(fig)[0]
     ax.plot(ref.pose[:, 0], ref.pose[:, 1], color=DESIRED, lw=2, label="desired trajectory ξ")
     points = np.asarray(repro.points, dtype=float)[:, :2]
-    ax.plot(points[:, 0], points[:, 1], "ks", ms=5, label="interpolation points (Table 2)")
-    _label_groups(ax, points, [f"A{i + 1}" for i in range(len(points))], xytext=(5, 5))
+    if len(points) > RECORDING_POINTS:  # a recording: its points, unlabelled
+        ax.plot(points[:, 0], points[:, 1], "k.", ms=1, label=f"recorded points ({len(points)})")
+    else:
+        ax.plot(points[:, 0], points[:, 1], "ks", ms=5, label="interpolation points (Table 2)")
+        _label_groups(ax, points, [f"A{i + 1}" for i in range(len(points))], xytext=(5, 5))
     idx = np.unique(np.concatenate([[0], ref.direction_changes(), [ref.n_samples - 1]]))
     marks = ref.pose[idx, :2]
     ax.plot(marks[:, 0], marks[:, 1], "o", color=ACTUAL, ms=6, label="direction changes (Table 3)")
     box = {"boxstyle": "circle,pad=0.2", "fc": "white", "ec": ACTUAL}
     names = [str(i + 1) for i in range(len(idx))]
-    _label_groups(ax, marks, names, xytext=(-14, -14), fontsize=8, color=ACTUAL, bbox=box)
+    if len(marks) <= RECORDING_POINTS:
+        _label_groups(ax, marks, names, xytext=(-14, -14), fontsize=8, color=ACTUAL, bbox=box)
     ax.set_aspect("equal", adjustable="datalim")
     _finish(ax, "x (m)", "y (m)", legend_loc=None)
     handles, labels = ax.get_legend_handles_labels()

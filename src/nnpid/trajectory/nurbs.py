@@ -24,6 +24,8 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 from scipy.linalg import solve, solve_banded
+from scipy.sparse import csc_matrix
+from scipy.sparse.linalg import spsolve
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -32,9 +34,18 @@ __all__ = ["Nurbs", "interpolate"]
 
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(10)
 _ARC_RTOL = 1e-13
+# Rounding floor of one quadrature piece, in units of eps x (largest |control point|): the speed
+# is a difference of control points ~ |P|/h, so its integral over a piece carries ~eps |P| of
+# rounding whatever the piece's length (a path in map coordinates, 1e4 m from the origin).
+_ARC_ROUNDING = 256.0 * float(np.finfo(float).eps)
 _MAX_BISECTIONS = 30
 _DOMAIN_RTOL = 1e-10
-_SAME_POINT_ATOL = 1e-12
+# Ends closer than this fraction of the control polygon's bounding-box diagonal coincide: the
+# curve is closed (CLOSED_RTOL), two way-points are the same (SAME_POINT_RTOL).
+CLOSED_RTOL = 1e-9
+_SAME_POINT_RTOL = 1e-12
+_DENSE_SOLVE_MAX = 200  # closed interpolation: dense LU up to this many points, sparse above
+_CHUNK = 1 << 15  # parameters evaluated at once (bounds the memory of derivatives())
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,9 +112,16 @@ class Nurbs:
         if isinstance(order, bool) or not isinstance(order, int | np.integer) or order < 0:
             raise ValueError(f"order must be an integer >= 0, got {order!r}")
         shape, flat = self._parameters(u)
+        out = np.empty((int(order) + 1, flat.size, 2))
+        for start in range(0, flat.size, _CHUNK):
+            stop = start + _CHUNK
+            out[:, start:stop] = self._derivatives(flat[start:stop], int(order))
+        return out.reshape((order + 1, *shape, 2))
+
+    def _derivatives(self, flat: FloatArray, order: int) -> FloatArray:
         p = self.degree
         spans = self._find_span(flat)
-        ders = _basis_function_derivatives(self.knots, p, spans, flat, int(order))
+        ders = _basis_function_derivatives(self.knots, p, spans, flat, order)
         index = spans[:, None] - p + np.arange(p + 1)
         w = self.weights[index]
         weighted = self.control_points[index] * w[..., None]
@@ -115,7 +133,21 @@ class Nurbs:
             for i in range(1, k + 1):
                 v -= comb(k, i) * w_ders[i][:, None] * out[k - i]
             out[k] = v / w_ders[0][:, None]
-        return out.reshape((order + 1, *shape, 2))
+        return out
+
+    @property
+    def size(self) -> float:
+        """Diagonal of the control polygon's bounding box, m (the scale of every tolerance)."""
+        return float(np.linalg.norm(np.ptp(self.control_points, axis=0)))
+
+    @property
+    def closed(self) -> bool:
+        """The ends meet: |C(b) - C(a)| <= CLOSED_RTOL x :attr:`size` (an absolute distance
+        set by the path's own size, so neither its distance from the origin nor its scale
+        decides)."""
+        a, b = self.domain
+        gap = float(np.linalg.norm(self.point(b) - self.point(a)))
+        return gap <= CLOSED_RTOL * self.size
 
     def speed(self, u: npt.ArrayLike) -> FloatArray:
         """Parametric speed |C'(u)|, shape of u."""
@@ -136,7 +168,8 @@ class Nurbs:
         """Arc length ∫_{u0}^{u1} |C'(u)| du (defaults: the whole domain).
 
         Gauss-Legendre quadrature on every knot span inside [u0, u1], bisected adaptively
-        until the relative change is below ~1e-13. Negative if u1 < u0.
+        until the change is below ~1e-13 relative or the rounding floor of the coordinates
+        (:data:`_ARC_ROUNDING` x the largest |control point|). Negative if u1 < u0.
         """
         a, b = self.domain
         lo = float(self._parameters(a if u0 is None else u0)[1][0])
@@ -185,7 +218,9 @@ class Nurbs:
 
     def _integrate_speed(self, lo: FloatArray, hi: FloatArray) -> FloatArray:
         """∫ |C'| over each [lo_i, hi_i]: 10-point Gauss-Legendre, bisected where the two
-        halves disagree with the whole by more than the relative tolerance."""
+        halves disagree with the whole by more than the relative tolerance or the rounding
+        floor, whichever is larger."""
+        floor = _ARC_ROUNDING * float(np.max(np.abs(self.control_points)))
         total = np.zeros(lo.shape)
         owner = np.arange(lo.size)
         whole = self._gauss(lo, hi)
@@ -193,7 +228,7 @@ class Nurbs:
             mid = 0.5 * (lo + hi)
             left, right = self._gauss(lo, mid), self._gauss(mid, hi)
             halves = left + right
-            done = np.abs(halves - whole) <= _ARC_RTOL * np.abs(halves)
+            done = np.abs(halves - whole) <= np.maximum(_ARC_RTOL * np.abs(halves), floor)
             if level == _MAX_BISECTIONS:
                 done[:] = True
             np.add.at(total, owner[done], halves[done])
@@ -309,16 +344,18 @@ def interpolate(
         raise ValueError("points must be finite (no NaN or inf)")
     if q.shape[0] == 0:
         raise ValueError(f"need at least degree+1 = {p + 1} points, got 0")
-    ends_meet = _same_point(q[0], q[-1]) and q.shape[0] > 1
+    same = _SAME_POINT_RTOL * float(np.linalg.norm(np.ptp(q, axis=0)))
+    ends_meet = q.shape[0] > 1 and float(np.linalg.norm(q[0] - q[-1])) <= same
     is_closed = ends_meet if closed is None else bool(closed)
     if is_closed and ends_meet:
         q = q[:-1]
     polygon = np.vstack([q, q[:1]]) if is_closed else q
     chords = np.linalg.norm(np.diff(polygon, axis=0), axis=1)
-    for i, chord in enumerate(chords):
-        if chord <= _SAME_POINT_ATOL:
-            j = (i + 1) % len(q)
-            raise ValueError(f"consecutive duplicate points: points[{i}] and points[{j}] coincide")
+    duplicates = np.flatnonzero(chords <= same)
+    if len(duplicates):
+        i = int(duplicates[0])
+        j = (i + 1) % len(q)
+        raise ValueError(f"consecutive duplicate points: points[{i}] and points[{j}] coincide")
     if len(q) < p + 1:
         kind = "distinct points for a closed curve" if is_closed else "points"
         raise ValueError(f"need at least degree+1 = {p + 1} {kind}, got {len(q)}")
@@ -329,10 +366,6 @@ def interpolate(
     if is_closed:
         return _interpolate_periodic(q, params, p)
     return _interpolate_open(q, params, p)
-
-
-def _same_point(a: FloatArray, b: FloatArray) -> bool:
-    return bool(np.allclose(a, b, rtol=0.0, atol=_SAME_POINT_ATOL))
 
 
 def _interpolate_open(q: FloatArray, params: FloatArray, p: int) -> Nurbs:
@@ -361,18 +394,28 @@ def _interpolate_periodic(q: FloatArray, params: FloatArray, p: int) -> Nurbs:
         breaks = params[:-1]
     else:
         breaks = 0.5 * (params[:-1] + params[1:])
-    curve = _periodic_curve(breaks, np.zeros((count, 2)), p)
-    a, _ = curve.domain
-    sites = a + np.mod(params[:-1] - a, 1.0)
-    spans = curve._find_span(sites)
-    basis = _basis_function_derivatives(curve.knots, p, spans, sites, 0)[0]
-    cols = (spans[:, None] - p + np.arange(p + 1)) % count
-    matrix = np.zeros((count, count))
-    np.add.at(matrix, (np.repeat(np.arange(count), p + 1), cols.ravel()), basis.ravel())
-    ctrl = solve(matrix, q)
+    matrix = periodic_collocation(breaks, params[:-1], p)
+    if count <= _DENSE_SOLVE_MAX:  # LAPACK's dense LU, as before: the paper's path is unchanged
+        ctrl = solve(matrix.toarray(), q)
+    else:  # sparse LU of the cyclic band: linear in the point count
+        ctrl = np.column_stack([spsolve(matrix, q[:, 0]), spsolve(matrix, q[:, 1])])
     if p % 2:
         return _periodic_curve(breaks, ctrl, p)
     return _periodic_curve(*_insert_periodic_zero(breaks, ctrl, p), p)
+
+
+def periodic_collocation(breaks: FloatArray, sites: FloatArray, p: int) -> csc_matrix:
+    """Sparse matrix N_j(site_k) of the periodic basis on `breaks` (period 1), shape
+    (len(sites), len(breaks)); each row holds the p + 1 basis functions alive at its site."""
+    count = len(breaks)
+    curve = _periodic_curve(breaks, np.zeros((count, 2)), p)
+    a, _ = curve.domain
+    wrapped = a + np.mod(sites - a, 1.0)
+    spans = curve._find_span(wrapped)
+    basis = _basis_function_derivatives(curve.knots, p, spans, wrapped, 0)[0]
+    cols = (spans[:, None] - p + np.arange(p + 1)) % count
+    rows = np.repeat(np.arange(len(sites)), p + 1)
+    return csc_matrix((basis.ravel(), (rows, cols.ravel())), shape=(len(sites), count))
 
 
 def _periodic_knots(breaks: FloatArray, low: int, high: int) -> FloatArray:

@@ -27,17 +27,12 @@ def _check_positive(**values: float) -> None:
             raise ValueError(f"{name} must be a positive finite number, got {value!r}")
 
 
-def _closed(curve: Nurbs) -> bool:
-    a, b = curve.domain
-    return bool(np.allclose(curve.point(a), curve.point(b), atol=1e-9))
-
-
 def sample_curve(curve: Nurbs, u: np.ndarray, dt: float) -> Reference:
     """Sample `curve` at parameters u_k taken Δt apart in time; headings are tangent angles."""
     d = curve.derivatives(u, order=1)
     theta = np.unwrap(np.arctan2(d[1][:, 1], d[1][:, 0]))
     s = curve.arc_length_table(u)
-    return from_samples(d[0], theta, curve.curvature(u), s, dt, _closed(curve))
+    return from_samples(d[0], theta, curve.curvature(u), s, dt, curve.closed)
 
 
 def paper_timing(curve: Nurbs, dt: float = 0.1, v_max: float = 0.3) -> Reference:
@@ -119,7 +114,7 @@ def profile_timing(
     u = np.linspace(a, b, m + 1)
     s = curve.arc_length_table(u)
     limit = speed_limit(curve.curvature(u), v_max, omega_max, robot)
-    periodic = _closed(curve) and v_start is None and v_end is None
+    periodic = curve.closed and v_start is None and v_end is None
     if not periodic:
         limit[0] = min(limit[0], 0.0 if v_start is None else v_start)
         limit[-1] = min(limit[-1], 0.0 if v_end is None else v_end)
