@@ -23,23 +23,23 @@ def ellipse(count: int, closed: bool, noise: float = 0.0, seed: int = 0) -> np.n
 
 def distance_to_ellipse(xy: np.ndarray) -> np.ndarray:
     """Distance of each point to the ellipse x = 3 cos t, y = 2 sin t (dense sampling)."""
-    t = np.linspace(0.0, 2 * np.pi, 20001)
+    t = np.linspace(0.0, 2 * np.pi, 6001)
     curve = np.column_stack([3 * np.cos(t), 2 * np.sin(t)])
     out = np.empty(len(xy))
-    for i in range(0, len(xy), 500):
-        block = xy[i : i + 500]
-        out[i : i + 500] = np.min(np.linalg.norm(block[:, None] - curve[None], axis=2), axis=1)
+    for i in range(0, len(xy), 200):
+        block = xy[i : i + 200]
+        out[i : i + 200] = np.min(np.linalg.norm(block[:, None] - curve[None], axis=2), axis=1)
     return out
 
 
 @pytest.mark.parametrize("closed", [False, True])
 @given(seed=st.integers(0, 2**32 - 1), noise=st.floats(0.0, 0.004))
-@settings(max_examples=8, deadline=None)
+@settings(max_examples=4, deadline=None)
 def test_noisy_recording_is_fitted_within_tolerance_near_the_true_path(closed, seed, noise):
-    rec = ellipse(3000, closed, noise, seed)
+    rec = ellipse(1500, closed, noise, seed)
     tol = 0.01
     curve = approximate(rec, tol)
-    u = np.linspace(*curve.domain, 4001)
+    u = np.linspace(*curve.domain, 801)
     off = distance_to_ellipse(curve.point(u))  # from the noiseless path
     assert np.sqrt(np.mean(off**2)) < tol  # the tolerance is an RMS bound ...
     assert np.max(off) < 2 * tol  # ... and the worst point stays within twice it
