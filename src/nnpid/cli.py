@@ -159,7 +159,7 @@ def _summary(repro: Reproduction) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    _notices(args.quiet)
+    _notices(getattr(args, "quiet", False))  # not every subcommand has --quiet
     try:
         if args.command == "bench":
             return _bench(args)
