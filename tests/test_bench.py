@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sqlite3
 from dataclasses import replace
 from pathlib import Path
 
@@ -192,7 +193,8 @@ def test_interrupted_bench_resumes_without_recomputing_or_duplicating(
     assert main(["bench", "--out", str(out), *SMALL]) == 130
     assert not out.exists()
     partial = tmp_path / ".resumed.bench-partial"
-    assert len(list((partial / "units").glob("*.json"))) == 2
+    with sqlite3.connect(partial / "bench.sqlite") as db:
+        assert db.execute("SELECT COUNT(*) FROM units").fetchone() == (2,)
     done = list(calls)
 
     def counted(bench: runner.Bench, unit: object, ref: object) -> runner.UnitResult:
@@ -213,16 +215,32 @@ def test_two_processes_give_byte_identical_results(tmp_path: Path, finished: Pat
     assert (out / "results.csv").read_bytes() == (finished / "results.csv").read_bytes()
 
 
-def test_resume_with_other_arguments_is_refused(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+def test_resume_with_other_arguments_is_refused_naming_what_differs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    partial = tmp_path / ".x.bench-partial"
-    partial.mkdir()
-    (partial / "manifest.json").write_text(json.dumps({"runs": 99}))
-    assert main(["bench", "--out", str(tmp_path / "x"), *SMALL]) == 2
+    out = tmp_path / "x"
+
+    def interrupted(bench: runner.Bench, unit: object, ref: object) -> runner.UnitResult:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "run_unit", interrupted)
+    assert main(["bench", "--out", str(out), *SMALL]) == 130
+    monkeypatch.undo()
+    capsys.readouterr()
+    store = tmp_path / ".x.bench-partial" / "bench.sqlite"
+    before = store.read_bytes()
+    other = [*SMALL[:1], "4", *SMALL[2:]]
+    assert main(["bench", "--out", str(out), *other]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: ") and "other arguments" in err and err.count("\n") == 1
-    assert (partial / "manifest.json").exists()  # nothing of the earlier bench deleted
+    assert err.startswith(f"error: {store}: an unfinished bench with other code or arguments")
+    assert "(--runs (3 → 4))" in err and err.count("\n") == 1
+    monkeypatch.setattr(runner, "code_hash", lambda: "0" * 64)
+    assert main(["bench", "--out", str(out), *SMALL]) == 2
+    assert "(nnpid source code)" in capsys.readouterr().err
+    assert store.read_bytes() == before  # nothing of the earlier bench deleted
+    monkeypatch.undo()
+    assert main(["bench", "--out", str(out), *other, "--overwrite"]) == 0  # discards it
+    assert len(_rows(out / "results.csv")) == 2 * 2 * 4 and not store.parent.exists()
 
 
 @pytest.mark.parametrize(

@@ -5,27 +5,33 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from nnpid.batch import supported
-from nnpid.bench.runner import Bench, Store, run_bench
+from nnpid.bench.runner import Bench, run_bench
+from nnpid.bench.store import StoreError, unfinished
 from nnpid.bench.suite import SUITES
 from nnpid.config import Config, PlantConfig, load_config
 from nnpid.experiment import ALL_CONTROLLERS, FROZEN, Reproduction, run_experiment
+from nnpid.interrupts import Terminated, exit_status, signals_as_exceptions
 from nnpid.learning.model import load_model
 from nnpid.learning.report import write_report as write_training_report
 from nnpid.learning.train import train
-from nnpid.outdir import OutputError, check_out_dir, staged
+from nnpid.outdir import OutputError, check_out_dir, resolve_out, staged
 from nnpid.plants.base import PlantFailure
 from nnpid.recording import Topics, check_target, read_recording, record_run
 from nnpid.recording.pairs import recorded_pairs
 from nnpid.recording.recording import describe
 from nnpid.report.animation import animate, preferred_suffix
 from nnpid.report.outputs import write_outputs
+from nnpid.sim import Diverged
 from nnpid.trajectory.paths import path_points
 from nnpid.trajectory.points import read_points
 
@@ -158,8 +164,19 @@ def _summary(repro: Reproduction) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    _notices(getattr(args, "quiet", False))  # not every subcommand has --quiet
+    with signals_as_exceptions():
+        args = _parser().parse_args(argv)
+        _notices(getattr(args, "quiet", False))  # not every subcommand has --quiet
+        try:
+            return _run(args)
+        except (KeyboardInterrupt, Terminated) as exc:
+            hint = ": run the same command again to resume" if args.command == "bench" else ""
+            print(f"interrupted{hint}", file=sys.stderr)
+            return exit_status(exc)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The subcommand's exit status; a known failure is one line on stderr."""
     try:
         if args.command == "bench":
             return _bench(args)
@@ -173,12 +190,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except PlantFailure as exc:  # the run failed (unstable physics): nothing was written
+    except (PlantFailure, Diverged) as exc:  # the run failed: nothing was written
         print(f"error: the run failed: {exc}", file=sys.stderr)
         return 1
     except OutputError as exc:  # writing the outputs failed: nothing half-written is left
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except StoreError as exc:  # the bench's store is busy, from other arguments or damaged
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenProcessPool:  # the OS killed a worker (out of memory?): the store is intact
+        print("error: a bench worker process died (killed by the system?); run the same "
+              "command again to resume", file=sys.stderr)  # fmt: skip
+        return 1
+
+
+@contextmanager
+def _past_validation() -> Iterator[None]:
+    """Once the input is validated, a ValueError is a bug: raised with its traceback."""
+    try:
+        yield
+    except ValueError as exc:
+        raise RuntimeError("nnpid failed unexpectedly (a bug: please report it)") from exc
 
 
 def _notices(quiet: bool) -> None:
@@ -241,13 +274,16 @@ def _reproduce(args: argparse.Namespace) -> int:
     curve = config.curve(points if points is not None else config.points())
     config.reference(curve)  # timing errors surface here, before any simulation
     progress = _Progress(not args.quiet)
-    with staged(out, args.overwrite, args.command) as tmp:  # an unwritable --out fails now
-        repro = run_experiment(config, controllers, points, progress)
-        baseline = None
-        if config.plant != PlantConfig():  # the same experiment on the ideal plant, side by side
-            baseline = run_experiment(
-                replace(config, plant=PlantConfig()), controllers, points, discriminating=False
-            )
+    # An unwritable --out fails now, when the staging folder is made.
+    with staged(out, args.overwrite, args.command) as tmp, _past_validation():
+        # A diverging controller is reported by Diverged in one line, not by numpy's warnings.
+        with np.errstate(over="ignore", invalid="ignore"):
+            repro = run_experiment(config, controllers, points, progress)
+            baseline = None
+            if config.plant != PlantConfig():  # the same experiment on the ideal plant too
+                baseline = run_experiment(
+                    replace(config, plant=PlantConfig()), controllers, points, discriminating=False
+                )
         progress.close()
         write_outputs(repro, tmp, baseline)
         if args.record is not None:
@@ -306,7 +342,6 @@ def _bench(args: argparse.Namespace) -> int:
             suite.controllers + ((FROZEN,) if config.model else ()),
         ),
         config=config,
-        config_text=args.config.read_text() if args.config else "",
     )
     if not args.no_throughput and not supported(config.nn_pid):
         raise ValueError(
@@ -314,19 +349,13 @@ def _bench(args: argparse.Namespace) -> int:
             "layers, bipolar/logistic/linear); pass --no-throughput"
         )
     # A bench killed after its outputs were moved into place finishes on the same command.
-    overwrite = args.overwrite or Store.unfinished(args.out, bench.manifest())
+    overwrite = args.overwrite or unfinished(resolve_out(args.out), bench.manifest())
     out = check_out_dir(args.out, overwrite)
     refs = bench.references()  # timing errors surface here, before any simulation
     total = sum(u.count * refs[u.path].n_samples for u in bench.units())
-    try:
-        with tqdm(total=total, unit="robot-step", unit_scale=True, desc="bench",
-                  disable=True if args.quiet else None) as bar:  # fmt: skip
-            rows = run_bench(
-                bench, out, overwrite, args.jobs or 1, not args.no_throughput, bar.update
-            )
-    except KeyboardInterrupt:
-        print("interrupted: run the same command again to resume", file=sys.stderr)
-        return 130
+    with tqdm(total=total, unit="robot-step", unit_scale=True, desc="bench",
+              disable=True if args.quiet else None) as bar, _past_validation():  # fmt: skip
+        rows = run_bench(bench, out, overwrite, args.jobs or 1, not args.no_throughput, bar.update)
     if not args.quiet:
         failures = sum(row["failed"] for row in rows)
         print(f"{len(rows)} runs, {failures} failed; wrote {args.out}/ (summary.md, results.csv)")

@@ -35,7 +35,7 @@ from nnpid.learning.model import load_model
 from nnpid.metrics import Metrics, direction_change_table, settling_time, summarize
 from nnpid.plants.base import Plant
 from nnpid.plants.disturbances import make_plant
-from nnpid.sim import Run, concat_runs, simulate
+from nnpid.sim import Run, check_finite, concat_runs, simulate
 from nnpid.trajectory.reference import Reference
 
 # The paper's published figures (abstract, §5, Table 3), shown beside ours in every report.
@@ -248,6 +248,7 @@ def run_experiment(
     has network seed config.seed + i) are run for the networks in the ideal scenario and for
     every controller but SINGLE_CONTROLLERS in the discriminating one, whose single-seed
     evaluations are robot 0 of those batches.
+    A run whose poses or commands become non-finite raises Diverged: it has failed.
     """
     pts = config.points() if points is None else points
     for name in controllers:
@@ -323,7 +324,7 @@ def _episode(
     own = controller_config(name, config)
     lap = own.reference(own.curve(points))
     controller = _controller(name, own)
-    run = _simulate(controller, own, lap, scenario, tick)
+    run = check_finite(_simulate(controller, own, lap, scenario, tick))
     first, last = run.select(run.lap == 0), run.select(run.lap == own.laps - 1)
     if not isinstance(controller, NnPid):
         return run, [(f"{name}_first_lap", (first, None)), (name, (last, None))]
@@ -335,10 +336,10 @@ def _episode(
     ]
     if frozen:
         alone = controller.with_config(mode="frozen", trust_region=None)
-        frozen_run = simulate(
+        frozen_run = check_finite(simulate(
             alone, scenario.make_plant(), lap, robot=own.robot, seed=own.seed, reset=False,
             name=f"{name}_online_frozen",
-        )  # fmt: skip
+        ))  # fmt: skip
         parts.append(
             (
                 f"{name}_online_frozen",

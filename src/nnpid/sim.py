@@ -75,6 +75,22 @@ class Run:
         return replace(self, **changes)  # type: ignore[arg-type]
 
 
+class Diverged(RuntimeError):
+    """A run's poses or commands became non-finite (e.g. a network whose training diverged)."""
+
+
+def check_finite(run: Run) -> Run:
+    """`run` itself if every pose and command is finite; else Diverged, naming the first time."""
+    finite = np.isfinite(run.pose).all(axis=-1) & np.isfinite(run.v) & np.isfinite(run.omega)
+    bad = np.flatnonzero(~finite.reshape(-1, len(run.t)).all(axis=0))
+    if len(bad):
+        raise Diverged(
+            f"{run.name}: non-finite pose or command from t = {run.t[bad[0]]:.1f} s "
+            "(the controller diverged)"
+        )
+    return run
+
+
 Progress = Callable[[int], None]
 
 

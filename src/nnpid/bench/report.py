@@ -234,4 +234,4 @@ def _finite(values: np.ndarray) -> np.ndarray:
 
 
 def write_bench_json(document: dict[str, Any], path: Path) -> None:
-    path.write_text(json.dumps(document, indent=2) + "\n")
+    path.write_text(json.dumps(document, indent=2, allow_nan=False) + "\n")

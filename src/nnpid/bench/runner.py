@@ -1,21 +1,25 @@
 """Run a bench: units of work over processes, each finished unit saved at once (resumable).
 
-While a bench runs, finished units live in a hidden sibling of the output folder,
-``.<out>.bench-partial/`` (manifest.json + units/<key>.json, each written to a temporary file and
-renamed, so a kill never leaves half a unit). Started again with the same arguments, a bench
-loads those units and computes only the others; with other arguments it refuses, naming the
-folder. When every unit is done the outputs are written to a temporary sibling, moved into
-place, and the partial folder is removed.
+Finished units go to the bench's store (bench/store.py: SQLite, one transaction per unit, locked
+against a second process). Started again with the same arguments and code, a bench loads them
+and computes only the others. When every unit is done the outputs are written to a temporary
+sibling, moved into place, and the store is removed. Worker processes ignore SIGINT (the parent
+handles it), are terminated at once when the parent is interrupted, and die with the parent
+even when it is killed (PR_SET_PDEATHSIG on Linux, and a watchdog on the parent's pid).
 """
 
 from __future__ import annotations
 
-import json
+import ctypes
+import multiprocessing
 import os
-import shutil
+import signal
+import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from hashlib import sha256
 from importlib.metadata import version
@@ -26,6 +30,7 @@ import numpy as np
 
 from nnpid.bench.report import write_bench_json, write_box_plots, write_results, write_summary
 from nnpid.bench.scoring import score
+from nnpid.bench.store import Store, code_hash, library_versions
 from nnpid.bench.suite import Suite, Unit, batch_seed, reference, units
 from nnpid.bench.throughput import measure
 from nnpid.config import Config
@@ -47,9 +52,9 @@ class Bench:
     disturbances: tuple[str, ...]
     controllers: tuple[str, ...]
     config: Config
-    config_text: str = ""  # the TOML the config came from, part of the manifest
 
     def manifest(self) -> dict[str, Any]:
+        """What the results depend on: code, library versions, arguments, configuration."""
         model = self.config.model  # a trained network (nn_pid_frozen) is identified by content
         extra = (
             {} if model is None else {"model_sha256": sha256(Path(model).read_bytes()).hexdigest()}
@@ -57,14 +62,15 @@ class Bench:
         return {
             **extra,
             "nnpid": version("nnpid"),
+            "code": code_hash(),
+            "libraries": library_versions(),
             "suite": asdict(self.suite),
             "runs": self.runs,
             "seed": self.seed,
             "paths": {name: [list(p) for p in pts] for name, pts in self.paths.items()},
             "disturbances": list(self.disturbances),
             "controllers": list(self.controllers),
-            "config": self.config_text,
-            "plant": asdict(self.config.plant),
+            "config": asdict(self.config),
         }
 
     def references(self) -> dict[str, Reference]:
@@ -87,7 +93,12 @@ class UnitResult:
 
 
 def run_unit(bench: Bench, unit: Unit, ref: Reference) -> UnitResult:
-    """Simulate one unit's batch and score each run; a failure is recorded, never raised."""
+    """Simulate one unit's batch and score each run.
+
+    A physical failure is recorded, never raised: a plant that cannot go on (PlantFailure), or,
+    from score(), a lost path, a non-finite signal or a solver failure. Any other exception is
+    a bug and propagates with its traceback.
+    """
     config = bench.config
     controller = make_controller(unit.controller, config)
     plant = config.make_plant(unit.disturbance)
@@ -100,7 +111,7 @@ def run_unit(bench: Bench, unit: Unit, ref: Reference) -> UnitResult:
         metrics, reasons = score(run, config.robot, bench.suite)
         for i, why in getattr(plant, "failures", {}).items():  # robots a batch plant stopped
             reasons[i] = why
-    except (PlantFailure, ArithmeticError, np.linalg.LinAlgError, ValueError) as exc:
+    except PlantFailure as exc:
         message = f"{type(exc).__name__}: {exc}".splitlines()[0]
         metrics = {}
         reasons = [message] * unit.count
@@ -124,69 +135,6 @@ def run_unit(bench: Bench, unit: Unit, ref: Reference) -> UnitResult:
     return UnitResult(rows, seconds, unit.count * ref.n_samples)
 
 
-class Store:
-    """The partial folder of a bench: its manifest and one JSON file per finished unit."""
-
-    def __init__(self, out: Path, manifest: dict[str, Any]) -> None:
-        self.root = _partial_root(out)
-        self.units = self.root / "units"
-        if _stored_matches(out, manifest) is False:
-            raise ValueError(
-                f"{self.root}: an unfinished bench with other arguments is there; rerun it "
-                "with the same arguments to finish it, or delete that folder"
-            )
-        self.units.mkdir(parents=True, exist_ok=True)
-        path = self.root / "manifest.json"
-        if not path.exists():
-            _write_atomic(path, json.dumps(manifest, indent=1))
-
-    @staticmethod
-    def unfinished(out: Path, manifest: dict[str, Any]) -> bool:
-        """Whether `out` has a partial folder of a bench with exactly this manifest."""
-        try:
-            return _stored_matches(out, manifest) is True
-        except ValueError:
-            return False
-
-    def load(self, key: str) -> UnitResult | None:
-        path = self.units / f"{key}.json"
-        if not path.exists():
-            return None
-        data = json.loads(path.read_text())
-        return UnitResult(data["rows"], data["seconds"], data["robot_steps"])
-
-    def save(self, key: str, result: UnitResult) -> None:
-        _write_atomic(self.units / f"{key}.json", json.dumps(asdict(result)))
-
-    def remove(self) -> None:
-        shutil.rmtree(self.root)
-
-
-def _partial_root(out: Path) -> Path:
-    return out.parent / f".{out.name}.bench-partial"
-
-
-def _stored_matches(out: Path, manifest: dict[str, Any]) -> bool | None:
-    """Whether the partial folder of `out` was started with `manifest` (None: there is none).
-
-    Raises ValueError if its manifest cannot be read.
-    """
-    path = _partial_root(out) / "manifest.json"
-    if not path.exists():
-        return None
-    try:
-        found = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: unreadable ({exc}); delete {path.parent} to restart") from None
-    return bool(found == json.loads(json.dumps(manifest)))
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 Tick = Callable[[int], None]
 
 
@@ -197,18 +145,14 @@ def execute(bench: Bench, store: Store, jobs: int, tick: Tick | None = None) -> 
     """
     refs = bench.references()
     todo = bench.units()
-    results: dict[str, UnitResult] = {}
-    pending = []
-    for unit in todo:
-        loaded = store.load(unit.key)
-        if loaded is None:
-            pending.append(unit)
-        else:
-            results[unit.key] = loaded
-            if tick is not None:
-                tick(loaded.robot_steps)
+    results = {key: UnitResult(*stored) for key, stored in store.results().items()}
+    pending = [unit for unit in todo if unit.key not in results]
+    if tick is not None:
+        for unit in todo:
+            if unit.key in results:
+                tick(results[unit.key].robot_steps)
     for unit, result in _compute(bench, pending, refs, jobs):
-        store.save(unit.key, result)
+        store.save(unit.key, result.rows, result.seconds, result.robot_steps)
         results[unit.key] = result
         if tick is not None:
             tick(result.robot_steps)
@@ -222,7 +166,7 @@ def _compute(
         for unit in pending:
             yield unit, run_unit(bench, unit, refs[unit.path])
         return
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    with _pool(jobs) as pool:
         futures: dict[Future[UnitResult], Unit] = {}
         queue = iter(pending)
         # Keep a few units per worker in flight: finished units are saved as they arrive.
@@ -240,6 +184,41 @@ def _compute(
                     futures[pool.submit(run_unit, bench, following, refs[following.path])] = (
                         following
                     )
+
+
+@contextmanager
+def _pool(jobs: int) -> Iterator[ProcessPoolExecutor]:
+    """Worker processes that end with the block: at once if it is left by an exception."""
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init,
+                               initargs=(os.getpid(),))  # fmt: skip
+    try:
+        yield pool
+    except BaseException:
+        for child in multiprocessing.active_children():  # the pool's workers
+            child.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+WATCHDOG_PERIOD_S = 1.0
+
+
+def _worker_init(parent: int) -> None:
+    """In each worker: leave SIGINT to the parent, and die with the parent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if sys.platform == "linux":
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    threading.Thread(target=_watch, args=(parent,), daemon=True).start()
+
+
+def _watch(parent: int) -> None:
+    """Exit as soon as the parent is gone (where PR_SET_PDEATHSIG is missing or came late)."""
+    while os.getppid() == parent:
+        time.sleep(WATCHDOG_PERIOD_S)
+    os._exit(1)
 
 
 def per_step_us(bench: Bench, results: list[UnitResult]) -> dict[str, float]:
@@ -263,11 +242,20 @@ def run_bench(
     """Run (or finish) `bench` and write its outputs into `out`; returns the rows of results.csv.
 
     The caller has checked that `out` may be written (outdir.check_out_dir, which returns it
-    resolved); `overwrite` allows replacing an earlier nnpid output folder there.
+    resolved). `overwrite` allows replacing an earlier nnpid output folder there, and starting
+    afresh when the store holds a bench with another manifest or is damaged (else StoreError).
     """
-    store = Store(out, bench.manifest())
-    results = execute(bench, store, jobs, tick)
-    rows = [row for result in results for row in result.rows]
+    with Store(out, bench.manifest(), overwrite) as store:
+        results = execute(bench, store, jobs, tick)
+        rows = [row for result in results for row in result.rows]
+        _write(bench, rows, results, store, out, overwrite, jobs, throughput)
+        store.remove()
+    return rows
+
+
+def _write(bench: Bench, rows: list[dict[str, Any]], results: list[UnitResult], store: Store,
+           out: Path, overwrite: bool, jobs: int, throughput: bool) -> None:  # fmt: skip
+    """results.csv, summary.md, the box plots and bench.json, all at once into `out`."""
     suite = bench.suite
     document: dict[str, Any] = {
         "suite": suite.name,
@@ -276,16 +264,15 @@ def run_bench(
         "cpu_count": os.cpu_count(),
         "per_step_us": per_step_us(bench, results),
     }
-    if throughput:
-        document["throughput"] = measure(bench.config)
     header = {"suite": suite.name, "version": suite.version, "runs": bench.runs,
               "seed": bench.seed, "settle_threshold": suite.settle_threshold,
               "failure_threshold": suite.failure_threshold}  # fmt: skip
+    if throughput:
+        document["throughput"] = measure(bench.config)
     with staged(out, overwrite, "bench") as tmp:
+        store.note_staging(tmp)
         write_results(rows, tmp / "results.csv")
         write_summary(rows, header, tmp / "summary.md")
         (tmp / "figures").mkdir()
         write_box_plots(rows, tmp / "figures")
         write_bench_json(document, tmp / "bench.json")
-    store.remove()
-    return rows

@@ -6,6 +6,7 @@ The folder itself (a temporary sibling moved into place when complete) is `nnpid
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -81,6 +82,18 @@ def _nn(evaluations: Mapping[str, Evaluation]) -> dict[str, Any]:
     return {name: ev.nn.as_dict() for name, ev in evaluations.items() if ev.nn is not None}
 
 
+def _no_value_as_null(value: Any) -> Any:
+    """`value` with every NaN (a statistic without a value, e.g. a cost that never settles
+    over one of the seeds) as None: strict JSON. The runs themselves are finite (Diverged)."""
+    if isinstance(value, dict):
+        return {k: _no_value_as_null(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_no_value_as_null(v) for v in value]
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    return value
+
+
 def write_outputs(repro: Reproduction, out: Path, baseline: Reproduction | None = None) -> None:
     """Write metrics.json, CSVs, Table 3, figures and the reports into the folder `out`.
 
@@ -88,7 +101,8 @@ def write_outputs(repro: Reproduction, out: Path, baseline: Reproduction | None 
     report (see :func:`metrics_document`).
     """
     document = metrics_document(repro, baseline)
-    (out / "metrics.json").write_text(json.dumps(document, indent=2) + "\n")
+    text = json.dumps(_no_value_as_null(document), indent=2, allow_nan=False)
+    (out / "metrics.json").write_text(text + "\n")
     write_trajectory_csv(repro.reference, out / "trajectory.csv")
     for name, run in repro.runs.items():
         write_timeseries_csv(run, out / f"run_{name}.csv")
