@@ -275,7 +275,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     config.reference(curve)  # timing errors surface here, before any simulation
     progress = _Progress(not args.quiet)
     # An unwritable --out fails now, when the staging folder is made.
-    with staged(out, args.overwrite, args.command) as tmp, _past_validation():
+    with staged(out, args.overwrite, args.command) as tmp:
         # A diverging controller is reported by Diverged in one line, not by numpy's warnings.
         with np.errstate(over="ignore", invalid="ignore"):
             repro = run_experiment(config, controllers, points, progress)
@@ -285,11 +285,13 @@ def _reproduce(args: argparse.Namespace) -> int:
                     replace(config, plant=PlantConfig()), controllers, points, discriminating=False
                 )
         progress.close()
-        write_outputs(repro, tmp, baseline)
+        with _past_validation():
+            write_outputs(repro, tmp, baseline)
         if args.record is not None:
             record_run(args.record, repro.runs[controllers[0]], config.robot)
         if args.animate:
-            _animate(repro, config, tmp, args.quiet)
+            with _past_validation():
+                _animate(repro, config, tmp, args.quiet)
     if not args.quiet:
         print(_summary(repro))
         print(f"wrote {args.out}/ (report.html, metrics.json, figures, CSVs)")
