@@ -290,8 +290,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         if args.record is not None:
             record_run(args.record, repro.runs[controllers[0]], config.robot)
         if args.animate:
-            with _past_validation():
-                _animate(repro, config, tmp, args.quiet)
+            _animate(repro, config, tmp, args.quiet)
     if not args.quiet:
         print(_summary(repro))
         print(f"wrote {args.out}/ (report.html, metrics.json, figures, CSVs)")
