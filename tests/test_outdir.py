@@ -276,6 +276,9 @@ def test_write_errors_name_the_path_and_leave_nothing(tmp_path: Path) -> None:
         with staged(check_out_dir(out, False), False, "t") as tmp:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp / "fig.png"))
     assert list(tmp_path.iterdir()) == []
+    with pytest.raises(OutputError, match=rf"^{out / 'fig.png'}: No space"):
+        with staged(check_out_dir(out, False), False, "t") as tmp:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp / "fig.png"))
 
 
 def test_unwritable_places_and_long_names_fail_before_any_work(

@@ -211,8 +211,10 @@ def staged(out: Path, overwrite: bool, command: str) -> Iterator[Path]:
             yield tmp
             write_marker(tmp, command)
             os.chmod(tmp, 0o777 & ~_umask())
-        except OSError as exc:
-            raise OutputError(exc.filename or tmp, exc) from None
+        except OSError as exc:  # named as the user will look for it: under `out`
+            where = Path(exc.filename) if exc.filename else tmp
+            shown = out / where.relative_to(tmp) if where.is_relative_to(tmp) else where
+            raise OutputError(shown, exc) from None
         with _signals_held():
             _move_into_place(tmp, out, overwrite)
             shutil.rmtree(tmp, ignore_errors=True)  # the old folder, or nothing
