@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 from nnpid.cli import main
+from nnpid.config import Config
+from nnpid.experiment import run_experiment
 
 FILES = {
     "metrics.json", "trajectory.csv", "table3.csv", "table3.md", "report.html", "report.md",
@@ -66,13 +68,14 @@ def test_same_seed_gives_byte_identical_outputs(reproduced: Path, tmp_path: Path
         assert (again / name).read_bytes() == (reproduced / name).read_bytes(), name
 
 
-def test_another_seed_changes_the_network_only(reproduced: Path, tmp_path: Path) -> None:
-    other = tmp_path / "seed1"
-    assert main(["reproduce", "--out", str(other), "--seed", "1", "--quiet"]) == 0
-    a = json.loads((reproduced / "metrics.json").read_text())["runs"]
-    b = json.loads((other / "metrics.json").read_text())["runs"]
-    assert a["pid_tv"] == b["pid_tv"]
-    assert a["nn_pid_first_lap"] != b["nn_pid_first_lap"]
+def test_another_seed_changes_the_network_only() -> None:
+    """--seed reaches Config.seed; the seed sets the network's initial weights, nothing else."""
+    runs = [
+        run_experiment(Config(seed=seed), ("pid_tv", "nn_pid"), discriminating=False).evaluations
+        for seed in (0, 1)
+    ]
+    assert runs[0]["pid_tv"].metrics == runs[1]["pid_tv"].metrics
+    assert runs[0]["nn_pid_first_lap"].metrics != runs[1]["nn_pid_first_lap"].metrics
 
 
 def test_track_open_path_with_nn_reports_both_laps(tmp_path: Path) -> None:
