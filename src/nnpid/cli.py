@@ -20,6 +20,7 @@ from nnpid.bench.store import StoreError, unfinished
 from nnpid.bench.suite import SUITES
 from nnpid.config import Config, PlantConfig, load_config
 from nnpid.experiment import ALL_CONTROLLERS, FROZEN, Reproduction, run_experiment
+from nnpid.export.files import FORMATS, PRECISIONS, write_export
 from nnpid.interrupts import Terminated, exit_status, signals_as_exceptions
 from nnpid.learning.model import load_model
 from nnpid.learning.report import write_report as write_training_report
@@ -106,6 +107,21 @@ def _parser() -> argparse.ArgumentParser:
             "--topic", action="append", default=[], metavar="KEY=/NAME",
             help="ROS 2 topic of a recording, e.g. odom=/robot/odom (docs/recording.md)",
         )  # fmt: skip
+    export = sub.add_parser(
+        "export", help="write a trained model as JSON, ONNX or C99 (docs/deploy.md)"
+    )
+    export.add_argument("--model", type=Path, required=True, help="model.json of nnpid train")
+    export.add_argument("--format", required=True, choices=FORMATS, help="what to write")
+    export.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    export.add_argument(
+        "--precision", choices=tuple(PRECISIONS), default="double",
+        help="number type of the ONNX graph / the C code (default: double)",
+    )  # fmt: skip
+    export.add_argument(
+        "--config", type=Path, help="TOML file: [timing] dt and [robot] (wheel limit) for C"
+    )
+    export.add_argument("--overwrite", action="store_true", help="replace an earlier export")
+    export.add_argument("--quiet", action="store_true", help="no summary")
     bench = sub.add_parser("bench", parents=[common], help="compare controllers over a suite")
     bench.add_argument("--suite", default="standard", help="scenario suite (default: standard)")
     bench.add_argument("--runs", type=int, help="seeded runs per cell (default: the suite's)")
@@ -182,6 +198,8 @@ def _run(args: argparse.Namespace) -> int:
             return _bench(args)
         if args.command == "train":
             return _train(args)
+        if args.command == "export":
+            return _export(args)
         if args.command == "recording":
             rec = read_recording(args.file, Topics.parse(args.topic))
             print(f"{args.file}: {describe(rec)}")
@@ -379,6 +397,18 @@ def _train(args: argparse.Namespace) -> int:
         r2 = ", ".join(f"{v:.4f}" for v in model.info["validation"]["r2"])
         print(f"held-out R² (u_1, u_2): {r2}; {history.seconds:.1f} s")
         print(f"wrote {args.out}/ (model.json, report.html)")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    model = load_model(args.model)
+    out = check_out_dir(args.out, args.overwrite)
+    with staged(out, args.overwrite, "export") as tmp, _past_validation():
+        names = [p.name for p in write_export(model, args.format, tmp, config.timing.dt,
+                                              config.robot, args.precision)]  # fmt: skip
+    if not args.quiet:
+        print(f"wrote {args.out}/ ({', '.join(names)}; docs/deploy.md)")
     return 0
 
 
