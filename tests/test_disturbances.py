@@ -27,11 +27,12 @@ from nnpid.plants.disturbances import (
     OdometryNoise,
     ParameterMismatch,
     WheelDynamics,
+    WheeledPlant,
     WheelSlip,
     make_plant,
 )
 from nnpid.plants.kinematic import KinematicPlant
-from nnpid.robot import Robot
+from nnpid.robot import Robot, unicycle_path, unicycle_step
 from nnpid.sim import simulate
 from nnpid.trajectory.reference import Reference
 
@@ -432,3 +433,56 @@ def test_combined_disturbance_does_not_make_pid_tv_fail_on_a_circle(circle):
     assert error[:, settled].max() < 0.1
     final = np.hypot(*(true_pose_of(plant)[:, :2] - circle.pose[-1, :2]).T)
     assert np.all(final < 0.05)  # and the true pose is on the path too
+
+
+class _Unfused:
+    """`plant` without ``step_substeps``: WheelDynamics then makes one step call per sub-step."""
+
+    def __init__(self, plant: WheeledPlant) -> None:
+        self.plant, self.robot = plant, plant.robot
+
+    def reset(self, pose: np.ndarray, *, seed: int | None = None) -> None:
+        self.plant.reset(pose, seed=seed)
+
+    def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> None:
+        self.plant.step(v, omega, dt)
+
+    def pose(self) -> np.ndarray:
+        return self.plant.pose()
+
+    def wheel_speeds(self) -> np.ndarray:
+        return self.plant.wheel_speeds()
+
+
+def test_fused_substeps_equal_one_call_per_substep_bit_for_bit() -> None:
+    """WheelDynamics hands its sub-steps inwards in one vectorised call (slip, mismatch and the
+    kinematic plant take them at once); the result is exactly the plain loop's."""
+    robot = Robot(max_wheel_speed=6.5)  # the limit binds for some commands
+    rng = np.random.default_rng(2)
+    commands = rng.uniform([-0.1, -2.0], [0.5, 2.0], (300, 5, 2))
+    start = rng.normal(0, 1, (5, 3))
+    plants = [
+        WheelDynamics(wrap(WheelSlip(ParameterMismatch(KinematicPlant(robot), random=True))))
+        for wrap in (lambda p: p, _Unfused)
+    ]
+    for plant in plants:
+        plant.reset(start, seed=4)
+    for v, omega in commands.transpose(0, 2, 1):
+        for plant in plants:
+            plant.step(v, omega, 0.1)
+        fused, loop = plants
+        assert np.array_equal(fused.pose(), loop.pose())
+        assert np.array_equal(fused.wheel_speeds(), loop.wheel_speeds())
+
+
+@settings(max_examples=50)
+@given(st.integers(1, 12), st.integers(1, 4), st.integers(0, 2**32 - 1))
+def test_unicycle_path_is_repeated_unicycle_steps(steps: int, robots: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    pose = rng.normal(0, 2, (robots, 3))
+    v, omega = rng.uniform(-1, 1, (steps, robots)), rng.uniform(-3, 3, (steps, robots))
+    omega[rng.random((steps, robots)) < 0.2] = 0.0  # straight segments too
+    path = unicycle_path(pose, v, omega, 0.01)
+    for k in range(steps):
+        pose = unicycle_step(pose, v[k], omega[k], 0.01)
+        assert np.array_equal(path[k], pose)

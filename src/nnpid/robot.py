@@ -81,3 +81,17 @@ def unicycle_step(pose: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float)
         ],
         axis=-1,
     )
+
+
+def unicycle_path(pose: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
+    """:func:`unicycle_step` applied S times in turn, for commands v, omega (S, M) from poses
+    (M, 3): the poses (S, M, 3) after each step. The same operations in the same order as the
+    loop (cumulative sums are sequential), so the result is bit-for-bit the loop's."""
+    pose = np.asarray(pose, dtype=float)
+    half = 0.5 * np.asarray(omega, dtype=float) * dt
+    chord = np.asarray(v, dtype=float) * dt * np.sinc(half / np.pi)
+    theta = np.cumsum(np.concatenate([pose[None, :, 2], 2 * half]), axis=0)
+    mid = theta[:-1] + half
+    x = np.cumsum(np.concatenate([pose[None, :, 0], chord * np.cos(mid)]), axis=0)
+    y = np.cumsum(np.concatenate([pose[None, :, 1], chord * np.sin(mid)]), axis=0)
+    return np.stack([x[1:], y[1:], theta[1:]], axis=-1)

@@ -101,6 +101,17 @@ def _check_count(value: int, field: str, minimum: int) -> None:
     _check(ok, field, f"an integer >= {minimum}", value)
 
 
+def step_substeps(plant: WheeledPlant, v: np.ndarray, omega: np.ndarray, h: float) -> None:
+    """Step `plant` with each row of v, omega (S, M) in turn for h s: in one vectorised call if
+    it has ``step_substeps`` (the kinematic plant and the wheel-level wrappers), else S calls."""
+    fused = getattr(plant, "step_substeps", None)
+    if fused is not None:
+        fused(v, omega, h)
+        return
+    for row_v, row_omega in zip(v, omega, strict=True):
+        plant.step(row_v, row_omega, h)
+
+
 def _poses(pose: np.ndarray) -> np.ndarray:
     return np.array(pose, dtype=float).reshape(-1, 3)
 
@@ -136,7 +147,8 @@ def lag_substep(
     acceleration over the sub-step never exceeds max_accel (rad/s²).
     """
     change = (target - wheels) * -np.expm1(-h / tau)
-    return wheels + np.clip(change, -max_accel * h, max_accel * h)
+    limit = max_accel * h
+    return wheels + np.minimum(np.maximum(change, -limit), limit)  # np.clip, but 3× faster
 
 
 def jittered_period(dt: float, sigma: float, rng: np.random.Generator) -> float:
@@ -292,6 +304,10 @@ class ParameterMismatch(_Wrapper):
     def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> None:
         self.inner.step(*mismatched_velocity(v, omega, self.scales[:, 0], self.scales[:, 1]), dt)
 
+    def step_substeps(self, v: np.ndarray, omega: np.ndarray, h: float) -> None:
+        true = mismatched_velocity(v, omega, self.scales[:, 0], self.scales[:, 1])
+        step_substeps(self.inner, *true, h)
+
     def wheel_speeds(self) -> np.ndarray:
         v, omega = self.robot.body_velocity(self.inner.wheel_speeds())
         nominal = mismatched_velocity(v, omega, 1 / self.scales[:, 0], 1 / self.scales[:, 1])
@@ -339,12 +355,13 @@ class WheelDynamics(_Wrapper):
         target = np.clip(self.robot.wheel_speeds(v, omega), -self.max_speed, self.max_speed)
         h = dt / self.substeps
         total = np.zeros_like(self._wheels)
-        for _ in range(self.substeps):
+        means = np.empty((self.substeps, *self._wheels.shape))
+        for i in range(self.substeps):  # the lag does not depend on the pose: wheels first
             after = lag_substep(self._wheels, target, h, self.tau, self.max_accel)
-            mean = 0.5 * (self._wheels + after)
-            self.inner.step(*self.robot.body_velocity(mean), h)
-            total += mean
+            means[i] = 0.5 * (self._wheels + after)
+            total += means[i]
             self._wheels = after
+        step_substeps(self.inner, *self.robot.body_velocity(means), h)
         self._mean = total / self.substeps
 
     def wheel_speeds(self) -> np.ndarray:
@@ -395,6 +412,11 @@ class WheelSlip(_Wrapper):
         slip = self.max_slip * self._streams.next()
         wheels = self.robot.wheel_speeds(v, omega) * (1 - slip)
         self.inner.step(*self.robot.body_velocity(wheels), dt)
+
+    def step_substeps(self, v: np.ndarray, omega: np.ndarray, h: float) -> None:
+        slip = self.max_slip * np.stack([self._streams.next() for _ in range(len(v))])
+        wheels = self.robot.wheel_speeds(v, omega) * (1 - slip)
+        step_substeps(self.inner, *self.robot.body_velocity(wheels), h)
 
 
 class Jitter(_Wrapper):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nnpid.robot import Robot, unicycle_step
+from nnpid.robot import Robot, unicycle_path, unicycle_step
 
 
 class KinematicPlant:
@@ -23,6 +23,12 @@ class KinematicPlant:
         v, omega = self.robot.saturate(v, omega)
         self._wheels = self.robot.wheel_speeds(v, omega)
         self._pose = unicycle_step(self._pose, v, omega, dt)
+
+    def step_substeps(self, v: np.ndarray, omega: np.ndarray, h: float) -> None:
+        """:meth:`step` for each row of v, omega (S, M) in turn, h s each, in one call."""
+        v, omega = self.robot.saturate(v, omega)
+        self._wheels = self.robot.wheel_speeds(v[-1], omega[-1])
+        self._pose = unicycle_path(self._pose, v, omega, h)[-1]
 
     def pose(self) -> np.ndarray:
         return self._pose.copy()
