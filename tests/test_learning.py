@@ -13,6 +13,7 @@ from nnpid.cli import main
 from nnpid.config import Config
 from nnpid.controllers.mlp import Mlp
 from nnpid.controllers.nn_frozen import NnFrozen
+from nnpid.controllers.nn_pid import NnPid, NnPidConfig, warm_config
 from nnpid.learning.dataset import rollouts
 from nnpid.learning.model import INPUTS, Model, load_model
 from nnpid.learning.settings import TrainSettings
@@ -222,3 +223,60 @@ def test_train_settings_are_validated() -> None:
         TrainSettings(paths=("nowhere",))
     with pytest.raises(ValueError, match="train.activations needs 2"):
         TrainSettings(hidden=(4,), activations=("tanh",))
+
+
+def _warm(model: Model, **changes: object) -> NnPid:
+    config = warm_config(replace(NnPidConfig(), **changes), model)  # type: ignore[arg-type]
+    return NnPid(config, model=model)
+
+
+def test_warm_start_commands_what_nn_pid_frozen_commands_then_learns(circle: Reference) -> None:
+    """§3: `--model` warm-starts nn_pid: its first command is nn_pid_frozen's on the same state
+    (same features, weights, normalisation, anchor), then eq. (10) changes the weights."""
+    model = _random_model(np.random.default_rng(5))
+    start = circle.pose[0] + np.array([0.0, 0.05, 0.1])
+    frozen = simulate(NnFrozen(model), KinematicPlant(), circle, initial_pose=start)
+    warm = _warm(model, trust_region=None, learning_rate=0.01)
+    run = simulate(warm, KinematicPlant(), circle, initial_pose=start)
+    np.testing.assert_allclose(run.v[0], frozen.v[0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(run.omega[0], frozen.omega[0], rtol=0, atol=1e-15)
+    assert abs(run.v[0] - circle.v[0]) > 1e-3  # a correction, not the feedforward
+    assert warm.n_updates_ == circle.n_samples
+    assert not np.allclose(run.extra["params"][-1], run.extra["params"][0])
+    frozen_mode = simulate(_warm(model, mode="frozen"), KinematicPlant(), circle,
+                           initial_pose=start)  # fmt: skip
+    np.testing.assert_allclose(frozen_mode.v[:5], frozen.v[:5], rtol=0, atol=1e-12)
+
+
+def test_online_anchored_loss_gradient_matches_central_differences() -> None:
+    """The online eq. (10) step on the anchored output of "model" inputs (both terms)."""
+    rng = np.random.default_rng(6)
+    model = _random_model(rng)
+    nn = _warm(model)
+    nn.reset(2)
+    raw = rng.normal(scale=0.1, size=(2, len(INPUTS)))
+    target = rng.normal(scale=0.5, size=(2, 2))
+    grad_w, grad_b, _ = nn.gradients(raw, target)
+    h = 1e-6
+    for params, grads in ((nn.weights_, grad_w), (nn.biases_, grad_b)):
+        for p, g in zip(params, grads, strict=True):
+            numeric = np.zeros_like(p)
+            for idx in np.ndindex(p.shape):
+                old = p[idx]
+                p[idx] = old + h
+                up = nn.gradients(raw, target)[2][idx[0]]
+                p[idx] = old - h
+                down = nn.gradients(raw, target)[2][idx[0]]
+                p[idx] = old
+                numeric[idx] = (up - down) / (2 * h)
+            np.testing.assert_allclose(g, numeric, rtol=1e-5, atol=1e-9)
+
+
+def test_warm_start_through_the_command_line(trained: Path, tmp_path: Path) -> None:
+    """track --model runs nn_pid from the trained weights (11 inputs) beside nn_pid_frozen."""
+    points = tmp_path / "circle.csv"
+    points.write_text("x,y\n" + "\n".join(f"{x},{y}" for x, y in circle_points(1.0, 12)) + "\n")
+    out = tmp_path / "o"
+    code = main(["track", "--points", str(points), "--controller", "nn_pid", "--model",
+                 str(trained / "model.json"), "--out", str(out), "--quiet"])  # fmt: skip
+    assert code == 0

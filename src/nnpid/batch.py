@@ -46,7 +46,10 @@ class BatchResult:
 
 def supported(config: NnPidConfig) -> bool:
     """Whether the compiled kernel implements this configuration (Table 1's 2-hidden-layer net)."""
-    return config.activations == ("bipolar", "logistic", "linear") and len(config.hidden) == 2
+    return (
+        config.activations == ("bipolar", "logistic", "linear") and len(config.hidden) == 2
+        and config.inputs != "model"
+    )  # fmt: skip
 
 
 def simulate_nn_pid(

@@ -28,7 +28,7 @@ from nnpid.controllers.kanayama import Kanayama
 from nnpid.controllers.mlp import parameter_names
 from nnpid.controllers.mpc import LtvMpc
 from nnpid.controllers.nn_frozen import NnFrozen
-from nnpid.controllers.nn_pid import NnPid, seeded_weights
+from nnpid.controllers.nn_pid import NnPid, seeded_weights, warm_config
 from nnpid.controllers.pid_tv import PidTv
 from nnpid.controllers.pure_pursuit import RegulatedPurePursuit
 from nnpid.learning.model import load_model
@@ -194,7 +194,10 @@ def make_controller(name: str, config: Config) -> Controller:
     if name == "kanayama":
         return Kanayama(config.kanayama)
     if name == "nn_pid":
-        return NnPid(config.nn_pid, name="nn_pid")
+        if config.model is None:
+            return NnPid(config.nn_pid, name="nn_pid")
+        model = load_model(Path(config.model))  # warm start from the trained network
+        return NnPid(warm_config(config.nn_pid, model), name="nn_pid", model=model)
     if name == "nn_pid_paper":
         return NnPid(config.nn_pid_paper, name="nn_pid_paper")
     if name == FROZEN:
@@ -292,7 +295,8 @@ def run_experiment(
                 parts, spread = _spread(name, config, pts, scenario)
                 spreads["discriminating"] |= spread
             hard |= {label: evaluate(label, part, changes, nn) for label, (part, nn) in parts}
-    params = parameter_names(config.nn_pid.network.sizes)
+    nn = make_controller("nn_pid", config)
+    params = parameter_names(nn.network.sizes if isinstance(nn, NnPid) else ())
     return Reproduction(pts, lap, runs, evaluations, params, config.plant, wall_s, hard, spreads)
 
 
@@ -302,7 +306,7 @@ Parts = list[tuple[str, tuple[Run, NnStats | None]]]
 def _controller(name: str, config: Config, n_robots: int = 1) -> Controller:
     base = "feedforward" if name == "feedforward_paper" else name
     controller = make_controller(base, config)
-    if isinstance(controller, NnPid) and n_robots > 1:
+    if isinstance(controller, NnPid) and controller.initial is None and n_robots > 1:
         seeds = [config.seed + s for s in SEEDS[:n_robots]]
         initial = seeded_weights(controller.network, seeds, controller.config.init)
         controller = NnPid(controller.config, controller.name, initial=initial)

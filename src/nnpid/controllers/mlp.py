@@ -71,22 +71,24 @@ class Mlp:
             out.append(ACTIVATIONS[name][0](n))
         return out
 
-    def sensitivities(
-        self, weights: Sequence[np.ndarray], acts: Sequence[np.ndarray], target: np.ndarray
-    ) -> list[np.ndarray]:
-        """Eq. (10)'s s_m = ∂E/∂n_m for E = ½‖target - a_N‖² (eq. 11), from the last layer back.
+    def backward(
+        self, weights: Sequence[np.ndarray], acts: Sequence[np.ndarray], grad_out: np.ndarray
+    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Eq. (10)'s sensitivities per network, from the last layer back, for any loss L.
 
-        s_N = -F'_N(n_N)(target - a_N);  s_m = F'_m(n_m) W_{m+1}ᵀ s_{m+1}.
+        grad_out: ∂L/∂a_N (M, s_N). s_N = F'_N(n_N) grad_out;  s_m = F'_m(n_m) W_{m+1}ᵀ s_{m+1};
+        returns (∂L/∂W_m = s_m a_{m-1}ᵀ, ∂L/∂b_m = s_m) per network. With
+        grad_out = -(target - a_N) this is eq. (10) for E = ½‖target - a_N‖² (eq. 11).
         """
         n_layers = len(weights)
         s: list[np.ndarray] = [np.empty(0)] * n_layers
-        derivative = ACTIVATIONS[self.activations[-1]][1]
-        s[-1] = -derivative(acts[-1]) * (target - acts[-1])
+        s[-1] = ACTIVATIONS[self.activations[-1]][1](acts[-1]) * grad_out
         for m in range(n_layers - 2, -1, -1):
             derivative = ACTIVATIONS[self.activations[m]][1]
             back = np.einsum("mji,mj->mi", weights[m + 1], s[m + 1])
             s[m] = derivative(acts[m + 1]) * back
-        return s
+        grad_w = [np.einsum("mi,mj->mij", sm, a) for sm, a in zip(s, acts[:-1], strict=True)]
+        return grad_w, s
 
     def gradients(
         self,
@@ -95,12 +97,11 @@ class Mlp:
         x: np.ndarray,
         target: np.ndarray,
     ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
-        """(∂E/∂W_m, ∂E/∂b_m, E) per network: ∂E/∂W_m = s_m a_{m-1}ᵀ, ∂E/∂b_m = s_m."""
+        """(∂E/∂W_m, ∂E/∂b_m, E) per network for E = ½‖target - a_N‖² (eq. 11)."""
         acts = self.forward(weights, biases, x)
-        s = self.sensitivities(weights, acts, target)
-        grad_w = [np.einsum("mi,mj->mij", sm, a) for sm, a in zip(s, acts[:-1], strict=True)]
+        grad_w, grad_b = self.backward(weights, acts, acts[-1] - target)
         cost = 0.5 * np.sum((target - acts[-1]) ** 2, axis=1)
-        return grad_w, s, cost
+        return grad_w, grad_b, cost
 
     def forward_shared(
         self, weights: Sequence[np.ndarray], biases: Sequence[np.ndarray], x: np.ndarray

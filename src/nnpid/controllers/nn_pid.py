@@ -18,7 +18,9 @@ steps it changed the command (|u_n - u_m| > ε in either component).
 
 Warm start: `NnPid(config, initial=(weights, biases))` starts every reset from the given weights
 (one network's, shapes (s_m, s_{m-1}) and (s_m,), copied to every robot; or one per robot with a
-leading (M,) axis) instead of fresh seeded ones.
+leading (M,) axis) instead of fresh seeded ones. `NnPid(warm_config(config, model), model=model)`
+starts from a network of `nnpid train` (learning/model.py): its 11 inputs, architecture,
+normalisation and anchored output, and keeps learning online.
 """
 
 from __future__ import annotations
@@ -33,12 +35,13 @@ import numpy as np
 from nnpid.controllers.mlp import Mlp, flatten
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
 from nnpid.errors import global_error, to_robot_frame
+from nnpid.learning.model import INPUTS, Model, anchor, features
 from nnpid.trajectory.reference import Reference
 
-Inputs = Literal["paper", "robot", "robot_ff"]
+Inputs = Literal["paper", "robot", "robot_ff", "model"]
 Mode = Literal["online", "teacher", "frozen"]
 Init = Literal["glorot", "zero_output"]
-N_INPUTS: dict[str, int] = {"paper": 3, "robot": 3, "robot_ff": 5}
+N_INPUTS: dict[str, int] = {"paper": 3, "robot": 3, "robot_ff": 5, "model": len(INPUTS)}
 Weights = tuple[Sequence[np.ndarray], Sequence[np.ndarray]]
 
 
@@ -49,8 +52,13 @@ class NnPidConfig:
     inputs: "paper" feeds the global-frame error e of eq. (3) unscaled, as the paper does;
         "robot" feeds the robot-frame error e_r of eq. (4) divided by `input_scale`;
         "robot_ff" also feeds V_d/`v_scale` and Ω_d/`omega_scale` (5 inputs), so that the
-        teacher's gain schedule (gains depend on V_d, Ω_d) is a function of the inputs.
-    output_scale: u_n is the network output times this (m/s, rad/s); 1 for the paper variant.
+        teacher's gain schedule (gains depend on V_d, Ω_d) is a function of the inputs;
+        "model" feeds the 11 inputs of learning/model.py (e_r, the teacher's filtered error rate
+        and clamped integral, V_d, Ω_d) divided by `feature_scale` (or a trained model's
+        normalisation), and the output is anchored: u_n = s_u (N(x) - N(x₀)), x₀ the same
+        feedforward with zero error, rate and integral, clipped to the teacher's u_max.
+    output_scale: u_n is the network output times this (m/s, rad/s) (s_u); 1 for the paper
+        variant.
     learning_rate: α of eq. (10); with `learning_rate_halflife` τ (steps) the k-th update uses
         α τ / (τ + k) (a decaying schedule), else α every step.
     trust_region: ε of the supervisor (m/s, rad/s), or None for no supervisor.
@@ -66,6 +74,9 @@ class NnPidConfig:
     v_scale: float = 0.3
     omega_scale: float = 1.0
     output_scale: tuple[float, float] = (0.02, 0.1)
+    feature_scale: tuple[float, ...] = (
+        0.05, 0.05, 0.1, 0.1, 0.1, 0.3, 0.05, 0.05, 0.05, 0.3, 1.0,
+    )  # fmt: skip
     trust_region: tuple[float, float] | None = (0.02, 0.1)
     hidden: tuple[int, ...] = (4, 4)
     activations: tuple[str, ...] = ("bipolar", "logistic", "linear")
@@ -89,11 +100,16 @@ class NnPidConfig:
             "output_scale": list(self.output_scale),
             "v_scale": [self.v_scale],
             "omega_scale": [self.omega_scale],
+            "feature_scale": list(self.feature_scale),
             "trust_region": list(self.trust_region or ()),
         }  # fmt: skip
         for name, values in positives.items():
             if not all(math.isfinite(x) and x > 0 for x in values):
                 raise ValueError(f"nn_pid.{name} must be positive, got {values}")
+        if len(self.feature_scale) != len(INPUTS):
+            raise ValueError(
+                f"nn_pid.feature_scale needs {len(INPUTS)} values ({', '.join(INPUTS)})"
+            )
         _ = self.network  # builds the Mlp, which validates sizes and activations
 
     @property
@@ -114,6 +130,15 @@ def paper_variant(**overrides: object) -> NnPidConfig:
         trust_region=None,
     )  # fmt: skip
     return replace(base, **overrides)  # type: ignore[arg-type]
+
+
+def warm_config(config: NnPidConfig, model: Model) -> NnPidConfig:
+    """`config` with the inputs, architecture and output scale of a trained model (warm start)."""
+    return replace(
+        config, inputs="model", hidden=model.network.sizes[1:-1],
+        activations=model.network.activations,
+        output_scale=(float(model.output_scale[0]), float(model.output_scale[1])),
+    )  # fmt: skip
 
 
 def seeded_weights(network: Mlp, seeds: Sequence[int], init: Init = "glorot") -> Weights:
@@ -142,12 +167,22 @@ class NnPid:
         config: NnPidConfig | None = None,
         name: str = "nn_pid",
         initial: Weights | None = None,
+        model: Model | None = None,
     ) -> None:
         self.config = config or NnPidConfig()
         self.name = name
         self.network = self.config.network
         self.teacher = PidTv(self.config.teacher)
+        self.model = model
+        if model is not None:
+            if self.config != warm_config(self.config, model):
+                raise ValueError("a warm start from a model needs warm_config(config, model)")
+            initial = (model.weights, model.biases) if initial is None else initial
         self.initial = None if initial is None else self._checked(initial)
+        n = len(INPUTS)
+        self.input_offset = np.zeros(n) if model is None else model.input_offset
+        self.input_scale = np.asarray(self.config.feature_scale if model is None
+                                      else model.input_scale)  # fmt: skip
         self.weights_: list[np.ndarray] = []
         self.biases_: list[np.ndarray] = []
         self.n_updates_ = 0
@@ -190,7 +225,8 @@ class NnPid:
 
     def with_config(self, **changes: object) -> NnPid:
         """A copy sharing nothing mutable, with the learned weights and a changed config."""
-        other = NnPid(replace(self.config, **changes), self.name)  # type: ignore[arg-type]
+        config = replace(self.config, **changes)  # type: ignore[arg-type]
+        other = NnPid(config, self.name, model=self.model)
         other.weights_ = [w.copy() for w in self.weights_]
         other.biases_ = [b.copy() for b in self.biases_]
         other.n_updates_ = self.n_updates_
@@ -198,7 +234,9 @@ class NnPid:
         return other
 
     def features(self, e: np.ndarray, e_r: np.ndarray, v_d: float, omega_d: float) -> np.ndarray:
-        """The network's input (M, n_inputs) for global and robot-frame errors e, e_r (M, 3)."""
+        """The input (M, n_inputs) of the error-only inputs ("paper", "robot", "robot_ff") for
+        global and robot-frame errors e, e_r (M, 3); "model" inputs are learning/model.py's
+        `features` of the teacher's states (see :meth:`command`)."""
         c = self.config
         if c.inputs == "paper":
             return e / np.asarray(c.input_scale)
@@ -208,9 +246,35 @@ class NnPid:
             x = np.concatenate([x, ff], axis=1)
         return x
 
+    def _normalised(self, x: np.ndarray) -> list[np.ndarray]:
+        """The network's inputs: [x] or, for "model" inputs (raw), [x, x₀] normalised."""
+        if self.config.inputs != "model":
+            return [x]
+        return [(raw - self.input_offset) / self.input_scale for raw in (x, anchor(x))]
+
+    def _outputs(self, xs: list[np.ndarray]) -> tuple[np.ndarray, list[list[np.ndarray]]]:
+        """The network output (anchored for "model" inputs) and each input's activations."""
+        acts = [self.network.forward(self.weights_, self.biases_, x) for x in xs]
+        out = acts[0][-1] if len(acts) == 1 else acts[0][-1] - acts[1][-1]
+        return out, acts
+
+    def gradients(
+        self, x: np.ndarray, target: np.ndarray
+    ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
+        """(∂E/∂W_m, ∂E/∂b_m, E) per network of E = ½‖target - output‖² (eq. 11), by eq. (10)
+        through both terms N(x) - N(x₀) of an anchored output."""
+        out, acts = self._outputs(self._normalised(x))
+        residual = out - target
+        grad_w, grad_b = self.network.backward(self.weights_, acts[0], residual)
+        if len(acts) == 2:
+            anchor_w, anchor_b = self.network.backward(self.weights_, acts[1], -residual)
+            grad_w = [g + a for g, a in zip(grad_w, anchor_w, strict=True)]
+            grad_b = [g + a for g, a in zip(grad_b, anchor_b, strict=True)]
+        return grad_w, grad_b, 0.5 * np.sum(residual**2, axis=1)
+
     def _update(self, x: np.ndarray, target: np.ndarray) -> None:
         """One step of eq. (10) for every network."""
-        grad_w, grad_b, _ = self.network.gradients(self.weights_, self.biases_, x, target)
+        grad_w, grad_b, _ = self.gradients(x, target)
         alpha = self.config.alpha(self.n_updates_)
         for w, b, gw, gb in zip(self.weights_, self.biases_, grad_w, grad_b, strict=True):
             w -= alpha * gw
@@ -218,18 +282,26 @@ class NnPid:
         self.n_updates_ += 1
 
     def predict(self, x: np.ndarray) -> np.ndarray:
-        """u_n of eq. (8)-(9) in physical units (m/s, rad/s) for features x (M, n_inputs)."""
-        out = self.network.forward(self.weights_, self.biases_, x)[-1]
-        return out * np.asarray(self.config.output_scale)
+        """u_n of eq. (8)-(9) in physical units (m/s, rad/s) for inputs x (M, n_inputs) (raw for
+        "model" inputs, then anchored and clipped to the teacher's u_max)."""
+        u_n = self._outputs(self._normalised(x))[0] * np.asarray(self.config.output_scale)
+        if self.config.inputs == "model":
+            u_max = np.asarray(self.config.teacher.u_max)
+            u_n = np.clip(u_n, -u_max, u_max)
+        return u_n
 
     def command(self, k: int, pose: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
         c = self.config
         v_d, omega_d = ref.v[k], ref.omega[k]
         e = global_error(ref.pose[k], pose)
         e_r = to_robot_frame(e, pose[:, 2])
-        x = self.features(e, e_r, v_d, omega_d)
-        u_n = self.predict(x)  # made before the network sees sample k
+        integral = self.teacher.states.integral  # before this step's integration
         u_m = self.teacher.sample(e_r, v_d, omega_d, ref.dt)
+        if c.inputs == "model":
+            x = features(e_r, self.teacher.states.derivative, integral, v_d, omega_d)
+        else:
+            x = self.features(e, e_r, v_d, omega_d)
+        u_n = self.predict(x)  # made before the network sees sample k
         clipped = np.zeros(len(x), dtype=bool)
         if c.mode == "teacher":
             u = u_m
@@ -245,6 +317,7 @@ class NnPid:
             self._update(x, u_m / np.asarray(c.output_scale))
         self._telemetry = {
             "cost": 0.5 * np.sum((u_m - u_n) ** 2, axis=1),
+            "x": x,
             "u_m": u_m,
             "u_n": u_n,
             "u": u,

@@ -52,6 +52,13 @@ def features(
     return np.concatenate([e_r, derivative, integral, ff], axis=1)
 
 
+def anchor(raw: np.ndarray) -> np.ndarray:
+    """x₀ of the anchored output: the raw inputs with error, rate and integral zeroed."""
+    zero = raw.copy()
+    zero[:, :N_ERROR_INPUTS] = 0.0
+    return zero
+
+
 @dataclass(frozen=True)
 class Model:
     """A trained network with its normalisation, its teacher and how it was made (`info`)."""
@@ -70,9 +77,7 @@ class Model:
 
     def anchored(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The normalised inputs x and their anchors x₀ (zero error, rate and integral)."""
-        zero = raw.copy()
-        zero[:, :N_ERROR_INPUTS] = 0.0
-        return self.normalise(raw), self.normalise(zero)
+        return self.normalise(raw), self.normalise(anchor(raw))
 
     def predict(self, raw: np.ndarray) -> np.ndarray:
         """u_n (M, 2) in m/s and rad/s for raw inputs (M, 11), before any clipping."""

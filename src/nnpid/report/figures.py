@@ -185,6 +185,9 @@ def fig04(repro: Reproduction) -> Figure:
     return fig
 
 
+MAX_LEGEND = 16  # a larger network's parameters (e.g. a warm start's 11-32-32-2) get no legend
+
+
 def _parameter_figure(repro: Reproduction, title: str, panels: Sequence[tuple[str, str]]) -> Figure:
     """Parameters whose names start with each prefix (e.g. 'b1['), one panel per prefix."""
     run_name = _nn_run_name(repro)
@@ -196,11 +199,14 @@ def _parameter_figure(repro: Reproduction, title: str, panels: Sequence[tuple[st
     fig = _new(size=(8.0, 2.0 + 2.4 * len(panels)))
     axes = _axes(fig, len(panels), sharex=True)
     for ax, (prefix, panel_title) in zip(axes, panels, strict=True):
-        for col in (i for i, n in enumerate(names) if n.startswith(prefix + "[")):
+        cols = [i for i, n in enumerate(names) if n.startswith(prefix + "[")]
+        for col in cols:
             ax.plot(run.t, params[:, col], lw=0.9, label=names[col])
         _mark_laps(ax, run)
-        ax.set_title(panel_title, fontsize=10)
-        _finish(ax, "t (s)" if ax is axes[-1] else "", "value (–)", legend_loc="outside")
+        ax.set_title(panel_title if len(cols) <= MAX_LEGEND else f"{panel_title} ({len(cols)})",
+                     fontsize=10)  # fmt: skip
+        legend: LegendLoc | None = "outside" if len(cols) <= MAX_LEGEND else None
+        _finish(ax, "t (s)" if ax is axes[-1] else "", "value (–)", legend_loc=legend)
     fig.suptitle(f"{title} ({_text(run_name)})")
     return fig
 
