@@ -10,13 +10,18 @@ laps of a closed path, one pass of an open one), robot i of one batch with netwo
 and, for each, what drove the robot: the teacher share ‖u − u_m‖/‖u_m‖ (median over the lap's
 steps; the table gives its median and max over seeds), the share of steps the supervisor
 clipped, and the network's prediction error ‖u_n − u_m‖ before each update (median over steps).
-Feedforward alone is shown as the trivial baseline. Prints a markdown report.
+Then what lasts: after those online laps the network is frozen (no teacher, no supervisor, no
+update) and drives one more lap from the same start on the same disturbance: its max δ over
+the lap and over the lap's second half (after the start's transient), beside pid_tv's and
+feedforward's first lap over the same windows. Feedforward alone is the trivial baseline.
+Prints a markdown report.
 """
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -36,9 +41,12 @@ PATHS = ("paper", "lemniscate", "s_curve", "tight_turn")
 LAPS = 2
 
 
-def _first_lap_max(run: Run) -> np.ndarray:
-    """(M,) first-lap max δ of a batch run."""
-    return np.max(position_error(run)[:, run.lap == 0], axis=1)
+def _first_lap_max(run: Run, tail: bool = False) -> np.ndarray:
+    """(M,) first-lap max δ of a batch run (with `tail`, over the lap's second half only)."""
+    lap = run.lap == 0
+    if tail:
+        lap &= run.t >= run.t[lap][-1] / 2
+    return np.nan_to_num(np.max(position_error(run)[:, lap], axis=1), nan=np.inf)
 
 
 def _three(values: np.ndarray, scale: float = 1.0, spec: str = ".3g") -> str:
@@ -58,23 +66,30 @@ def measure(config: Config, path: str, n_seeds: int) -> dict[str, np.ndarray]:
         on_path = scenario == "on_path"
         disturbance = "nominal" if on_path else DISCRIMINATING_DISTURBANCE
         offset = None if on_path else DISCRIMINATING_OFFSET
+        plant = partial(make_plant, disturbance, config.robot, offset)
+        controllers = {
+            "nn_pid": NnPid(config.nn_pid, initial=initial),
+            "pid_tv": PidTv(config.pid_tv),
+            "feedforward": Feedforward(),
+        }
         runs = {  # a fresh plant per run: the same draws for every controller (paired)
             name: simulate(
                 controller,
-                make_plant(disturbance, config.robot, offset),
+                plant(),
                 ref,
                 robot=config.robot,
                 n_robots=n_seeds,
                 seed=config.seed,
             )  # fmt: skip
-            for name, controller in (
-                ("nn_pid", NnPid(config.nn_pid, initial=initial)),
-                ("pid_tv", PidTv(config.pid_tv)),
-                ("feedforward", Feedforward()),
-            )
+            for name, controller in controllers.items()
         }
+        alone = controllers["nn_pid"].with_config(mode="frozen", trust_region=None)
+        with np.errstate(all="ignore"):  # a frozen network that diverges is reported, not raised
+            runs["frozen"] = simulate(alone, plant(), lap, robot=config.robot, n_robots=n_seeds,
+                                      seed=config.seed, reset=False)  # fmt: skip
         for name, run in runs.items():
             out[f"{scenario}/{name}"] = _first_lap_max(run)
+            out[f"{scenario}/{name}_tail"] = _first_lap_max(run, tail=True)
         nn = runs["nn_pid"]
         supervised = config.nn_pid.trust_region is not None
         stats = [nn_stats(nn.robot(i).select(nn.lap == 0), nn.robot(i), config.cost_threshold,
@@ -88,8 +103,8 @@ def measure(config: Config, path: str, n_seeds: int) -> dict[str, np.ndarray]:
 
 def report(config: Config, n_seeds: int) -> str:
     rows_on, rows_off = [], []
-    for path in PATHS:
-        m = measure(config, path, n_seeds)
+    measured = {path: measure(config, path, n_seeds) for path in PATHS}
+    for path, m in measured.items():
         on, off = m["on_path/nn_pid"], m["discriminating/nn_pid"]
         ratio = off / m["discriminating/pid_tv"]
         rows_on.append(
@@ -106,6 +121,17 @@ def report(config: Config, n_seeds: int) -> str:
             f"| {_three(m['discriminating/clipped'], 100, '.1f')} "
             f"| {_three(m['discriminating/error'])} |"
         )
+    rows_frozen = []
+    for path, m in measured.items():
+        for scenario, label in (("on_path", "on the path, ideal"),
+                                ("discriminating", "0.1 m / 0.2 rad off, combined")):  # fmt: skip
+            f, tail = m[f"{scenario}/frozen"], m[f"{scenario}/frozen_tail"]
+            rows_frozen.append(
+                f"| {path} | {label} | {_three(f, 1e3)} | {_three(tail, 1e3)} "
+                f"| {_three(m[f'{scenario}/pid_tv_tail'], 1e3)} "
+                f"| {_three(m[f'{scenario}/feedforward_tail'], 1e3)} "
+                f"| {'yes' if np.isfinite(f).all() and f.max() < 1.0 else 'no'} |"
+            )
     head = ("teacher share (median over steps) | supervisor clipped (%) "
             "| prediction error ‖u_n − u_m‖ (median over steps) |")  # fmt: skip
     lines = [
@@ -124,6 +150,14 @@ def report(config: Config, n_seeds: int) -> str:
         f"| {head}",
         "| :--- | ---: | ---: | ---: | :--- | ---: | ---: | ---: | ---: |",
         *rows_off,
+        "",
+        "### What lasts: the network frozen after those laps drives one more lap from the same "
+        "start (no teacher, no supervisor)",
+        "",
+        "| path | scenario | frozen max δ (mm) | frozen max δ, 2nd half of the lap (mm) "
+        "| pid_tv, 2nd half of lap 1 (mm) | feedforward, 2nd half (mm) | tracks (max δ < 1 m) |",
+        "| :--- | :--- | ---: | ---: | ---: | ---: | :--- |",
+        *rows_frozen,
     ]
     return "\n".join(lines)
 

@@ -14,7 +14,8 @@ def test_defaults_are_the_papers() -> None:
     c = Config()
     assert (c.robot.wheel_radius, c.robot.track_width) == (0.0475, 0.3)
     assert (c.timing.dt, c.timing.v_max, c.timing.law) == (0.1, 0.3, "paper")
-    assert c.nn_pid.network.sizes == (3, 4, 4, 2)
+    assert c.nn_pid.network.sizes == (11, 16, 16, 2)
+    assert c.nn_pid_paper.network.sizes == (3, 4, 4, 2)
     assert c.nn_pid_paper.inputs == "paper"
     assert c.path.degree == 3 and c.points().shape == (14, 2)
 
@@ -33,7 +34,7 @@ def test_toml_sets_nested_fields_and_the_teacher_follows_pid_tv(tmp_path: Path) 
     assert c.timing.law == "profile" and c.timing.a_max == 0.2
     assert c.pid_tv.u_max == (0.2, 1.0)
     assert c.nn_pid.teacher.zeta == 0.7 and c.nn_pid_paper.teacher.zeta == 0.7
-    assert c.nn_pid.trust_region is None and c.nn_pid.network.sizes == (5, 4, 4, 2)
+    assert c.nn_pid.trust_region is None and c.nn_pid.network.sizes == (5, 16, 16, 2)
     assert c.nn_pid_paper.learning_rate == 0.1 and c.nn_pid_paper.inputs == "paper"
     assert c.points().shape == (4, 2)
 

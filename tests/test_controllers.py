@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
+from conftest import circle_reference
 
+from nnpid.config import Config
 from nnpid.controllers.base import Controller
 from nnpid.controllers.feedforward import Feedforward
 from nnpid.controllers.kanayama import Kanayama, KanayamaGains
 from nnpid.controllers.nn_pid import NnPid, NnPidConfig, paper_variant
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
 from nnpid.errors import global_error, to_robot_frame
-from nnpid.metrics import summarize
+from nnpid.metrics import position_error, summarize
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.sim import simulate
 
@@ -138,15 +142,22 @@ def test_fresh_default_network_never_loses_the_path(seed: int, paper_reference) 
     assert summarize(run).max_position_error_m <= 0.0217
 
 
-def test_applied_command_is_the_prediction_made_before_the_update(paper_reference) -> None:
+@pytest.mark.parametrize(
+    "config",
+    [replace(Config().nn_pid, trust_region=None), NnPidConfig(trust_region=None)],
+    ids=["default_nn_pid", "robot_inputs"],
+)
+def test_applied_command_is_the_prediction_made_before_the_update(
+    config: NnPidConfig, paper_reference
+) -> None:
     """The command of step k is u_n(x_k) of the weights before step k's eq. (10) update: replaying
-    the recorded weights of step k-1 on step k's state gives exactly the applied command, and it
+    the recorded weights of step k-1 on step k's input gives exactly the applied command, and it
     differs from the teacher's u_m (so the teacher is not what drives)."""
-    nn = NnPid(NnPidConfig(trust_region=None))
+    nn = NnPid(config)
     start = paper_reference.pose[0] + np.array([0.0, 0.03, 0.05])
     run = simulate(nn, KinematicPlant(), paper_reference, seed=3, initial_pose=start)
     u_applied = np.column_stack([run.v_d - run.v, run.omega_d - run.omega])
-    replay = NnPid(NnPidConfig(trust_region=None))
+    replay = NnPid(config)
     replay.reset(1, seed=3)
     sizes = replay.network.sizes
     for k in (1, 10, 100):
@@ -157,11 +168,32 @@ def test_applied_command_is_the_prediction_made_before_the_update(paper_referenc
             offset += fan_in * fan_out
             replay.biases_[m][0] = params[offset : offset + fan_out]
             offset += fan_out
-        e = global_error(paper_reference.pose[k], run.pose[k][None])
-        x = replay.features(e, to_robot_frame(e, run.pose[k][None, 2]), paper_reference.v[k],
-                            paper_reference.omega[k])  # fmt: skip
-        np.testing.assert_allclose(replay.predict(x)[0], u_applied[k], rtol=0, atol=1e-12)
+        if config.inputs != "model":  # the recorded input is the error's, as features() says
+            e = global_error(paper_reference.pose[k], run.pose[k][None])
+            x = replay.features(e, to_robot_frame(e, run.pose[k][None, 2]),
+                                paper_reference.v[k], paper_reference.omega[k])  # fmt: skip
+            np.testing.assert_array_equal(x[0], run.extra["x"][k])
+        np.testing.assert_allclose(replay.predict(run.extra["x"][k][None])[0], u_applied[k],
+                                   rtol=0, atol=1e-12)  # fmt: skip
         assert np.abs(u_applied[k] - run.extra["u_m"][k]).max() > 1e-6
+
+
+def test_default_nn_pid_learns_online_what_lasts_frozen(circle) -> None:
+    """Issue 8 §2: from fresh weights, two online laps from 0.1 m / 0.2 rad off the path, then
+    the network frozen (no teacher, no supervisor) drives a lap from the same start: it brings
+    the robot back to the path as the teacher does, where feedforward alone stays ~0.1 m off."""
+    start = circle.pose[0] + np.array([0.0, 0.1, 0.2])
+    nn = NnPid(Config().nn_pid)
+    simulate(nn, KinematicPlant(), circle_reference(laps=2.0), seed=0, initial_pose=start)
+    alone = nn.with_config(mode="frozen", trust_region=None)
+    frozen = simulate(alone, KinematicPlant(), circle, initial_pose=start, reset=False)
+    pid = simulate(PidTv(), KinematicPlant(), circle, initial_pose=start)
+    ff = simulate(Feedforward(), KinematicPlant(), circle, initial_pose=start)
+    tail = circle.t >= circle.t[-1] / 2
+    frozen_tail = position_error(frozen)[tail].max()
+    assert frozen_tail < 2 * position_error(pid)[tail].max() + 1e-3
+    assert frozen_tail < 0.1 * position_error(ff)[tail].max()
+    assert alone.n_updates_ == nn.n_updates_  # frozen: no update happened
 
 
 def test_clip_counter_counts_only_clipped_steps(paper_reference) -> None:

@@ -362,9 +362,9 @@ def _bench(args: argparse.Namespace) -> int:
         ),
         config=config,
     )
-    if not args.no_throughput and not supported(config.nn_pid):
+    if not args.no_throughput and not supported(config.nn_pid_paper):
         raise ValueError(
-            "[nn_pid]: the throughput measurement needs the batch engine's network (2 hidden "
+            "[nn_pid_paper]: the throughput measurement needs the batch engine's network (2 hidden "
             "layers, bipolar/logistic/linear); pass --no-throughput"
         )
     # A bench killed after its outputs were moved into place finishes on the same command.

@@ -22,7 +22,7 @@ import numpy as np
 
 from nnpid.controllers.kanayama import KanayamaGains
 from nnpid.controllers.mpc import MpcParams
-from nnpid.controllers.nn_pid import NnPidConfig, paper_variant
+from nnpid.controllers.nn_pid import NnPidConfig, online_variant, paper_variant
 from nnpid.controllers.pid_tv import PidTvGains
 from nnpid.controllers.pure_pursuit import RppParams
 from nnpid.learning.settings import TrainSettings
@@ -138,7 +138,7 @@ class Config:
     reference_config: ReferenceConfig = field(default_factory=ReferenceConfig)  # [reference]
     pid_tv: PidTvGains = field(default_factory=PidTvGains)
     kanayama: KanayamaGains = field(default_factory=KanayamaGains)
-    nn_pid: NnPidConfig = field(default_factory=NnPidConfig)
+    nn_pid: NnPidConfig = field(default_factory=online_variant)
     nn_pid_paper: NnPidConfig = field(default_factory=paper_variant)
     rpp: RppParams = field(default_factory=RppParams)
     mpc: MpcParams = field(default_factory=MpcParams)
@@ -290,18 +290,19 @@ def load_config(path: Path | None = None) -> Config:
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise ValueError(f"{path}: {exc}") from None
     try:
+        online = table.pop("nn_pid", {})
         paper = table.pop("nn_pid_paper", {})
         reference = table.pop("reference", {})
         config = _build(Config, table, "")
         if not isinstance(reference, dict):
             raise ValueError("reference must be a table")
         config = replace(config, reference_config=_build(ReferenceConfig, reference, "reference"))
-        if paper:
-            if not isinstance(paper, dict):
-                raise ValueError("nn_pid_paper must be a table")
-            config = replace(
-                config, nn_pid_paper=_build(NnPidConfig, paper, "nn_pid_paper", paper_variant())
-            )
+        for key, value, base in (("nn_pid", online, online_variant()),
+                                 ("nn_pid_paper", paper, paper_variant())):  # fmt: skip
+            if not isinstance(value, dict):
+                raise ValueError(f"{key} must be a table")
+            if value:
+                config = replace(config, **{key: _build(NnPidConfig, value, key, base)})
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{path}: {exc}") from None
     return config

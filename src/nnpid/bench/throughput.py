@@ -1,6 +1,7 @@
 """How fast the engines are: robot-steps per second of NN-PID, batched and per robot.
 
-The closed loop measured is the whole one (reference, PID-TV teacher, network forward pass and
+The closed loop measured is the whole one of `nn_pid_paper`, the 3-4-4-2 network the compiled engine
+implements (reference, PID-TV teacher, network forward pass and
 online update, plant step) on the paper scenario's two laps. Wall-clock numbers, so they go to
 bench.json and docs, never into a test.
 """
@@ -38,13 +39,13 @@ def measure(config: Config, sizes: tuple[int, ...] = BATCH_SIZES, loop_robots: i
     """
     ref = config.reference(config.curve()).laps(config.laps)
     n = ref.n_samples
-    simulate_nn_pid(config.nn_pid, ref, robot=config.robot, n_robots=1, seed=seed)  # compile
+    simulate_nn_pid(config.nn_pid_paper, ref, robot=config.robot, n_robots=1, seed=seed)  # compile
     batch: dict[str, float] = {}
     two_laps = 0.0
     for m in sizes:
         repeats = 5 if m * n < 1_000_000 else 2
         job = partial(
-            simulate_nn_pid, config.nn_pid, ref, robot=config.robot, n_robots=m, seed=seed
+            simulate_nn_pid, config.nn_pid_paper, ref, robot=config.robot, n_robots=m, seed=seed
         )
         seconds = _best(repeats, job)
         batch[str(m)] = m * n / seconds
@@ -53,7 +54,7 @@ def measure(config: Config, sizes: tuple[int, ...] = BATCH_SIZES, loop_robots: i
 
     def loop() -> None:
         for i in range(loop_robots):
-            simulate(NnPid(config.nn_pid), KinematicPlant(config.robot), ref,
+            simulate(NnPid(config.nn_pid_paper), KinematicPlant(config.robot), ref,
                      robot=config.robot, seed=seed + i)  # fmt: skip
 
     per_robot = loop_robots * n / _best(1, loop)

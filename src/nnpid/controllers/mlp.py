@@ -64,10 +64,13 @@ class Mlp:
     def forward(
         self, weights: Sequence[np.ndarray], biases: Sequence[np.ndarray], x: np.ndarray
     ) -> list[np.ndarray]:
-        """Eq. (8): a_0 = x, a_m = f_m(W_m a_{m-1} + b_m). Returns [a_0, ..., a_N]."""
+        """Eq. (8): a_0 = x, a_m = f_m(W_m a_{m-1} + b_m). Returns [a_0, ..., a_N].
+
+        x: (M, s_0), one sample per network, or (M, B, s_0), B samples per network."""
         out = [x]
+        lead = (1,) * (x.ndim - 2)
         for w, b, name in zip(weights, biases, self.activations, strict=True):
-            n = np.einsum("mij,mj->mi", w, out[-1]) + b
+            n = np.einsum("mij,m...j->m...i", w, out[-1]) + b.reshape(len(b), *lead, -1)
             out.append(ACTIVATIONS[name][0](n))
         return out
 
@@ -76,8 +79,9 @@ class Mlp:
     ) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Eq. (10)'s sensitivities per network, from the last layer back, for any loss L.
 
-        grad_out: ∂L/∂a_N (M, s_N). s_N = F'_N(n_N) grad_out;  s_m = F'_m(n_m) W_{m+1}ᵀ s_{m+1};
-        returns (∂L/∂W_m = s_m a_{m-1}ᵀ, ∂L/∂b_m = s_m) per network. With
+        grad_out: ∂L/∂a_N (M, s_N), or (M, B, s_N) for B samples per network (summed).
+        s_N = F'_N(n_N) grad_out;  s_m = F'_m(n_m) W_{m+1}ᵀ s_{m+1}; returns
+        (∂L/∂W_m = Σ s_m a_{m-1}ᵀ, ∂L/∂b_m = Σ s_m) per network. With
         grad_out = -(target - a_N) this is eq. (10) for E = ½‖target - a_N‖² (eq. 11).
         """
         n_layers = len(weights)
@@ -85,10 +89,15 @@ class Mlp:
         s[-1] = ACTIVATIONS[self.activations[-1]][1](acts[-1]) * grad_out
         for m in range(n_layers - 2, -1, -1):
             derivative = ACTIVATIONS[self.activations[m]][1]
-            back = np.einsum("mji,mj->mi", weights[m + 1], s[m + 1])
+            back = np.einsum("mji,m...j->m...i", weights[m + 1], s[m + 1])
             s[m] = derivative(acts[m + 1]) * back
-        grad_w = [np.einsum("mi,mj->mij", sm, a) for sm, a in zip(s, acts[:-1], strict=True)]
-        return grad_w, s
+        flat = [a.reshape(len(a), -1, a.shape[-1]) for a in (*acts[:-1], *s)]
+        grad_w = [
+            np.einsum("mbi,mbj->mij", sm, a)
+            for sm, a in zip(flat[n_layers:], flat[:n_layers], strict=True)
+        ]
+        grad_b = [sm.sum(axis=1) for sm in flat[n_layers:]]
+        return grad_w, grad_b
 
     def gradients(
         self,
@@ -100,7 +109,7 @@ class Mlp:
         """(∂E/∂W_m, ∂E/∂b_m, E) per network for E = ½‖target - a_N‖² (eq. 11)."""
         acts = self.forward(weights, biases, x)
         grad_w, grad_b = self.backward(weights, acts, acts[-1] - target)
-        cost = 0.5 * np.sum((target - acts[-1]) ** 2, axis=1)
+        cost = 0.5 * np.sum((target - acts[-1]) ** 2, axis=-1)
         return grad_w, grad_b, cost
 
     def forward_shared(

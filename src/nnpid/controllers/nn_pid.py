@@ -33,9 +33,9 @@ from typing import Literal
 import numpy as np
 
 from nnpid.controllers.mlp import Mlp, flatten
-from nnpid.controllers.pid_tv import PidTv, PidTvGains
+from nnpid.controllers.pid_tv import PidTv, PidTvGains, pid_law
 from nnpid.errors import global_error, to_robot_frame
-from nnpid.learning.model import INPUTS, Model, anchor, features
+from nnpid.learning.model import INPUTS, N_ERROR_INPUTS, Model, anchor, features
 from nnpid.trajectory.reference import Reference
 
 Inputs = Literal["paper", "robot", "robot_ff", "model"]
@@ -64,6 +64,12 @@ class NnPidConfig:
     trust_region: ε of the supervisor (m/s, rad/s), or None for no supervisor.
     init: "glorot" (every layer Glorot-uniform, biases zero) or "zero_output" (the same, but
         the output layer starts at zero, so a fresh network commands the feedforward alone).
+    excitation_samples: K, for "model" inputs (ignored by the others): each update also fits
+        K states drawn around the visited one (its nine error/rate/integral inputs plus
+        `excitation_spread` × their scale × N(0, 1), integrals clamped), labelled by the
+        teacher's law (eq. 12) at those states, so that the network learns the teacher's map
+        around the path, not only along the visited line (persistent excitation without moving
+        the robot). The step of eq. (10) is on the mean of E over the K + 1 samples.
     """
 
     inputs: Inputs = "robot"
@@ -81,6 +87,8 @@ class NnPidConfig:
     hidden: tuple[int, ...] = (4, 4)
     activations: tuple[str, ...] = ("bipolar", "logistic", "linear")
     init: Init = "glorot"
+    excitation_samples: int = 0
+    excitation_spread: float = 1.0
     teacher: PidTvGains = field(default_factory=PidTvGains)
 
     def __post_init__(self) -> None:
@@ -101,11 +109,16 @@ class NnPidConfig:
             "v_scale": [self.v_scale],
             "omega_scale": [self.omega_scale],
             "feature_scale": list(self.feature_scale),
+            "excitation_spread": [self.excitation_spread],
             "trust_region": list(self.trust_region or ()),
         }  # fmt: skip
         for name, values in positives.items():
             if not all(math.isfinite(x) and x > 0 for x in values):
                 raise ValueError(f"nn_pid.{name} must be positive, got {values}")
+        if self.excitation_samples < 0:
+            raise ValueError(
+                f"nn_pid.excitation_samples must be >= 0, got {self.excitation_samples}"
+            )
         if len(self.feature_scale) != len(INPUTS):
             raise ValueError(
                 f"nn_pid.feature_scale needs {len(INPUTS)} values ({', '.join(INPUTS)})"
@@ -128,6 +141,20 @@ def paper_variant(**overrides: object) -> NnPidConfig:
     base = NnPidConfig(
         inputs="paper", input_scale=(1.0, 1.0, 1.0), output_scale=(1.0, 1.0), learning_rate=0.5,
         trust_region=None,
+    )  # fmt: skip
+    return replace(base, **overrides)  # type: ignore[arg-type]
+
+
+def online_variant(**overrides: object) -> NnPidConfig:
+    """The default `nn_pid` (docs/nn_pid.md, measured by benchmarks/nn_pid_targets.py): the 11
+    inputs of learning/model.py (the teacher's I and D states make its law a function of the
+    inputs), an anchored 11-16-16-2 tanh network starting at zero output (a fresh network
+    commands the feedforward), u_n in units of the teacher's u_max, α = 0.3, and 8 excited states
+    per update, so that what it learns online lasts when it is frozen."""
+    base = NnPidConfig(
+        inputs="model", hidden=(16, 16), activations=("tanh", "tanh", "linear"),
+        output_scale=(0.3, 2.0), learning_rate=0.3, init="zero_output", excitation_samples=8,
+        excitation_spread=0.5,
     )  # fmt: skip
     return replace(base, **overrides)  # type: ignore[arg-type]
 
@@ -217,6 +244,7 @@ class NnPid:
             self.weights_ = [_per_robot(w, n_robots, 2) for w in self.initial[0]]
             self.biases_ = [_per_robot(b, n_robots, 1) for b in self.initial[1]]
         self.n_updates_ = 0
+        self.rng_ = np.random.default_rng(seed)
         self._telemetry = {}
 
     def restart(self, n_robots: int = 1) -> None:
@@ -230,6 +258,7 @@ class NnPid:
         other.weights_ = [w.copy() for w in self.weights_]
         other.biases_ = [b.copy() for b in self.biases_]
         other.n_updates_ = self.n_updates_
+        other.rng_ = self.rng_
         other.teacher.reset(self.weights_[0].shape[0])
         return other
 
@@ -270,15 +299,29 @@ class NnPid:
             anchor_w, anchor_b = self.network.backward(self.weights_, acts[1], -residual)
             grad_w = [g + a for g, a in zip(grad_w, anchor_w, strict=True)]
             grad_b = [g + a for g, a in zip(grad_b, anchor_b, strict=True)]
-        return grad_w, grad_b, 0.5 * np.sum(residual**2, axis=1)
+        return grad_w, grad_b, 0.5 * np.sum(residual**2, axis=-1)
+
+    def excited(self, x: np.ndarray, v_d: float, omega_d: float) -> tuple[np.ndarray, np.ndarray]:
+        """K states (M, K, 11) around the visited raw inputs x (M, 11) and the teacher's clipped
+        law (eq. 12) at each (M, K, 2) (see NnPidConfig.excitation_samples)."""
+        c, gains = self.config, self.config.teacher
+        m, k, n = len(x), c.excitation_samples, N_ERROR_INPUTS
+        xs = np.repeat(x[:, None, :], k, axis=1)
+        kick = self.rng_.normal(size=(m, k, n)) * c.excitation_spread * self.input_scale[:n]
+        xs[..., :n] += kick
+        xs[..., 6:9] = np.clip(xs[..., 6:9], -gains.i_max, gains.i_max)
+        flat = xs.reshape(m * k, -1)
+        u = pid_law(gains, flat[:, 0:3], flat[:, 3:6], flat[:, 6:9], v_d, omega_d)
+        u_max = np.asarray(gains.u_max)
+        return xs, np.clip(u, -u_max, u_max).reshape(m, k, 2)
 
     def _update(self, x: np.ndarray, target: np.ndarray) -> None:
-        """One step of eq. (10) for every network."""
+        """One step of eq. (10) for every network on the mean of E over its samples."""
         grad_w, grad_b, _ = self.gradients(x, target)
-        alpha = self.config.alpha(self.n_updates_)
+        scale = self.config.alpha(self.n_updates_) / (x.shape[1] if x.ndim == 3 else 1)
         for w, b, gw, gb in zip(self.weights_, self.biases_, grad_w, grad_b, strict=True):
-            w -= alpha * gw
-            b -= alpha * gb
+            w -= scale * gw
+            b -= scale * gb
         self.n_updates_ += 1
 
     def predict(self, x: np.ndarray) -> np.ndarray:
@@ -314,7 +357,12 @@ class NnPid:
         else:
             u = u_n
         if c.mode != "frozen":
-            self._update(x, u_m / np.asarray(c.output_scale))
+            samples, labels = x, u_m
+            if c.excitation_samples and c.inputs == "model":
+                xs, us = self.excited(x, v_d, omega_d)
+                samples = np.concatenate([x[:, None], xs], axis=1)
+                labels = np.concatenate([u_m[:, None], us], axis=1)
+            self._update(samples, labels / np.asarray(c.output_scale))
         self._telemetry = {
             "cost": 0.5 * np.sum((u_m - u_n) ** 2, axis=1),
             "x": x,

@@ -55,7 +55,7 @@ def features(
 def anchor(raw: np.ndarray) -> np.ndarray:
     """x₀ of the anchored output: the raw inputs with error, rate and integral zeroed."""
     zero = raw.copy()
-    zero[:, :N_ERROR_INPUTS] = 0.0
+    zero[..., :N_ERROR_INPUTS] = 0.0
     return zero
 
 
