@@ -13,7 +13,7 @@ from nnpid.controllers.base import Controller
 from nnpid.controllers.feedforward import Feedforward
 from nnpid.controllers.kanayama import Kanayama, KanayamaGains
 from nnpid.controllers.nn_pid import NnPid, NnPidConfig, paper_variant
-from nnpid.controllers.pid_tv import PidTv, PidTvGains
+from nnpid.controllers.pid_tv import PidTv, PidTvGains, pid_law
 from nnpid.errors import global_error, to_robot_frame
 from nnpid.metrics import position_error, summarize
 from nnpid.plants.kinematic import KinematicPlant
@@ -194,6 +194,26 @@ def test_default_nn_pid_learns_online_what_lasts_frozen(circle) -> None:
     assert frozen_tail < 2 * position_error(pid)[tail].max() + 1e-3
     assert frozen_tail < 0.1 * position_error(ff)[tail].max()
     assert alone.n_updates_ == nn.n_updates_  # frozen: no update happened
+
+
+def test_excited_states_are_labelled_by_the_teachers_law() -> None:
+    """Each excited state's label is the PID-TV law (eq. 12, clipped) at that state; integrals
+    stay within the clamp; the draw is seeded."""
+    nn = NnPid(Config().nn_pid)
+    nn.reset(2, seed=4)
+    x = np.array([[0.01, -0.02, 0.05, 0.0, 0.1, -0.1, 0.01, 0.0, 0.049, 0.3, 0.5]] * 2)
+    xs, labels = nn.excited(x, 0.3, 0.5)
+    gains = nn.config.teacher
+    assert xs.shape == (2, nn.config.excitation_samples, 11) and labels.shape[-1] == 2
+    np.testing.assert_array_equal(xs[..., 9:], np.broadcast_to(x[:, None, 9:], xs[..., 9:].shape))
+    assert np.abs(xs[..., 6:9]).max() <= gains.i_max
+    flat = xs.reshape(-1, 11)
+    law = pid_law(gains, flat[:, :3], flat[:, 3:6], flat[:, 6:9], 0.3, 0.5)
+    u_max = np.asarray(gains.u_max)
+    np.testing.assert_array_equal(labels.reshape(-1, 2), np.clip(law, -u_max, u_max))
+    again = NnPid(Config().nn_pid)
+    again.reset(2, seed=4)
+    np.testing.assert_array_equal(again.excited(x, 0.3, 0.5)[0], xs)
 
 
 def test_clip_counter_counts_only_clipped_steps(paper_reference) -> None:

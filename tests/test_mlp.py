@@ -83,6 +83,27 @@ def test_batched_networks_are_independent() -> None:
             np.testing.assert_allclose(gb[i : i + 1], gs, rtol=1e-14)
 
 
+def test_several_samples_per_network_sum_their_eq10_gradients() -> None:
+    """B samples per network (M, B, s_0): the gradient is the sum of the per-sample ones."""
+    net = Mlp((4, 5, 3, 2), ("tanh", "tanh", "linear"))
+    rng = np.random.default_rng(2)
+    weights, biases = net.init(rng, 3)
+    x, target = rng.normal(size=(3, 6, 4)), rng.normal(size=(3, 6, 2))
+    acts = net.forward(weights, biases, x)
+    grad_w, grad_b = net.backward(weights, acts, acts[-1] - target)
+    for j in range(6):
+        single = net.gradients(weights, biases, x[:, j], target[:, j])
+        np.testing.assert_allclose(acts[-1][:, j], net.forward(weights, biases, x[:, j])[-1],
+                                   rtol=1e-14)  # fmt: skip
+        if j == 0:
+            total_w, total_b = single[0], single[1]
+        else:
+            total_w = [a + b for a, b in zip(total_w, single[0], strict=True)]
+            total_b = [a + b for a, b in zip(total_b, single[1], strict=True)]
+    for a, b in zip(grad_w + grad_b, total_w + total_b, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
+
+
 def test_seeded_init_is_reproducible_and_seed_dependent() -> None:
     net = Mlp()
     a = flatten(*net.init(np.random.default_rng(5), 2))

@@ -67,12 +67,11 @@ class Mlp:
         """Eq. (8): a_0 = x, a_m = f_m(W_m a_{m-1} + b_m). Returns [a_0, ..., a_N].
 
         x: (M, s_0), one sample per network, or (M, B, s_0), B samples per network."""
-        out = [x]
-        lead = (1,) * (x.ndim - 2)
+        a = x if x.ndim == 3 else x[:, None, :]
+        out = [a]
         for w, b, name in zip(weights, biases, self.activations, strict=True):
-            n = np.einsum("mij,m...j->m...i", w, out[-1]) + b.reshape(len(b), *lead, -1)
-            out.append(ACTIVATIONS[name][0](n))
-        return out
+            out.append(ACTIVATIONS[name][0](out[-1] @ w.transpose(0, 2, 1) + b[:, None, :]))
+        return out if x.ndim == 3 else [a[:, 0] for a in out]
 
     def backward(
         self, weights: Sequence[np.ndarray], acts: Sequence[np.ndarray], grad_out: np.ndarray
@@ -85,18 +84,15 @@ class Mlp:
         grad_out = -(target - a_N) this is eq. (10) for E = ½‖target - a_N‖² (eq. 11).
         """
         n_layers = len(weights)
-        s: list[np.ndarray] = [np.empty(0)] * n_layers
-        s[-1] = ACTIVATIONS[self.activations[-1]][1](acts[-1]) * grad_out
-        for m in range(n_layers - 2, -1, -1):
-            derivative = ACTIVATIONS[self.activations[m]][1]
-            back = np.einsum("mji,m...j->m...i", weights[m + 1], s[m + 1])
-            s[m] = derivative(acts[m + 1]) * back
-        flat = [a.reshape(len(a), -1, a.shape[-1]) for a in (*acts[:-1], *s)]
-        grad_w = [
-            np.einsum("mbi,mbj->mij", sm, a)
-            for sm, a in zip(flat[n_layers:], flat[:n_layers], strict=True)
-        ]
-        grad_b = [sm.sum(axis=1) for sm in flat[n_layers:]]
+        acts = [a if a.ndim == 3 else a[:, None, :] for a in acts]
+        s = ACTIVATIONS[self.activations[-1]][1](acts[-1]) * grad_out.reshape(acts[-1].shape)
+        grad_w: list[np.ndarray] = [np.empty(0)] * n_layers
+        grad_b: list[np.ndarray] = [np.empty(0)] * n_layers
+        for m in range(n_layers - 1, -1, -1):
+            grad_w[m] = s.transpose(0, 2, 1) @ acts[m]
+            grad_b[m] = s.sum(axis=1)
+            if m:
+                s = ACTIVATIONS[self.activations[m - 1]][1](acts[m]) * (s @ weights[m])
         return grad_w, grad_b
 
     def gradients(

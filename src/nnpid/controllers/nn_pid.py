@@ -276,10 +276,12 @@ class NnPid:
         return x
 
     def _normalised(self, x: np.ndarray) -> list[np.ndarray]:
-        """The network's inputs: [x] or, for "model" inputs (raw), [x, x₀] normalised."""
+        """The network's inputs: [x] or, for "model" inputs (raw), [x, x₀] normalised. Samples
+        (M, B, 11) of one step share V_d, Ω_d, hence one anchor x₀ (M, 1, 11)."""
         if self.config.inputs != "model":
             return [x]
-        return [(raw - self.input_offset) / self.input_scale for raw in (x, anchor(x))]
+        x0 = anchor(x if x.ndim == 2 else x[:, :1])
+        return [(raw - self.input_offset) / self.input_scale for raw in (x, x0)]
 
     def _outputs(self, xs: list[np.ndarray]) -> tuple[np.ndarray, list[list[np.ndarray]]]:
         """The network output (anchored for "model" inputs) and each input's activations."""
@@ -296,7 +298,8 @@ class NnPid:
         residual = out - target
         grad_w, grad_b = self.network.backward(self.weights_, acts[0], residual)
         if len(acts) == 2:
-            anchor_w, anchor_b = self.network.backward(self.weights_, acts[1], -residual)
+            back = -residual if x.ndim == 2 else -residual.sum(axis=1, keepdims=True)
+            anchor_w, anchor_b = self.network.backward(self.weights_, acts[1], back)
             grad_w = [g + a for g, a in zip(grad_w, anchor_w, strict=True)]
             grad_b = [g + a for g, a in zip(grad_b, anchor_b, strict=True)]
         return grad_w, grad_b, 0.5 * np.sum(residual**2, axis=-1)

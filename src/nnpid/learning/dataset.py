@@ -18,11 +18,11 @@ from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.pid_tv import PidTv
 from nnpid.errors import robot_frame_error
 from nnpid.learning.model import Model, features
-from nnpid.learning.settings import TrainSettings
+from nnpid.learning.settings import TRAIN_PATH_SEED, TrainSettings
 from nnpid.plants.disturbances import make_plant
 from nnpid.sim import simulate
 from nnpid.trajectory.nurbs import interpolate
-from nnpid.trajectory.paths import path_points
+from nnpid.trajectory.paths import path_points, random_closed
 from nnpid.trajectory.reference import Reference
 
 MAX_LABELLED_ERROR = 1.0  # m: states further than this from the path are not labelled
@@ -110,8 +110,9 @@ def rollouts(
     seq = np.random.SeedSequence(seed)
     xs, us, groups = [], [], []
     n_groups = 0
-    for path in settings.paths:
-        curve = interpolate(path_points(path), config.path.degree, config.path.parametrization)
+    extra = [random_closed(TRAIN_PATH_SEED + i) for i in range(settings.random_paths)]
+    for points in [path_points(p) for p in settings.paths] + extra:
+        curve = interpolate(points, config.path.degree, config.path.parametrization)
         lap = config.reference(curve)
         ref = lap.laps(settings.laps) if lap.closed and settings.laps > 1 else lap
         for disturbance in settings.disturbances:

@@ -9,6 +9,8 @@ from nnpid.controllers.mlp import ACTIVATIONS
 from nnpid.plants.disturbances import DISTURBANCES
 from nnpid.trajectory.paths import PATHS
 
+TRAIN_PATH_SEED = 2000  # random_closed seeds of the training-only paths (the suite's: 1000-1009)
+
 
 @dataclass(frozen=True)
 class TrainSettings:
@@ -19,7 +21,9 @@ class TrainSettings:
     offset_fraction: share of robots starting off the path, uniformly within
     max_offset = (lateral m, along-track m, heading rad). command_noise: standard deviation
     (m/s, rad/s) of Gaussian noise added to the driven command of every other robot.
-    dagger_rounds: rounds after the first (teacher-driven) one in which the current network
+    random_paths: n more closed random paths (trajectory/paths.py `random_closed`, seeds
+    TRAIN_PATH_SEED + i), not in the bench suite, so that every suite path but `paths` stays
+    unseen. dagger_rounds: rounds after the first (teacher-driven) one in which the current network
     drives and the teacher labels. stride: keep every stride-th sample of a rollout.
     Fit. hidden, activations: the network between its 11 inputs and 2 outputs.
     Adam (learning_rate, β = 0.9, 0.999), mini-batches of batch_size, at most `epochs`
@@ -33,6 +37,7 @@ class TrainSettings:
         "paper", "circle", "lemniscate", "s_curve", "random_0", "random_1", "random_2",
     )  # fmt: skip
     disturbances: tuple[str, ...] = ("nominal", "mismatch", "latency", "slip", "combined")
+    random_paths: int = 0
     robots: int = 16
     laps: int = 1
     offset_fraction: float = 0.5
@@ -64,6 +69,8 @@ class TrainSettings:
         for name in ("robots", "laps", "stride", "batch_size", "epochs", "patience"):
             if getattr(self, name) < 1:
                 raise ValueError(f"train.{name} must be >= 1, got {getattr(self, name)}")
+        if self.random_paths < 0:
+            raise ValueError(f"train.random_paths must be >= 0, got {self.random_paths}")
         if self.dagger_rounds < 0:
             raise ValueError(f"train.dagger_rounds must be >= 0, got {self.dagger_rounds}")
         if not 0 <= self.offset_fraction <= 1:
