@@ -1,8 +1,8 @@
 """One typed, validated configuration: TOML in, defaults = the paper (§4).
 
 Sections mirror the dataclasses they fill: [robot], [path], [timing], [reference], [pid_tv],
-[kanayama], [nn_pid], [nn_pid_paper], [rpp], [mpc], [plant], [physics], [train]; top-level keys
-`seed`, `laps` and `model`.
+[kanayama], [nn_pid], [nn_pid_paper], [nn_pid_adaptive], [rpp], [mpc], [plant], [physics],
+[train]; top-level keys `seed`, `laps` and `model`.
 An unknown key, a wrong type or an out-of-range value raises ValueError naming the file and the
 field.
 """
@@ -22,6 +22,7 @@ import numpy as np
 
 from nnpid.controllers.kanayama import KanayamaGains
 from nnpid.controllers.mpc import MpcParams
+from nnpid.controllers.nn_adaptive import NnAdaptiveConfig
 from nnpid.controllers.nn_pid import NnPidConfig, online_variant, paper_variant
 from nnpid.controllers.pid_tv import PidTvGains
 from nnpid.controllers.pure_pursuit import RppParams
@@ -140,6 +141,7 @@ class Config:
     kanayama: KanayamaGains = field(default_factory=KanayamaGains)
     nn_pid: NnPidConfig = field(default_factory=online_variant)
     nn_pid_paper: NnPidConfig = field(default_factory=paper_variant)
+    nn_pid_adaptive: NnAdaptiveConfig = field(default_factory=NnAdaptiveConfig)
     rpp: RppParams = field(default_factory=RppParams)
     mpc: MpcParams = field(default_factory=MpcParams)
     plant: PlantConfig = field(default_factory=PlantConfig)
@@ -157,6 +159,8 @@ class Config:
         # The network's teacher is the PID-TV of [pid_tv]: one sample controller, not two.
         object.__setattr__(self, "nn_pid", replace(self.nn_pid, teacher=self.pid_tv))
         object.__setattr__(self, "nn_pid_paper", replace(self.nn_pid_paper, teacher=self.pid_tv))
+        adaptive = replace(self.nn_pid_adaptive, teacher=self.pid_tv)
+        object.__setattr__(self, "nn_pid_adaptive", adaptive)
 
     def points(self) -> np.ndarray:
         pts = PAPER_POINTS if self.path.points is None else np.array(self.path.points, dtype=float)

@@ -27,6 +27,7 @@ from nnpid.controllers.feedforward import Feedforward
 from nnpid.controllers.kanayama import Kanayama
 from nnpid.controllers.mlp import parameter_names
 from nnpid.controllers.mpc import LtvMpc
+from nnpid.controllers.nn_adaptive import NnAdaptive
 from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.nn_pid import NnPid, seeded_weights, warm_config
 from nnpid.controllers.pid_tv import PidTv
@@ -178,7 +179,8 @@ Progress = Callable[[str, int, int], None]
 # trackers to compare with.
 CONTROLLERS = ("feedforward", "pid_tv", "kanayama", "nn_pid", "nn_pid_paper")
 BASELINES = ("rpp", "mpc")
-ALL_CONTROLLERS = CONTROLLERS + BASELINES
+ADAPTIVE = ("nn_pid_adaptive",)  # the network that learns from its tracking error (issue 8 §5)
+ALL_CONTROLLERS = CONTROLLERS + BASELINES + ADAPTIVE
 FROZEN = "nn_pid_frozen"  # the network of `nnpid train` driving alone; needs config.model
 # Controllers too slow to run SEEDS robots at once in the discriminating scenario (one run each).
 SINGLE_CONTROLLERS = ("mpc",)
@@ -200,6 +202,8 @@ def make_controller(name: str, config: Config) -> Controller:
         return NnPid(warm_config(config.nn_pid, model), name="nn_pid", model=model)
     if name == "nn_pid_paper":
         return NnPid(config.nn_pid_paper, name="nn_pid_paper")
+    if name == "nn_pid_adaptive":
+        return NnAdaptive(config.nn_pid_adaptive, name="nn_pid_adaptive")
     if name == FROZEN:
         if config.model is None:
             raise ValueError(f"{FROZEN} needs a trained model (--model FILE from nnpid train)")
