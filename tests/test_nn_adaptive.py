@@ -172,7 +172,8 @@ def test_reset_gives_identical_episodes_and_seeds_are_deterministic() -> None:
 def test_it_learns_what_the_teacher_cannot(disturbance: str) -> None:
     """On a small circle with a wrong wheel radius / track width, or one period of latency, the
     second lap's max δ is well below the PID-TV's (its teacher); without the tracking term
-    (λ = 0) the network learns nothing and the robot drives as with the teacher alone."""
+    (λ = 0) the network learns nothing and the robot drives as with its teacher alone (the
+    PID-TV without its integral, whose place the learnt correction takes)."""
     ref = _circle(2)
     final = ref.lap == 1
 
@@ -182,7 +183,8 @@ def test_it_learns_what_the_teacher_cannot(disturbance: str) -> None:
 
     teacher = final_max(PidTv())
     assert final_max(NnAdaptive()) < 0.5 * teacher
-    assert final_max(NnAdaptive(NnAdaptiveConfig(tracking=0.0))) == pytest.approx(teacher, rel=1e-9)
+    alone = final_max(PidTv(replace(PidTvGains(), t_i=None)))
+    assert final_max(NnAdaptive(NnAdaptiveConfig(tracking=0.0))) == pytest.approx(alone, rel=1e-9)
 
 
 def test_config_section_and_teacher(tmp_path: object) -> None:
@@ -193,6 +195,7 @@ def test_config_section_and_teacher(tmp_path: object) -> None:
     config = load_config(path)
     assert config.nn_pid_adaptive.tracking == 2.0 and config.nn_pid_adaptive.lookahead == (1, 2)
     assert config.nn_pid_adaptive.teacher.zeta == 0.7  # the teacher is [pid_tv]
+    assert config.nn_pid_adaptive.teacher_gains.t_i is None  # without its integral by default
     path.write_text("[nn_pid_adaptive]\ntrust_region = [0.0, 0.1]\n")
     with pytest.raises(ValueError, match=r"c.toml: nn_pid_adaptive.trust_region must be positive"):
         load_config(path)

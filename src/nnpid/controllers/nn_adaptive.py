@@ -25,7 +25,7 @@ feedforward; the imitation term pulls it back to the teacher where the error say
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -50,7 +50,12 @@ class NnAdaptiveConfig:
     robust_scale: c of the tracking term's Cauchy loss (in units of ‖·‖_W): errors well above c
         (an initial offset, a transient) teach the network little.
     trust_region: ε of the supervisor (m/s, rad/s).
-    seed_init: "zero_output" starts the output layer at zero (u = u_m at first) or "glorot".
+    learning_rate_halflife: τ (steps): the k-th update uses α τ / (τ + k); None: α always.
+    init: "zero_output" starts the output layer at zero (u = u_m at first) or "glorot".
+    teacher_integral: keep the PID-TV's integral term. Off by default: the learnt correction is
+        the integral action (scheduled on the feedforward); two integrators on the same error
+        fight, and the teacher's integral wound up by a transient then teaches the network a
+        bias it has to unlearn.
     """
 
     hidden: tuple[int, ...] = ()
@@ -64,12 +69,14 @@ class NnAdaptiveConfig:
     error_scale: tuple[float, float, float] = (0.01, 0.01, 0.05)
     output_scale: tuple[float, float] = (0.02, 0.1)
     learning_rate: float = 1.0
+    learning_rate_halflife: float | None = 100.0
     imitation: float = 0.01
     tracking: float = 3.0
     error_weights: tuple[float, float, float] = (1e4, 1e4, 400.0)
     robust_scale: float = 1.0
     trust_region: tuple[float, float] = (0.03, 0.3)
     init: Literal["glorot", "zero_output"] = "zero_output"
+    teacher_integral: bool = False
     teacher: PidTvGains = field(default_factory=PidTvGains)
 
     def __post_init__(self) -> None:
@@ -89,6 +96,9 @@ class NnAdaptiveConfig:
             "error_scale": list(self.error_scale),
             "output_scale": list(self.output_scale),
             "learning_rate": [self.learning_rate],
+            "learning_rate_halflife": []
+            if self.learning_rate_halflife is None
+            else [self.learning_rate_halflife],
             "trust_region": list(self.trust_region),
             "robust_scale": [self.robust_scale],
         }
@@ -103,6 +113,16 @@ class NnAdaptiveConfig:
             if not all(math.isfinite(x) and x >= 0 for x in values):
                 raise ValueError(f"nn_pid_adaptive.{name} must be >= 0, got {values}")
         _ = self.network  # validates sizes and activations
+
+    def alpha(self, k: int) -> float:
+        """The learning rate of the k-th update (k = 0, 1, …)."""
+        tau = self.learning_rate_halflife
+        return self.learning_rate if tau is None else self.learning_rate * tau / (tau + k)
+
+    @property
+    def teacher_gains(self) -> PidTvGains:
+        """The teacher's gains: [pid_tv]'s, without the integral unless `teacher_integral`."""
+        return self.teacher if self.teacher_integral else replace(self.teacher, t_i=None)
 
     @property
     def n_inputs(self) -> int:
@@ -198,7 +218,7 @@ class NnAdaptive:
         self.config = config or NnAdaptiveConfig()
         self.name = name
         self.network = self.config.network
-        self.teacher = PidTv(self.config.teacher)
+        self.teacher = PidTv(self.config.teacher_gains)
         self.weights_: list[np.ndarray] = []
         self.biases_: list[np.ndarray] = []
         self.n_updates_ = 0
@@ -250,7 +270,7 @@ class NnAdaptive:
         x, r, free, e_prev, transform = self._last
         grad_r = command_gradient(self.config, r, free, e_prev, e_now, transform, dt)
         grad_w, grad_b = self.weight_gradients(x, grad_r)
-        step = self.config.learning_rate / (1.0 + np.sum(x**2, axis=1))
+        step = self.config.alpha(self.n_updates_) / (1.0 + np.sum(x**2, axis=1))
         for w, b, gw, gb in zip(self.weights_, self.biases_, grad_w, grad_b, strict=True):
             w -= step[:, None, None] * gw
             b -= step[:, None] * gb
@@ -268,7 +288,7 @@ class NnAdaptive:
         finite = np.isfinite(r)
         free = finite & (np.abs(r) <= eps)
         u = u_m + np.where(finite, np.clip(r, -eps, eps), 0.0)
-        transform = steering(c.teacher, ref.v[k], ref.omega[k])
+        transform = steering(c.teacher_gains, ref.v[k], ref.omega[k])
         self._last = (x.copy(), np.where(finite, r, 0.0), free, e_r, transform)
         self._telemetry = {
             "u_m": u_m,
