@@ -257,11 +257,7 @@ class NnAdaptive:
         """∂J/∂W_m, ∂J/∂b_m per network by eq. (10)'s back-propagation of ∂J/∂r (M, 2) at x."""
         acts = self.network.forward(self.weights_, self.biases_, x)
         grad_out = grad_r * np.asarray(self.config.output_scale)  # r = output_scale ⊙ a_N
-        # gradients() differentiates ½‖target - a_N‖²: target = a_N - ∂J/∂a_N gives ∂J/∂a_N.
-        grad_w, grad_b, _ = self.network.gradients(
-            self.weights_, self.biases_, x, acts[-1] - grad_out
-        )
-        return grad_w, grad_b
+        return self.network.backward(self.weights_, acts, grad_out)
 
     def _learn(self, e_now: np.ndarray, dt: float) -> None:
         """One gradient step on the previous command's loss, now that its error is measured."""
