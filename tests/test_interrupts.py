@@ -249,3 +249,18 @@ def test_a_bug_in_a_run_is_raised_not_recorded(
     ref = config.reference(path_curve("circle"))
     with pytest.raises(bug, match="a bug"):
         runner.run_unit(bench, bench.units()[0], ref)
+
+
+def test_an_interrupt_while_the_arguments_are_parsed_is_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A signal can arrive as soon as the handlers are set, before the subcommand is known."""
+    import nnpid.cli as cli
+
+    class Interrupted:
+        def parse_args(self, argv: object) -> None:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_parser", Interrupted)
+    assert cli.main(["reproduce", "--out", "unused"]) == 130
+    assert capsys.readouterr().err == "interrupted\n"

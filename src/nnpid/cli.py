@@ -181,12 +181,14 @@ def _summary(repro: Reproduction) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     with signals_as_exceptions():
-        args = _parser().parse_args(argv)
-        _notices(getattr(args, "quiet", False))  # not every subcommand has --quiet
-        try:
+        command = None
+        try:  # a signal while the arguments are parsed is an interrupt too
+            args = _parser().parse_args(argv)
+            command = args.command
+            _notices(getattr(args, "quiet", False))  # not every subcommand has --quiet
             return _run(args)
         except (KeyboardInterrupt, Terminated) as exc:
-            hint = ": run the same command again to resume" if args.command == "bench" else ""
+            hint = ": run the same command again to resume" if command == "bench" else ""
             print(f"interrupted{hint}", file=sys.stderr)
             return exit_status(exc)
 
