@@ -116,6 +116,15 @@ BAD_INPUTS = [
     ("zero_dt", GOOD_CSV, ["[timing]", "dt = 0"], "timing.dt"),
     ("neg_v", GOOD_CSV, ["[timing]", "v_max = -0.3"], "timing.v_max"),
     ("unknown_key", GOOD_CSV, ["colour = 'red'"], "unknown key 'colour'"),
+    ("neg_seed", GOOD_CSV, ["seed = -1"], "c.toml: seed must be >= 0"),
+    ("no_hidden", GOOD_CSV, ["[nn_pid]", "hidden = []"], "c.toml: nn_pid.hidden must list"),
+    ("hidden_vs_activations", GOOD_CSV, ["[nn_pid]", "hidden = [4]"], "c.toml: nn_pid.hidden has"),
+    (
+        "config_duplicate",
+        GOOD_CSV,
+        ["[path]", "points = [[0, 0], [1, 0], [1, 0], [2, 1], [3, 1]]"],
+        "c.toml: path.points: points 2 and 3 are the same point",
+    ),
 ]
 
 
@@ -152,6 +161,14 @@ def test_missing_file_unknown_controller_and_bad_arguments(tmp_path: Path, capsy
     assert main(["track", "--points", str(tmp_path / "p.csv"), "--controller", "lqr",
                  "--out", out]) == 2  # fmt: skip
     assert "unknown lqr" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        main(["track", "--points", str(tmp_path / "p.csv"), "--controller", "pid_tv",
+              "--out", out, "--seed", "-1"])  # fmt: skip
+    assert info.value.code == 2
+    assert (
+        capsys.readouterr().err
+        == "error: argument --seed: must be >= 0, got -1 (see 'nnpid --help')\n"
+    )
     with pytest.raises(SystemExit) as info:
         main(["reproduce"])
     assert info.value.code == 2

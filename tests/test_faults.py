@@ -26,6 +26,9 @@ import nnpid.bench.runner as runner
 import nnpid.bench.store as store
 from nnpid.bench.report import write_bench_json
 from nnpid.cli import main
+from nnpid.controllers.mlp import Mlp
+from nnpid.controllers.pid_tv import PidTvGains
+from nnpid.learning.model import INPUTS, Model
 
 BENCH = ["--runs", "2", "--paths", "circle", "--disturbances", "nominal",
          "--controllers", "pid_tv,kanayama", "--no-throughput", "--quiet"]  # fmt: skip
@@ -238,6 +241,14 @@ def test_no_json_nnpid_writes_can_hold_a_bare_nan(tmp_path: Path) -> None:
     with pytest.raises(ValueError):
         write_bench_json({"per_step_us": {"x": float("nan")}}, tmp_path / "nan.json")
     assert not (tmp_path / "nan.json").exists() or not (tmp_path / "nan.json").read_text()
+    network = Mlp((len(INPUTS), 2, 2), ("tanh", "linear"))
+    weights, biases = network.init(np.random.default_rng(3), 1)
+    model = Model(network, tuple(w[0] for w in weights), tuple(b[0] for b in biases),
+                  np.zeros(len(INPUTS)), np.ones(len(INPUTS)), np.ones(2), PidTvGains(),
+                  info={"validation": {"r2": [float("nan"), 1.0]}})  # fmt: skip
+    with pytest.raises(ValueError, match="not JSON compliant"):
+        model.save(tmp_path / "model.json")
+    assert not (tmp_path / "model.json").exists()
     rows = [{"settling_time_s": float("nan"), "max_position_error_m": float("inf"), "path": "p"}]
     text = store.encode_rows(rows)
     assert _strict(text) and store.decode_rows(text)[0]["path"] == "p"

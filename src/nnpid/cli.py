@@ -51,13 +51,24 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {message} (see 'nnpid --help')\n")
 
 
+def _seed(text: str) -> int:
+    """--seed: an integer >= 0 (numpy's generators take no negative seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="nnpid", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     common = _Parser(add_help=False)
     common.add_argument("--out", type=Path, required=True, help="output folder (created)")
     common.add_argument("--config", type=Path, help="TOML file; defaults are the paper's")
-    common.add_argument("--seed", type=int, help="seed of the network initialisation")
+    common.add_argument("--seed", type=_seed, help="seed of the network initialisation")
     common.add_argument(
         "--overwrite", action="store_true", help="replace an earlier nnpid output folder --out"
     )
@@ -91,7 +102,7 @@ def _parser() -> argparse.ArgumentParser:
     training = sub.add_parser("train", help="train the stand-alone network on the PID-TV")
     training.add_argument("--out", type=Path, required=True, help="output folder (created)")
     training.add_argument("--config", type=Path, help="TOML file; [train] sets the training")
-    training.add_argument("--seed", type=int, help="seed of the data set and the training")
+    training.add_argument("--seed", type=_seed, help="seed of the data set and the training")
     training.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     training.add_argument("--quiet", action="store_true", help="no summary")
     training.add_argument(

@@ -150,6 +150,8 @@ class Config:
     model: str | None = None  # model.json of `nnpid train`, for nn_pid_frozen (--model)
 
     def __post_init__(self) -> None:
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0 (a numpy generator's seed), got {self.seed}")
         if self.laps < 2:
             raise ValueError(
                 f"laps must be >= 2 (a training lap and a measured lap), got {self.laps}"
@@ -307,6 +309,11 @@ def load_config(path: Path | None = None) -> Config:
                 raise ValueError(f"{key} must be a table")
             if value:
                 config = replace(config, **{key: _build(NnPidConfig, value, key, base)})
+        # [path] points are checked here, so that their errors name the file (a recording's
+        # duplicates are dropped once, with their notice)
+        if config.path.points is not None:
+            points = tuple(map(tuple, config.points().tolist()))
+            config = replace(config, path=replace(config.path, points=points))
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{path}: {exc}") from None
     return config

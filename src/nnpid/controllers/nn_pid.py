@@ -123,7 +123,16 @@ class NnPidConfig:
             raise ValueError(
                 f"nn_pid.feature_scale needs {len(INPUTS)} values ({', '.join(INPUTS)})"
             )
-        _ = self.network  # builds the Mlp, which validates sizes and activations
+        if not self.hidden or any(h < 1 for h in self.hidden):
+            raise ValueError(
+                f"nn_pid.hidden must list hidden layer sizes >= 1, got {list(self.hidden)}"
+            )
+        if len(self.activations) != len(self.hidden) + 1:
+            raise ValueError(
+                f"nn_pid.hidden has {len(self.hidden)} layer(s), so nn_pid.activations needs "
+                f"{len(self.hidden) + 1} names (one per layer), got {len(self.activations)}"
+            )
+        _ = self.network  # builds the Mlp, which validates the activation names
 
     @property
     def network(self) -> Mlp:

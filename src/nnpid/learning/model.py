@@ -109,7 +109,7 @@ class Model:
         }
 
     def save(self, path: Path) -> None:
-        path.write_text(json.dumps(self.document(), indent=1) + "\n")
+        path.write_text(json.dumps(self.document(), indent=1, allow_nan=False) + "\n")
 
 
 _KNOWN = {"format", "format_version", "nnpid_version", "architecture", "inputs", "outputs",
