@@ -9,6 +9,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import signal
 import stat
 from pathlib import Path
 
@@ -368,3 +369,41 @@ def test_no_file_of_the_user_is_ever_changed(
         for rel, text in user.items():
             assert (root / rel).read_text() == text, (rel, actions)
         assert not [p for p in root.rglob("*.partial")], actions
+
+
+def test_a_killed_runs_staging_folder_is_swept_by_the_next_run_and_nothing_else(
+    tmp_path: Path,
+) -> None:
+    """SIGKILL inside staged() leaves .out.XXXXXXXX.partial; the next run on the same --out
+    deletes it (its owner is dead), and keeps every look-alike that is not provably stale."""
+    out = tmp_path / "out"
+    child = os.fork()
+    if child == 0:  # a run killed while writing its outputs: no cleanup runs
+        with staged(out, False, "track") as tmp:
+            (tmp / "run.csv").write_text("half")
+            os.kill(os.getpid(), signal.SIGKILL)
+    os.waitpid(child, 0)
+    (stale,) = [p.name for p in tmp_path.iterdir()]
+    assert stale.startswith(".out.") and stale.endswith(".partial")
+    keep = {
+        ".out.nofile00.partial": None,  # no owner file: not provably nnpid's
+        ".out.alive000.partial": f"{os.getpid()} {outdir._started(os.getpid())}",  # owner lives
+        ".out.toolong00.partial": "1 0",  # not the staging name pattern
+        ".other.abcdefgh.partial": "1 0",  # another --out's
+    }
+    for name, owner in keep.items():
+        (tmp_path / name).mkdir()
+        if owner is not None:
+            (tmp_path / name / ".nnpid-owner").write_text(owner)
+    (tmp_path / "target").mkdir()
+    (tmp_path / "target" / ".nnpid-owner").write_text("1 0")
+    (tmp_path / ".out.symlink0.partial").symlink_to(tmp_path / "target")
+    before = snapshot(tmp_path)
+    with staged(out, False, "track") as tmp:
+        (tmp / "run.csv").write_text("whole")
+    after = snapshot(tmp_path)
+    assert {k for k in before if k.startswith(stale)} and not {k for k in after if stale in k}
+    assert {k: v for k, v in before.items() if not k.startswith(stale)} == {
+        k: v for k, v in after.items() if not k.startswith("out")
+    }
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "run.csv"]

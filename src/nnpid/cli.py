@@ -18,8 +18,9 @@ from nnpid.batch import supported
 from nnpid.bench.runner import Bench, run_bench
 from nnpid.bench.store import StoreError, unfinished
 from nnpid.bench.suite import SUITES
+from nnpid.budget import over_budget
 from nnpid.config import Config, PlantConfig, load_config
-from nnpid.experiment import ALL_CONTROLLERS, FROZEN, Reproduction, run_experiment
+from nnpid.experiment import ALL_CONTROLLERS, FROZEN, Reproduction, robot_laps, run_experiment
 from nnpid.export.files import FORMATS, PRECISIONS, write_export
 from nnpid.interrupts import Terminated, exit_status, signals_as_exceptions
 from nnpid.learning.model import load_model
@@ -302,8 +303,15 @@ def _reproduce(args: argparse.Namespace) -> int:
     if args.record is not None:
         check_target(args.record)
     out = check_out_dir(args.out, args.overwrite)
-    curve = config.curve(points if points is not None else config.points())
-    config.reference(curve)  # timing errors surface here, before any simulation
+    curve = config.curve(points if points is not None else config.points(), warn=True)
+    work = robot_laps(config, controllers)
+    if config.plant != PlantConfig():  # the same experiment on the ideal plant too
+        work += robot_laps(replace(config, plant=PlantConfig()), controllers, False)
+    try:  # timing errors and the work budget surface here, before any simulation
+        config.reference(curve, work, f"laps = {config.laps}, {len(controllers)} controllers")
+    except ValueError as exc:
+        source = args.points if args.command == "track" else args.config or "path"
+        raise ValueError(f"{source}: {exc}") from None
     progress = _Progress(not args.quiet)
     # An unwritable --out fails now, when the staging folder is made.
     with staged(out, args.overwrite, args.command) as tmp:
@@ -311,7 +319,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         with np.errstate(over="ignore", invalid="ignore"):
             repro = run_experiment(config, controllers, points, progress)
             baseline = None
-            if config.plant != PlantConfig():  # the same experiment on the ideal plant too
+            if config.plant != PlantConfig():
                 baseline = run_experiment(
                     replace(config, plant=PlantConfig()), controllers, points, discriminating=False
                 )
@@ -385,6 +393,11 @@ def _bench(args: argparse.Namespace) -> int:
     out = check_out_dir(args.out, overwrite)
     refs = bench.references()  # timing errors surface here, before any simulation
     total = sum(u.count * refs[u.path].n_samples for u in bench.units())
+    if total > config.budget:
+        cells = len(bench.paths) * len(bench.disturbances) * len(bench.controllers)
+        raise over_budget(
+            total, config.budget, f"bench --runs {bench.runs} × {cells} cells", kept=False
+        )
     with tqdm(total=total, unit="robot-step", unit_scale=True, desc="bench",
               disable=True if args.quiet else None) as bar, _past_validation():  # fmt: skip
         rows = run_bench(bench, out, overwrite, args.jobs or 1, not args.no_throughput, bar.update)

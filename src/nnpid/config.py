@@ -2,7 +2,7 @@
 
 Sections mirror the dataclasses they fill: [robot], [path], [timing], [reference], [pid_tv],
 [kanayama], [nn_pid], [nn_pid_paper], [nn_pid_adaptive], [rpp], [mpc], [plant], [physics],
-[train]; top-level keys `seed`, `laps` and `model`.
+[train]; top-level keys `seed`, `laps`, `budget` (robot-steps, budget.py) and `model`.
 An unknown key, a wrong type or an out-of-range value raises ValueError naming the file and the
 field.
 """
@@ -20,6 +20,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from nnpid.budget import BUDGET, over_budget
 from nnpid.controllers.kanayama import KanayamaGains
 from nnpid.controllers.mpc import MpcParams
 from nnpid.controllers.nn_adaptive import NnAdaptiveConfig
@@ -35,7 +36,9 @@ from nnpid.trajectory.approximation import approximate
 from nnpid.trajectory.nurbs import Nurbs, interpolate
 from nnpid.trajectory.points import PAPER_POINTS, Fit, check_points, is_recording, log
 from nnpid.trajectory.reference import Reference
-from nnpid.trajectory.timing import paper_timing, profile_timing
+from nnpid.trajectory.timing import TooLong, paper_timing, profile_timing
+
+OVERSHOOT = 1.5  # a chord-length curve longer than this x its way-points' polygon gets a note
 
 
 @dataclass(frozen=True)
@@ -133,6 +136,7 @@ class Config:
     seed: int = 0
     laps: int = 2
     cost_threshold: float = 1e-6
+    budget: float = BUDGET  # robot-steps a command may simulate (budget.py)
     robot: Robot = field(default_factory=Robot)
     path: PathConfig = field(default_factory=PathConfig)
     timing: TimingConfig = field(default_factory=TimingConfig)
@@ -156,6 +160,8 @@ class Config:
             raise ValueError(
                 f"laps must be >= 2 (a training lap and a measured lap), got {self.laps}"
             )
+        if not (math.isfinite(self.budget) and self.budget > 0):
+            raise ValueError(f"budget must be a positive number of robot-steps, got {self.budget}")
         if not self.cost_threshold > 0:
             raise ValueError(f"cost_threshold must be positive, got {self.cost_threshold}")
         # The network's teacher is the PID-TV of [pid_tv]: one sample controller, not two.
@@ -168,8 +174,9 @@ class Config:
         pts = PAPER_POINTS if self.path.points is None else np.array(self.path.points, dtype=float)
         return check_points(pts, self.path.degree, "path.points", self.path.fit)
 
-    def curve(self, points: np.ndarray | None = None) -> Nurbs:
-        """The path through (or, for a recording, near) the way-points."""
+    def curve(self, points: np.ndarray | None = None, warn: bool = False) -> Nurbs:
+        """The path through (or, for a recording, near) the way-points. `warn`: log a note
+        when a chord-length curve overshoots (is OVERSHOOT x longer than its polygon)."""
         pts = self.points() if points is None else points
         if is_recording(len(pts), self.path.fit):
             log.info("fitting %d recorded points to %g m", len(pts), self.path.tolerance)
@@ -177,7 +184,18 @@ class Config:
                 return approximate(pts, self.path.tolerance, self.path.degree)
             except ValueError as exc:
                 raise ValueError(f"path.tolerance: {exc}") from None
-        return interpolate(pts, self.path.degree, self.path.parametrization)
+        curve = interpolate(pts, self.path.degree, self.path.parametrization)
+        if not warn or self.path.parametrization != "chord":
+            return curve
+        length, polygon = curve.arc_length(), np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1))
+        if length > OVERSHOOT * polygon:
+            other = interpolate(pts, self.path.degree, "centripetal").arc_length()
+            log.warning(
+                "note: path.parametrization = 'chord': the curve is %.3g m long, %.3gx its "
+                "way-points' polygon (%.3g m): it overshoots between unevenly spaced points; "
+                "'centripetal' gives %.3g m", length, length / polygon, polygon, other,
+            )  # fmt: skip
+        return curve
 
     def scenarios(self) -> tuple[str, ...]:
         """The scenario names the configured plant kind accepts."""
@@ -202,14 +220,27 @@ class Config:
             raise ValueError(f"physics.timestep: {exc}") from None
         return plant
 
-    def reference(self, curve: Nurbs) -> Reference:
+    def reference(self, curve: Nurbs, robot_laps: int | None = None, what: str = "") -> Reference:
         """One lap (or the whole open path) of the configured time parametrisation and
-        feedforward ([reference])."""
+        feedforward ([reference]). `robot_laps`: how many robot-laps the caller simulates on it
+        (`what` says why); a lap whose samples times that exceed `budget` robot-steps is
+        refused before it is sampled (ValueError naming the fields)."""
         t = self.timing
-        if t.law == "paper":
-            ref = paper_timing(curve, t.dt, t.v_max)
-        else:
-            ref = profile_timing(curve, t.dt, t.v_max, t.a_max, t.omega_max, self.robot)
+        limit = None if robot_laps is None else max(2, int(self.budget // robot_laps))
+        try:
+            if t.law == "paper":
+                ref = paper_timing(curve, t.dt, t.v_max, max_samples=limit)
+            else:
+                ref = profile_timing(curve, t.dt, t.v_max, t.a_max, t.omega_max, self.robot,
+                                     max_samples=limit)  # fmt: skip
+        except TooLong as exc:
+            limits = "v_max" if t.law == "paper" else "v_max, a_max, omega_max, robot"
+            lap = (
+                f"a {exc.duration:.4g} s lap of the {curve.arc_length():.4g} m path (timing.law "
+                f"= {t.law!r}, {limits}) sampled every timing.dt = {t.dt:g} s"
+            )
+            raise over_budget(exc.samples * (robot_laps or 1), self.budget,
+                              f"{lap} × {robot_laps} robot-laps ({what})") from None  # fmt: skip
         if self.reference_config.feedforward == "paper":
             return ref.with_paper_feedforward()
         return ref

@@ -262,9 +262,7 @@ def run_experiment(
         make_controller(name, config)  # unknown names fail before any work is done
     lap = config.reference(config.curve(pts))
     changes = lap.direction_changes()
-    names = list(controllers)
-    if PAPER_REFERENCE in names and "feedforward" in names:
-        names.insert(names.index("feedforward") + 1, "feedforward_paper")
+    names = _with_paper_feedforward(controllers)
     runs: dict[str, Run] = {}
     evaluations: dict[str, Evaluation] = {}
     wall_s: dict[str, float] = {}
@@ -302,6 +300,28 @@ def run_experiment(
     nn = make_controller("nn_pid", config)
     params = parameter_names(nn.network.sizes if isinstance(nn, NnPid) else ())
     return Reproduction(pts, lap, runs, evaluations, params, config.plant, wall_s, hard, spreads)
+
+
+def _with_paper_feedforward(controllers: tuple[str, ...]) -> list[str]:
+    """The controllers run, with feedforward_paper after feedforward when nn_pid_paper runs."""
+    names = list(controllers)
+    if PAPER_REFERENCE in names and "feedforward" in names:
+        names.insert(names.index("feedforward") + 1, "feedforward_paper")
+    return names
+
+
+def robot_laps(config: Config, controllers: tuple[str, ...], discriminating: bool = True) -> int:
+    """How many robot-laps run_experiment simulates (an open path's pass counts as a lap): its
+    work in robot-steps is this times a lap's samples (the work budget, budget.py)."""
+    laps, total = config.laps, 0
+    for name in _with_paper_feedforward(controllers):
+        network = isinstance(_controller(name, config), NnPid)
+        total += laps + network  # the episode, and a network's lap with its weights frozen
+        if network and config.plant.kind == "kinematic":
+            total += len(SEEDS) * laps  # the ideal spread
+        if discriminating and name != "feedforward_paper":
+            total += laps if name in SINGLE_CONTROLLERS else len(SEEDS) * laps
+    return total
 
 
 Parts = list[tuple[str, tuple[Run, NnStats | None]]]

@@ -24,6 +24,7 @@ import errno
 import hashlib
 import json
 import os
+import re
 import shutil
 import signal
 import tempfile
@@ -38,6 +39,7 @@ MARKER = ".nnpid.json"
 MARKER_VERSION = 1
 _PARTIAL = ".partial"  # suffix of staging folders: .NAME.XXXXXXXX.partial
 _STAGING_EXTRA = len(".") + len(".XXXXXXXX") + len(_PARTIAL)  # bytes a staging name adds
+_OWNER = ".nnpid-owner"  # in a staging folder: "PID START" of the process that writes it
 
 
 class OutputError(Exception):
@@ -203,12 +205,15 @@ def staged(out: Path, overwrite: bool, command: str) -> Iterator[Path]:
     """
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
+        sweep_stale(out)
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=_PARTIAL, dir=out.parent))
+        (tmp / _OWNER).write_text(f"{os.getpid()} {_started(os.getpid())}\n")
     except OSError as exc:
         raise OutputError(exc.filename or out.parent, exc) from None
     try:
         try:
             yield tmp
+            (tmp / _OWNER).unlink()
             write_marker(tmp, command)
             os.chmod(tmp, 0o777 & ~_umask())
         except OSError as exc:  # named as the user will look for it: under `out`
@@ -220,6 +225,37 @@ def staged(out: Path, overwrite: bool, command: str) -> Iterator[Path]:
             shutil.rmtree(tmp, ignore_errors=True)  # the old folder, or nothing
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _started(pid: int) -> str | None:
+    """When process `pid` started (field 22 of /proc/PID/stat), None if there is no such
+    process (or no /proc): with the pid, it tells a live owner from a reused pid."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return None
+
+
+def sweep_stale(out: Path) -> None:
+    """Delete the staging folders a killed run (SIGKILL) left beside `out`: only real folders
+    named like nnpid's (.NAME.XXXXXXXX.partial) whose owner file names a process that is gone.
+    A folder without that file, or whose owner lives, is left alone; without /proc, all are."""
+    if _started(os.getpid()) is None:
+        return
+    name = re.compile(re.escape(f".{out.name}.") + "[a-z0-9_]{8}" + re.escape(_PARTIAL))
+    try:
+        entries = [e for e in out.parent.iterdir() if name.fullmatch(e.name)]
+    except OSError:
+        return
+    for entry in entries:
+        try:
+            if entry.is_symlink() or not entry.is_dir():
+                continue
+            pid, start = (entry / _OWNER).read_text().split()
+            if pid.isdigit() and _started(int(pid)) != start:
+                shutil.rmtree(entry, ignore_errors=True)
+        except (OSError, ValueError):
+            continue
 
 
 def _move_into_place(tmp: Path, out: Path, overwrite: bool) -> None:

@@ -17,10 +17,11 @@ import signal
 import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from hashlib import sha256
 from importlib.metadata import version
 from pathlib import Path
@@ -33,6 +34,7 @@ from nnpid.bench.scoring import score
 from nnpid.bench.store import Store, code_hash, library_versions
 from nnpid.bench.suite import Suite, Unit, batch_seed, reference, units
 from nnpid.bench.throughput import measure
+from nnpid.budget import BUDGET
 from nnpid.config import Config
 from nnpid.experiment import make_controller
 from nnpid.outdir import staged
@@ -70,12 +72,17 @@ class Bench:
             "paths": {name: [list(p) for p in pts] for name, pts in self.paths.items()},
             "disturbances": list(self.disturbances),
             "controllers": list(self.controllers),
-            "config": asdict(self.config),
+            "config": asdict(replace(self.config, budget=BUDGET)),  # the budget changes no result
         }
 
     def references(self) -> dict[str, Reference]:
-        """Each path's reference (ValueError for a path the timing law cannot drive)."""
-        return {name: reference(self.config, np.array(pts), self.suite.laps)
+        """Each path's reference (ValueError for a path the timing law cannot drive, or whose
+        runs would exceed the work budget: checked before it is sampled)."""
+        runs = Counter[str]()
+        for unit in self.units():
+            runs[unit.path] += unit.count
+        return {name: reference(self.config, np.array(pts), self.suite.laps, runs[name],
+                                f"bench --runs {self.runs}: {runs[name]} runs on path {name}")
                 for name, pts in self.paths.items()}  # fmt: skip
 
     def units(self) -> list[Unit]:

@@ -97,7 +97,10 @@ def batch_seed(seed: int, path: str, disturbance: str, chunk: int) -> int:
     return int(np.random.SeedSequence(key).generate_state(1, np.uint64)[0] >> 1)
 
 
-def reference(config: Config, points: np.ndarray, laps: int) -> Reference:
-    """The reference of one run: `laps` laps of a closed path, one pass of an open one."""
-    lap = config.reference(config.curve(points))
+def reference(config: Config, points: np.ndarray, laps: int, runs: int | None = None,
+              what: str = "") -> Reference:  # fmt: skip
+    """The reference of one run: `laps` laps of a closed path, one pass of an open one; with
+    `runs` (robot runs on it), refused before it is sampled if over the work budget."""
+    work = None if runs is None else runs * laps
+    lap = config.reference(config.curve(points), work, what)
     return lap.laps(laps) if lap.closed else lap

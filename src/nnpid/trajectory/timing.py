@@ -20,6 +20,23 @@ from nnpid.robot import Robot
 from nnpid.trajectory.nurbs import Nurbs
 from nnpid.trajectory.reference import Reference, from_samples
 
+MAX_TURN = math.pi / 2  # rad in one control period: more is a cusp (the path reverses on itself)
+_MAX_GRID = 1 << 18  # profile grid cells at most (a path longer than 262 m gets cells > 1 mm)
+
+
+class TooLong(ValueError):
+    """A lap needs more control periods than the caller allows (its work budget, budget.py)."""
+
+    def __init__(self, steps: float, dt: float) -> None:
+        super().__init__(f"a lap needs {steps + 1:.4g} samples ({steps * dt:.4g} s)")
+        self.samples, self.duration = steps + 1, steps * dt
+
+
+def _check_length(steps: float, dt: float, max_samples: int | None) -> None:
+    """`steps` control periods (a float: it may be huge or infinite) against max_samples."""
+    if max_samples is not None and not steps + 1 <= max_samples:
+        raise TooLong(steps, dt)
+
 
 def _check_positive(**values: float) -> None:
     for name, value in values.items():
@@ -28,22 +45,43 @@ def _check_positive(**values: float) -> None:
 
 
 def sample_curve(curve: Nurbs, u: np.ndarray, dt: float) -> Reference:
-    """Sample `curve` at parameters u_k taken Δt apart in time; headings are tangent angles."""
+    """Sample `curve` at parameters u_k taken Δt apart in time; headings are tangent angles.
+
+    A cusp, where the path reverses on itself (its tangent flips, e.g. a closed path through
+    collinear points), is refused: the heading would turn by more than MAX_TURN in one step and
+    the curvature is undefined there (C' = 0)."""
     d = curve.derivatives(u, order=1)
     theta = np.unwrap(np.arctan2(d[1][:, 1], d[1][:, 0]))
+    kappa = curve.curvature(u)
+    turn = np.abs(np.diff(theta, append=theta[-1]))
+    bad = np.flatnonzero((turn > MAX_TURN) | ~np.isfinite(kappa))
+    if len(bad):
+        x, y = d[0][bad[0]]
+        raise ValueError(
+            f"the path reverses on itself (a cusp) at ({x:.4g}, {y:.4g}) m, t = "
+            f"{bad[0] * dt:.4g} s: the heading turns {np.degrees(turn[bad[0]]):.0f}° in one step "
+            "(move the way-points there apart)"
+        )
     s = curve.arc_length_table(u)
-    return from_samples(d[0], theta, curve.curvature(u), s, dt, curve.closed)
+    return from_samples(d[0], theta, kappa, s, dt, curve.closed)
 
 
-def paper_timing(curve: Nurbs, dt: float = 0.1, v_max: float = 0.3) -> Reference:
+def paper_timing(
+    curve: Nurbs, dt: float = 0.1, v_max: float = 0.3, max_samples: int | None = None
+) -> Reference:
     """Eq. (13): equal parameter steps, one per Δt; the fewest steps that keep V_d <= V_dmax.
 
     V_d is the consistent feedforward of the reference (the arc of each step, not its chord).
+    More than `max_samples` samples (the count the peak parametric speed sets) raise TooLong
+    before they are made.
     """
     _check_positive(dt=dt, v_max=v_max)
     a, b = curve.domain
     n = max(2, math.ceil(curve.arc_length() / (v_max * dt)))
+    peak = float(np.max(curve.speed(np.linspace(a, b, 4097)))) * (b - a) / (v_max * dt)
+    _check_length(max(n, peak), dt, max_samples)
     while True:
+        _check_length(n, dt, max_samples)
         ref = sample_curve(curve, np.linspace(a, b, n + 1), dt)
         worst = float(ref.v.max())
         if worst <= v_max * (1 + 1e-12):
@@ -98,19 +136,23 @@ def profile_timing(
     v_start: float | None = None,
     v_end: float | None = None,
     resolution: float = 1e-3,
+    max_samples: int | None = None,
 ) -> Reference:
     """Arc-length velocity profile with speed, acceleration, Ω and wheel-speed limits.
 
     A closed curve is driven periodically (no stop at the seam) unless v_start/v_end are given;
     an open one starts and ends at rest by default. The duration is rounded up to a whole number
     of control periods by slowing the whole profile uniformly, so no limit is exceeded.
+    The grid has cells of `resolution` metres (at most _MAX_GRID cells). More than
+    `max_samples` samples raise TooLong before they are made.
     """
     _check_positive(dt=dt, v_max=v_max, a_max=a_max, resolution=resolution)
     if omega_max is not None:
         _check_positive(omega_max=omega_max)
     a, b = curve.domain
     length = curve.arc_length()
-    m = max(64, math.ceil(length / resolution))
+    _check_length(length / (v_max * dt), dt, max_samples)  # no lap is shorter
+    m = min(max(64, math.ceil(length / resolution)), _MAX_GRID)
     u = np.linspace(a, b, m + 1)
     s = curve.arc_length_table(u)
     limit = speed_limit(curve.curvature(u), v_max, omega_max, robot)
@@ -124,6 +166,7 @@ def profile_timing(
         raise ValueError("the velocity profile stalls: a speed limit is zero somewhere on the path")
     ds = np.diff(s)
     t = np.concatenate([[0.0], np.cumsum(ds / mean_v)])
+    _check_length(float(t[-1]) / dt, dt, max_samples)
     n = max(2, math.ceil(t[-1] / dt - 1e-9))
     tk = np.linspace(0.0, t[-1], n + 1)
     # constant acceleration within each grid cell: s = s_i + v_i τ + a_i τ²/2
