@@ -7,9 +7,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import physical
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from nnpid.cli import main
 from nnpid.config import Config, PathConfig
+from nnpid.controllers.feedforward import Feedforward
+from nnpid.controllers.kanayama import Kanayama, KanayamaGains
+from nnpid.controllers.pid_tv import PidTv, PidTvGains
+from nnpid.metrics import direction_change_table, summarize
+from nnpid.plants.kinematic import KinematicPlant
+from nnpid.robot import Robot
+from nnpid.sim import simulate
 from nnpid.trajectory.nurbs import interpolate
 from nnpid.trajectory.points import PAPER_POINTS
 from nnpid.trajectory.timing import paper_timing, profile_timing
@@ -62,3 +72,70 @@ def test_an_overshooting_chord_length_hairpin_gets_a_note(caplog) -> None:
         "note: path.parametrization = 'chord': the curve is 22.6 m long, 5.64x its way-points' "
         "polygon (4 m): it overshoots between unevenly spaced points; 'centripetal' gives 4.01 m"
     ]
+
+
+def _path(points: list[tuple[float, float]]) -> np.ndarray:
+    pts = np.array(points)
+    gaps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    assume(np.all(gaps > 0.05))  # way-points a robot can tell apart
+    return pts
+
+
+WAYPOINTS = st.lists(st.tuples(physical(-3, 3), physical(-3, 3)), min_size=4, max_size=7)
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    points=WAYPOINTS, a_max=physical(0.01, 5.0), dt=st.sampled_from([0.05, 0.1, 0.2]),
+    omega_max=st.none() | physical(0.2, 3.0), wheel=st.none() | physical(2.0, 20.0),
+)  # fmt: skip
+def test_the_profile_law_never_exceeds_its_own_limits(points, a_max, dt, omega_max, wheel):
+    """V_d <= v_max, |Ω_d| <= Ω_max, |wheel| <= the wheel limit on every step of any path (the
+    feedforward of a step is its chord over sinc(Δθ/2), above the profile's speed where the
+    curvature changes within the step: it once gave 0.469 m/s for 0.3)."""
+    robot = Robot(max_wheel_speed=wheel)
+    try:
+        curve = interpolate(_path(points))
+    except ValueError:  # e.g. a closed list of 3 distinct points
+        assume(False)
+    try:
+        ref = profile_timing(curve, dt, 0.3, a_max, omega_max, robot, resolution=0.01)
+    except ValueError as exc:  # a cusp is refused (test above)
+        assume("reverses on itself" not in str(exc))
+        raise
+    assert np.max(ref.v) <= 0.3 * (1 + 1e-12)
+    if omega_max is not None:
+        assert np.max(np.abs(ref.omega)) <= omega_max * (1 + 1e-12)
+    if wheel is not None:
+        assert np.max(np.abs(robot.wheel_speeds(ref.v, ref.omega))) <= wheel * (1 + 1e-12)
+
+
+def test_the_profile_law_on_the_papers_path_with_a_small_a_max() -> None:
+    ref = profile_timing(interpolate(PAPER_POINTS), 0.1, 0.3, 0.005)
+    assert 0.29 < np.max(ref.v) <= 0.3 and ref.closed
+
+
+@settings(max_examples=5, deadline=None)
+@given(
+    angle=physical(-np.pi, np.pi), shift=st.tuples(physical(-1e4, 1e4), physical(-1e4, 1e4)),
+    start=st.tuples(physical(-0.1, 0.1), physical(-0.1, 0.1), physical(-0.3, 0.3)),
+)  # fmt: skip
+def test_every_metric_is_invariant_under_moving_and_rotating_path_and_robot(angle, shift, start):
+    """Path and robot moved and rotated together (up to 10 km, map coordinates): the same
+    metrics and Table-3 errors for every controller, to rounding."""
+    c, s = np.cos(angle), np.sin(angle)
+    rot = np.array([[c, -s], [s, c]])
+    results = []
+    for r, t in ((np.eye(2), np.zeros(2)), (rot, np.array(shift))):
+        ref = paper_timing(interpolate(PAPER_POINTS[:8] @ r.T + t))
+        pose0 = ref.pose[0] + np.array([*(r @ start[:2]), start[2]])
+        row = []
+        for controller in (Feedforward(), PidTv(PidTvGains()), Kanayama(KanayamaGains())):
+            run = simulate(controller, KinematicPlant(), ref, initial_pose=pose0)
+            table = direction_change_table(run, ref.direction_changes())
+            row.append((summarize(run).as_dict(), table[:, 4]))
+        results.append(row)
+    for (here, table_here), (there, table_there) in zip(*results, strict=True):
+        for key in here:
+            assert there[key] == pytest.approx(here[key], rel=1e-6, abs=1e-9), key
+        np.testing.assert_allclose(table_there, table_here, rtol=1e-6, atol=1e-6)  # mm

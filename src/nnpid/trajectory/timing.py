@@ -142,7 +142,8 @@ def profile_timing(
 
     A closed curve is driven periodically (no stop at the seam) unless v_start/v_end are given;
     an open one starts and ends at rest by default. The duration is rounded up to a whole number
-    of control periods by slowing the whole profile uniformly, so no limit is exceeded.
+    of control periods by slowing the whole profile uniformly, and slowed further (uniformly)
+    until no step's feedforward exceeds V_max, Ω_max or the wheel limit (:func:`_excess`).
     The grid has cells of `resolution` metres (at most _MAX_GRID cells). More than
     `max_samples` samples raise TooLong before they are made.
     """
@@ -168,10 +169,31 @@ def profile_timing(
     t = np.concatenate([[0.0], np.cumsum(ds / mean_v)])
     _check_length(float(t[-1]) / dt, dt, max_samples)
     n = max(2, math.ceil(t[-1] / dt - 1e-9))
-    tk = np.linspace(0.0, t[-1], n + 1)
-    # constant acceleration within each grid cell: s = s_i + v_i τ + a_i τ²/2
-    i = np.clip(np.searchsorted(t, tk, side="right") - 1, 0, len(ds) - 1)
-    tau = tk - t[i]
-    accel = (v[i + 1] ** 2 - v[i] ** 2) / (2 * ds[i])
-    sk = np.minimum(s[i] + v[i] * tau + 0.5 * accel * tau**2, s[i + 1])
-    return sample_curve(curve, np.interp(sk, s, u), dt)
+    while True:
+        _check_length(n, dt, max_samples)
+        tk = np.linspace(0.0, t[-1], n + 1)
+        # constant acceleration within each grid cell: s = s_i + v_i τ + a_i τ²/2
+        i = np.clip(np.searchsorted(t, tk, side="right") - 1, 0, len(ds) - 1)
+        tau = tk - t[i]
+        accel = (v[i + 1] ** 2 - v[i] ** 2) / (2 * ds[i])
+        sk = np.minimum(s[i] + v[i] * tau + 0.5 * accel * tau**2, s[i + 1])
+        ref = sample_curve(curve, np.interp(sk, s, u), dt)
+        worst = _excess(ref, v_max, omega_max, robot)
+        if worst <= 1 + 1e-12:
+            return ref
+        n = max(n + 1, math.ceil(n * worst))
+
+
+def _excess(ref: Reference, v_max: float, omega_max: float | None, robot: Robot | None) -> float:
+    """The largest ratio of the reference's feedforward to a limit (V_d, Ω_d, wheel speed).
+
+    The profile bounds the speed along the curve; the feedforward of a step (chord over
+    sinc(Δθ/2), eq. 13 with the arc) exceeds it where the curvature varies within the step, so
+    profile_timing slows the whole lap until this is <= 1."""
+    worst = float(np.max(ref.v)) / v_max
+    if omega_max is not None:
+        worst = max(worst, float(np.max(np.abs(ref.omega))) / omega_max)
+    if robot is not None and robot.max_wheel_speed is not None:
+        wheels = robot.wheel_speeds(ref.v, ref.omega)
+        worst = max(worst, float(np.max(np.abs(wheels))) / robot.max_wheel_speed)
+    return worst
