@@ -117,6 +117,11 @@ BAD_INPUTS = [
     ("neg_v", GOOD_CSV, ["[timing]", "v_max = -0.3"], "timing.v_max"),
     ("unknown_key", GOOD_CSV, ["colour = 'red'"], "unknown key 'colour'"),
     ("neg_seed", GOOD_CSV, ["seed = -1"], "c.toml: seed must be >= 0"),
+    ("nan_laps", GOOD_CSV, ["laps = nan"], "c.toml: laps must be an integer, got nan"),
+    ("nan_dt", GOOD_CSV, ["[timing]", "dt = nan"], "c.toml: timing.dt must be a positive"),
+    ("inf_horizon", GOOD_CSV, ["[mpc]", "horizon = inf"], "c.toml: mpc.horizon must be an"),
+    ("nan_degree", GOOD_CSV, ["[path]", "degree = nan"], "c.toml: path.degree must be an"),
+    ("nan_scale", GOOD_CSV, ["[nn_pid]", "input_scale = [nan, 1, 1]"], "nn_pid.input_scale"),
     ("no_hidden", GOOD_CSV, ["[nn_pid]", "hidden = []"], "c.toml: nn_pid.hidden must list"),
     ("hidden_vs_activations", GOOD_CSV, ["[nn_pid]", "hidden = [4]"], "c.toml: nn_pid.hidden has"),
     (
