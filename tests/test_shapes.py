@@ -139,3 +139,14 @@ def test_every_metric_is_invariant_under_moving_and_rotating_path_and_robot(angl
         for key in here:
             assert there[key] == pytest.approx(here[key], rel=1e-6, abs=1e-9), key
         np.testing.assert_allclose(table_there, table_here, rtol=1e-6, atol=1e-6)  # mm
+
+
+def test_a_path_that_stops_is_one_line_without_a_warning(tmp_path: Path, capsys) -> None:
+    """A symmetric out-and-back closed path has C' = 0 at its ends: κ is 0/0 there. One line
+    saying so; no numpy RuntimeWarning first (pytest turns warnings into errors)."""
+    csv = tmp_path / "back.csv"
+    csv.write_text("x,y\n0,0\n1,0\n2,0\n1,0\n0,0\n")
+    assert main(["track", "--points", str(csv), "--controller", "pid_tv", "--out",
+                 str(tmp_path / "o")]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the curve stops there (C' = 0, no heading)" in err, err

@@ -52,15 +52,19 @@ def sample_curve(curve: Nurbs, u: np.ndarray, dt: float) -> Reference:
     the curvature is undefined there (C' = 0)."""
     d = curve.derivatives(u, order=1)
     theta = np.unwrap(np.arctan2(d[1][:, 1], d[1][:, 0]))
-    kappa = curve.curvature(u)
+    with np.errstate(invalid="ignore", divide="ignore"):  # C' = 0: refused just below
+        kappa = curve.curvature(u)
     turn = np.abs(np.diff(theta, append=theta[-1]))
     bad = np.flatnonzero((turn > MAX_TURN) | ~np.isfinite(kappa))
     if len(bad):
-        x, y = d[0][bad[0]]
+        k = bad[0]
+        x, y = d[0][k]
+        why = "the curve stops there (C' = 0, no heading)"
+        if np.isfinite(kappa[k]):
+            why = f"the heading turns {np.degrees(turn[k]):.0f}° in one step"
         raise ValueError(
             f"the path reverses on itself (a cusp) at ({x:.4g}, {y:.4g}) m, t = "
-            f"{bad[0] * dt:.4g} s: the heading turns {np.degrees(turn[bad[0]]):.0f}° in one step "
-            "(move the way-points there apart)"
+            f"{k * dt:.4g} s: {why} (move the way-points there apart)"
         )
     s = curve.arc_length_table(u)
     return from_samples(d[0], theta, kappa, s, dt, curve.closed)
