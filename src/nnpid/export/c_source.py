@@ -218,12 +218,6 @@ void nnpid_network_forward(const double raw[{n_in}], double u_n[2])
     }}
 }}
 
-static int finite_inputs(const double e[3], double v_d, double omega_d)
-{{
-    return isfinite(e[0]) && isfinite(e[1]) && isfinite(e[2]) && isfinite(v_d)
-           && isfinite(omega_d);
-}}
-
 /* The PID-TV's filtered rate of e_r (PidStates.advance). */
 static void advance(nnpid_controller_t *c, const nnpid_real_t e[3])
 {{
@@ -234,6 +228,25 @@ static void advance(nnpid_controller_t *c, const nnpid_real_t e[3])
         c->derivative[i] += DT / (TAU_D + DT) * (rate - c->derivative[i]);
     }}
     c->started = 1;
+}}
+
+/* A step's start: a non-finite input sets out = (0, 0), leaves the state as it was and returns
+ * 1; otherwise e = e_r in nnpid_real_t, the filtered rate is advanced and it returns 0. */
+static int start(nnpid_controller_t *c, const double error_robot[3], double v_d, double omega_d,
+                 double out[2], nnpid_real_t e[3])
+{{
+    int i;
+    if (!(isfinite(error_robot[0]) && isfinite(error_robot[1]) && isfinite(error_robot[2])
+          && isfinite(v_d) && isfinite(omega_d))) {{
+        out[0] = 0;
+        out[1] = 0;
+        return 1;
+    }}
+    for (i = 0; i < 3; i++) {{
+        e[i] = (nnpid_real_t)error_robot[i];
+    }}
+    advance(c, e);
+    return 0;
 }}
 
 /* Clip u to u_max, grow the integral while free (PidStates.integrate), apply eq. (9) and the
@@ -268,15 +281,9 @@ int nnpid_controller_step(nnpid_controller_t *c, const double error_robot[3], do
     nnpid_real_t e[3];
     double raw[{n_in}], u_n[2];
     int i;
-    if (!finite_inputs(error_robot, v_d, omega_d)) {{
-        out[0] = 0;
-        out[1] = 0;
+    if (start(c, error_robot, v_d, omega_d, out, e)) {{
         return NNPID_BAD_INPUT;
     }}
-    for (i = 0; i < 3; i++) {{
-        e[i] = (nnpid_real_t)error_robot[i];
-    }}
-    advance(c, e);
     for (i = 0; i < 3; i++) {{
         raw[i] = (double)e[i];
         raw[3 + i] = (double)c->derivative[i];
@@ -294,15 +301,9 @@ int nnpid_teacher_step(nnpid_controller_t *c, const double error_robot[3], doubl
     nnpid_real_t e[3], blend[3], a, k, ky;
     double u[2];
     int i;
-    if (!finite_inputs(error_robot, v_d, omega_d)) {{
-        out[0] = 0;
-        out[1] = 0;
+    if (start(c, error_robot, v_d, omega_d, out, e)) {{
         return NNPID_BAD_INPUT;
     }}
-    for (i = 0; i < 3; i++) {{
-        e[i] = (nnpid_real_t)error_robot[i];
-    }}
-    advance(c, e);
     a = sqrt{f}(({real})omega_d * ({real})omega_d + G * ({real})v_d * ({real})v_d);
     a = a > A_MIN ? a : A_MIN;
     k = 2 * ZETA * a;
