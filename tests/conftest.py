@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import pytest
@@ -70,3 +71,26 @@ def assert_batch_contract(controller: Controller, ref: Reference, starts: np.nda
     controller.command(0, pose, ref)
     np.testing.assert_array_equal(pose, before_starts)
     return batch
+
+
+def assert_gradients_match_central_differences(
+    params: Sequence[np.ndarray],
+    grads: Sequence[np.ndarray],
+    loss: Callable[[tuple[int, ...]], float],
+    rtol: float,
+    atol: float,
+    h: float = 1e-6,
+) -> None:
+    """Each array of `grads` equals ∂loss/∂p of its array p of `params` by central differences
+    (p[idx] moved by ±h in place, then restored; loss(idx) is evaluated after each move)."""
+    for p, g in zip(params, grads, strict=True):
+        numeric = np.zeros_like(p)
+        for idx in np.ndindex(p.shape):
+            old = p[idx]
+            p[idx] = old + h
+            up = loss(idx)
+            p[idx] = old - h
+            down = loss(idx)
+            p[idx] = old
+            numeric[idx] = (up - down) / (2 * h)
+        np.testing.assert_allclose(g, numeric, rtol=rtol, atol=atol)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import assert_gradients_match_central_differences
 
 from nnpid.cli import main
 from nnpid.config import Config
@@ -59,19 +60,10 @@ def test_training_loss_gradient_matches_central_differences() -> None:
     u_m = rng.normal(scale=0.1, size=(7, 2))
     w = rng.uniform(0.5, 2.0, size=7)
     _, grad_w, grad_b = loss_and_gradients(model, raw, u_m, w)
-    h = 1e-6
-    for params, grads in ((model.weights, grad_w), (model.biases, grad_b)):
-        for p, g in zip(params, grads, strict=True):
-            numeric = np.zeros_like(p)
-            for idx in np.ndindex(p.shape):
-                old = p[idx]
-                p[idx] = old + h
-                up = loss_and_gradients(model, raw, u_m, w)[0]
-                p[idx] = old - h
-                down = loss_and_gradients(model, raw, u_m, w)[0]
-                p[idx] = old
-                numeric[idx] = (up - down) / (2 * h)
-            np.testing.assert_allclose(g, numeric, rtol=1e-5, atol=1e-9)
+    assert_gradients_match_central_differences(
+        [*model.weights, *model.biases], [*grad_w, *grad_b],
+        lambda idx: loss_and_gradients(model, raw, u_m, w)[0], rtol=1e-5, atol=1e-9,
+    )  # fmt: skip
 
 
 def test_batch_backpropagation_is_the_sum_of_the_per_network_eq10() -> None:
@@ -257,19 +249,10 @@ def test_online_anchored_loss_gradient_matches_central_differences() -> None:
     raw = rng.normal(scale=0.1, size=(2, len(INPUTS)))
     target = rng.normal(scale=0.5, size=(2, 2))
     grad_w, grad_b, _ = nn.gradients(raw, target)
-    h = 1e-6
-    for params, grads in ((nn.weights_, grad_w), (nn.biases_, grad_b)):
-        for p, g in zip(params, grads, strict=True):
-            numeric = np.zeros_like(p)
-            for idx in np.ndindex(p.shape):
-                old = p[idx]
-                p[idx] = old + h
-                up = nn.gradients(raw, target)[2][idx[0]]
-                p[idx] = old - h
-                down = nn.gradients(raw, target)[2][idx[0]]
-                p[idx] = old
-                numeric[idx] = (up - down) / (2 * h)
-            np.testing.assert_allclose(g, numeric, rtol=1e-5, atol=1e-9)
+    assert_gradients_match_central_differences(  # robot idx[0]'s cost
+        [*nn.weights_, *nn.biases_], [*grad_w, *grad_b],
+        lambda idx: nn.gradients(raw, target)[2][idx[0]], rtol=1e-5, atol=1e-9,
+    )  # fmt: skip
 
 
 def test_warm_start_through_the_command_line(trained: Path, tmp_path: Path) -> None:

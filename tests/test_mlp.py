@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import assert_gradients_match_central_differences
 
 from nnpid.controllers.mlp import ACTIVATIONS, Mlp, flatten, parameter_names
 
@@ -55,19 +56,10 @@ def test_eq10_gradients_match_central_finite_differences(sizes: tuple[int, ...])
     target = rng.normal(size=(1, 2))
     grad_w, grad_b, cost = net.gradients(weights, biases, x, target)
     assert cost[0] == pytest.approx(_cost(net, weights, biases, x, target), rel=1e-14)
-    h = 1e-6
-    for params, grads in ((weights, grad_w), (biases, grad_b)):
-        for p, g in zip(params, grads, strict=True):
-            numeric = np.zeros_like(p)
-            for idx in np.ndindex(p.shape):
-                old = p[idx]
-                p[idx] = old + h
-                up = _cost(net, weights, biases, x, target)
-                p[idx] = old - h
-                down = _cost(net, weights, biases, x, target)
-                p[idx] = old
-                numeric[idx] = (up - down) / (2 * h)
-            np.testing.assert_allclose(g, numeric, rtol=1e-6, atol=1e-10)
+    assert_gradients_match_central_differences(
+        [*weights, *biases], [*grad_w, *grad_b],
+        lambda idx: _cost(net, weights, biases, x, target), rtol=1e-6, atol=1e-10,
+    )  # fmt: skip
 
 
 def test_batched_networks_are_independent() -> None:
