@@ -14,6 +14,7 @@ from nnpid.trajectory.points import (
     RECORDING_POINTS,
     check_points,
     is_recording,
+    read_csv_path,
     read_points,
 )
 
@@ -123,3 +124,88 @@ def test_recording_threshold() -> None:
     assert is_recording(RECORDING_POINTS + 1, "auto")
     assert not is_recording(10**6, "interpolate")
     assert is_recording(5, "approximate")
+
+
+# The CSV parser over the spellings a user's file may have: robot-sized coordinates (no
+# subnormals, |x| <= 50 m), any separator, plain/unit/ROS-style column names in any order and
+# case, an extra column, and an optional strictly increasing t column (steps 1 ms .. 10 s).
+COORDINATE = st.floats(-50, 50, allow_nan=False, allow_subnormal=False)
+NAMES = {
+    "plain": ("x", "y", "t"),
+    "units": ("x_m", "y_m", "t_s"),
+    "ros": ("pose.position.x", "pose.position.y", "t"),
+    "odometry": ("pose.pose.position.x", "pose.pose.position.y", "t"),
+    "plotjuggler": ("/odom/pose/pose/position/x", "/odom/pose/pose/position/y", "t"),
+}
+
+
+@st.composite
+def csv_files(draw: st.DrawFn) -> tuple[str, np.ndarray, np.ndarray | None]:
+    n = draw(st.integers(4, 30))
+    points = np.array(draw(st.lists(st.tuples(COORDINATE, COORDINATE), min_size=n, max_size=n)))
+    timed = draw(st.booleans())
+    steps = draw(st.lists(st.floats(1e-3, 10.0), min_size=n - 1, max_size=n - 1))
+    times = np.cumsum([draw(st.floats(-100.0, 100.0)), *steps]) if timed else None
+    x, y, t = NAMES[draw(st.sampled_from(sorted(NAMES)))]
+    columns = {x: points[:, 0], y: points[:, 1], "note": np.arange(n)}
+    if times is not None:
+        columns[t] = times
+    order = draw(st.permutations(list(columns)))
+    upper = draw(st.booleans())
+    sep = draw(st.sampled_from([",", ";", "\t"]))
+    rows = [sep.join(name.upper() if upper else name for name in order)]
+    rows += [sep.join(repr(columns[name][k].item()) for name in order) for k in range(n)]
+    return "\n".join(rows) + "\n", points, times
+
+
+@given(csv_files())
+@settings(max_examples=60, deadline=None)
+def test_csv_parser_reads_every_spelling_back_exactly(tmp_path_factory, case) -> None:
+    text, points, times = case
+    path = tmp_path_factory.mktemp("csv") / "p.csv"
+    path.write_text(text)
+    read = read_csv_path(path)
+    np.testing.assert_array_equal(read.points, points)
+    if times is None:
+        assert read.times is None
+    else:
+        np.testing.assert_array_equal(read.times, times)
+    assert read.lines == list(range(2, len(points) + 2))
+
+
+@given(st.lists(st.floats(0.0, 10.0), min_size=5, max_size=20))
+@settings(max_examples=30, deadline=None)
+def test_times_that_do_not_increase_are_refused_naming_the_line(tmp_path_factory, t) -> None:
+    path = tmp_path_factory.mktemp("csv") / "p.csv"
+    path.write_text("t;x;y\n" + "".join(f"{v!r};{k};0\n" for k, v in enumerate(t)))
+    later = np.flatnonzero(np.diff(t) <= 0)
+    if not len(later):
+        assert read_csv_path(path).times is not None
+        return
+    with pytest.raises(ValueError, match=f"line {later[0] + 3}, column t: .* is not after"):
+        read_csv_path(path)
+
+
+def test_a_timed_path_keeps_its_stops_and_read_points_drops_them(tmp_path: Path) -> None:
+    path = _write(tmp_path, "t\tx\ty\n0\t0\t0\n1\t1\t1\n2\t1\t1\n3\t2\t0\n4\t3\t1\n")
+    read = read_csv_path(path)
+    np.testing.assert_array_equal(read.times, [0, 1, 2, 3, 4])
+    assert len(read.points) == 5
+    np.testing.assert_array_equal(read_points(path), [[0, 0], [1, 1], [2, 0], [3, 1]])
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("t,t_s,x,y\n0,0,0,0\n", "columns t, t_s: choose one"),
+        ("x,x_m,y\n0,0,0\n", "columns x, x_m: choose one"),
+        ("a.pose.position.x,b.pose.position.x,y\n0,0,0\n", "columns a.pose.*choose one"),
+        ("x;y;t\n0;0;0\n1;1;nan\n", "line 3, column t: 'nan' is not finite"),
+        ("pose.position.x,pose.position.z\n0,0\n", "missing column.*y"),
+    ],
+)
+def test_bad_column_choices_name_the_file(tmp_path: Path, text: str, match: str) -> None:
+    path = _write(tmp_path, text)
+    with pytest.raises(ValueError, match=match) as info:
+        read_csv_path(path)
+    assert str(info.value).startswith(str(path))

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +12,7 @@ import pytest
 from conftest import circle_reference
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from nnpid.cli import main
@@ -19,7 +22,14 @@ from nnpid.errors import wrap_angle
 from nnpid.experiment import run_experiment
 from nnpid.learning.dataset import Labelled
 from nnpid.plants.kinematic import KinematicPlant
-from nnpid.recording import Recording, RecordingError, Topics, read_recording, write_recording
+from nnpid.recording import (
+    Recording,
+    RecordingError,
+    Topics,
+    read_path,
+    read_recording,
+    write_recording,
+)
 from nnpid.recording import bag as rosbag
 from nnpid.recording.pairs import SEGMENT_S, training_pairs
 from nnpid.recording.recording import SIGNALS, from_run
@@ -418,3 +428,126 @@ def test_train_from_recordings_only(tmp_path: Path, capsys) -> None:
         main(["train", "--from", str(rec), "--from", str(bad), "--out", str(tmp_path / "x")]) == 2
     )
     assert "column t_s: too short" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
+def test_every_message_type_round_trips_through_rosbags(run: Run, tmp_path: Path) -> None:
+    """rosbags' own reader, topic by topic, /tf included (read_recording does not read /tf)."""
+    rec = from_run(run)
+    write_recording(tmp_path / "r.mcap", rec, twist=twist_of(run))
+    by_topic: dict[str, list] = {}
+    with AnyReader([tmp_path / "r.mcap"], default_typestore=rosbag.TYPESTORE) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        for c, ns, data in reader.messages():
+            by_topic.setdefault(c.topic, []).append((ns, reader.deserialize(data, c.msgtype)))
+    assert types == {getattr(Topics(), key): kind for key, kind in rosbag.TYPES.items()}
+    ns = np.round(rec.t * 1e9).astype(np.int64)
+    tf = [m for _, m in by_topic["/tf"]]
+    np.testing.assert_array_equal([n for n, _ in by_topic["/tf"]], ns)
+    assert {(m.transforms[0].header.frame_id, m.transforms[0].child_frame_id) for m in tf} == {
+        ("odom", "base_link")
+    }
+    np.testing.assert_array_equal([m.transforms[0].transform.translation.x for m in tf],
+                                  rec.pose[:, 0])  # fmt: skip
+    np.testing.assert_array_equal([m.transforms[0].transform.translation.y for m in tf],
+                                  rec.pose[:, 1])  # fmt: skip
+    theta = [rosbag._yaw(m.transforms[0].transform.rotation) for m in tf]
+    np.testing.assert_allclose(wrap_angle(theta - rec.pose[:, 2]), 0, atol=1e-12)
+    cmd = [m for _, m in by_topic["/cmd_vel"]]
+    np.testing.assert_array_equal([c.linear.x for c in cmd], rec.v)
+    np.testing.assert_array_equal([c.angular.z for c in cmd], rec.omega)
+    (plan,) = [m for _, m in by_topic["/plan"]]
+    np.testing.assert_array_equal([p.pose.position.x for p in plan.poses], rec.pose_d[:, 0])
+    odom = [m for _, m in by_topic["/odom"]]
+    np.testing.assert_array_equal([o.twist.twist.linear.x for o in odom], twist_of(run)[:, 0])
+
+
+def test_a_path_is_read_from_a_bag_plan_or_odom(run: Run, tmp_path: Path) -> None:
+    rec = from_run(run)
+    write_recording(tmp_path / "r.mcap", rec)
+    plan = read_path(tmp_path / "r.mcap")  # default: /plan, timed by its poses' stamps
+    np.testing.assert_array_equal(plan.points, rec.pose_d[:, :2])
+    np.testing.assert_allclose(plan.times, rec.t - rec.t[0], rtol=0, atol=NS)
+    odom = read_path(tmp_path / "r.mcap", "/odom")
+    np.testing.assert_array_equal(odom.points, rec.pose[:, :2])
+    np.testing.assert_allclose(odom.times, rec.t - rec.t[0], rtol=0, atol=NS)
+    desired = read_path(tmp_path / "r.mcap", "/desired_pose")
+    np.testing.assert_array_equal(desired.points, rec.pose_d[:, :2])
+
+
+def test_a_planners_untimed_plan_is_an_untimed_path(tmp_path: Path) -> None:
+    """Nav2's planners stamp every pose of a plan alike: its points are the path, no timing."""
+    xy = [(0.0, 0.0), (1.0, 0.0), (1.5, 0.5), (2.0, 1.5), (2.0, 2.5)]
+    T = rosbag.T
+    poses = [T[rosbag.POSE_STAMPED](rosbag._header(0, "map"), rosbag._pose(x, y, 0.0))
+             for x, y in xy]  # fmt: skip
+    write_raw(tmp_path / "b", {"plan": [(0, T[rosbag.PATH](rosbag._header(0, "map"), poses))]})
+    read = read_path(tmp_path / "b")
+    np.testing.assert_array_equal(read.points, xy)
+    assert read.times is None
+
+
+@pytest.mark.parametrize(
+    ("topic", "match"),
+    [
+        ("/cmd_vel", "topic /cmd_vel: type geometry_msgs/msg/Twist, expected nav_msgs/msg/Path"),
+        ("/nope", "topic /nope: missing \\(the file has /cmd_vel, /desired_pose"),
+    ],
+)
+def test_a_bad_path_topic_is_one_line_exit_2(run: Run, tmp_path: Path, capsys, topic, match):
+    write_recording(tmp_path / "r.mcap", from_run(run))
+    args = ["track", "--points", str(tmp_path / "r.mcap"), "--path-topic", topic,
+            "--controller", "pid_tv", "--out", str(tmp_path / "out")]  # fmt: skip
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and re.match(f"error: {re.escape(str(tmp_path))}.*{match}", err)
+    assert not (tmp_path / "out").exists()
+
+
+def test_track_follows_a_recorded_odom_at_its_recorded_pace(tmp_path: Path) -> None:
+    """--points run.mcap --path-topic /odom: the path the robot drove, at the pace it drove it,
+    stops included (a dense recording: thinned and approximated, not refused)."""
+    n = 600
+    t = np.arange(n) * 0.05
+    s = np.minimum(0.15 * t, 1.5) + np.maximum(0.15 * (t - 15), 0)  # a 5 s stop at 1.5 m
+    s[(t >= 10) & (t < 15)] = 1.5
+    xy = np.column_stack([s, 0.3 * np.sin(s)])
+    rows = "".join(f"{a!r},{x!r},{y!r}\n" for a, (x, y) in zip(t.tolist(), xy.tolist(),
+                                                                 strict=True))  # fmt: skip
+    (tmp_path / "odom.csv").write_text("t,pose.pose.position.x,pose.pose.position.y\n" + rows)
+    out = tmp_path / "out"
+    args = ["track", "--points", str(tmp_path / "odom.csv"), "--controller", "pid_tv",
+            "--out", str(out), "--quiet", "--record", str(tmp_path / "rec.mcap")]  # fmt: skip
+    assert main(args) == 0
+    back = read_recording(tmp_path / "rec.mcap")
+    lap = back.t <= t[-1] + 0.1  # the first pass
+    assert abs(back.t[lap][-1] - t[-1]) < 0.1
+    standing = (back.t > 10.5) & (back.t < 14.5)
+    np.testing.assert_allclose(back.v_d[standing], 0, atol=1e-9)
+    moving = (back.t > 1) & (back.t < 9)
+    np.testing.assert_allclose(np.hypot(*np.diff(back.pose_d[moving, :2], axis=0).T) / 0.1,
+                               0.15 * np.sqrt(1 + (0.3 * np.cos(back.pose_d[moving, 0][1:]))**2),
+                               rtol=0.05)  # fmt: skip
+
+
+def test_track_follows_the_odom_of_a_bag(run: Run, tmp_path: Path, capsys) -> None:
+    write_recording(tmp_path / "r.mcap", from_run(run))
+    args = ["track", "--points", str(tmp_path / "r.mcap"), "--path-topic", "/odom",
+            "--controller", "pid_tv", "--out", str(tmp_path / "out")]  # fmt: skip
+    assert main(args) == 0
+    out = capsys.readouterr().out  # 4.2 s of /odom, 43 samples, are 42 periods of Δt = 0.1 s
+    assert "path: 43 samples per lap" in out and "4.2 s" in out
+
+
+def test_bench_records_the_first_run_of_its_results(tmp_path: Path, capsys) -> None:
+    out, record = tmp_path / "out", tmp_path / "first.mcap"
+    args = ["bench", "--out", str(out), "--runs", "2", "--paths", "circle", "--disturbances",
+            "offset,nominal", "--controllers", "kanayama,pid_tv", "--no-throughput",
+            "--record", str(record)]  # fmt: skip
+    assert main(args) == 0
+    assert f"wrote {record} (the run circle/offset kanayama seed 0" in capsys.readouterr().out
+    with (out / "results.csv").open() as f:
+        first = next(csv.DictReader(f))
+    rec = read_recording(record)
+    delta = np.hypot(*(rec.pose_d[:, :2] - rec.pose[:, :2]).T)
+    assert float(first["max_position_error_m"]) == pytest.approx(delta.max(), rel=1e-9)  # 10 digits
+    assert delta[0] > 0.05  # the offset start: the disturbance was recorded too

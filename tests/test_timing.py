@@ -14,11 +14,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from nnpid.config import Config, PathConfig
 from nnpid.robot import Robot, unicycle_step
 from nnpid.trajectory.nurbs import Nurbs, interpolate
 from nnpid.trajectory.points import PAPER_POINTS
 from nnpid.trajectory.reference import Reference, consistent_feedforward, from_samples
-from nnpid.trajectory.timing import paper_timing, profile_timing, speed_limit
+from nnpid.trajectory.timing import paper_timing, profile_timing, recorded_timing, speed_limit
 
 finite = {"allow_nan": False, "allow_infinity": False, "allow_subnormal": False}
 DT, V_MAX = 0.1, 0.3  # paper §4
@@ -483,3 +484,66 @@ def test_speed_limit_closed_form():
     ]
     np.testing.assert_allclose(got, expected, rtol=1e-14)
     np.testing.assert_array_equal(speed_limit(kappa, 0.3), 0.3)
+
+
+def _line_with_a_stop() -> tuple[np.ndarray, np.ndarray]:
+    """0 -> 1.5 m at 0.25 m/s (0-6 s), 2 s standing at 1.5 m (a repeated point), 1.5 -> 3 m at
+    0.5 m/s (8-11 s): the recording of a robot on the x axis."""
+    x = np.array([0.0, 0.5, 1.0, 1.5, 1.5, 2.0, 2.5, 3.0])
+    t = np.array([0.0, 2.0, 4.0, 6.0, 8.0, 9.0, 10.0, 11.0])
+    return np.column_stack([x, np.zeros_like(x)]), t
+
+
+def test_recorded_timing_passes_each_point_at_its_time_and_stands_still_at_a_stop() -> None:
+    points, t = _line_with_a_stop()
+    curve = interpolate(np.unique(points, axis=0), 3)
+    ref = recorded_timing(curve, points, t, DT)
+    tk = np.arange(111) * DT  # 11 s is a whole number of periods: no stretching
+    np.testing.assert_allclose(ref.t, tk, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ref.pose[:, 0], np.interp(tk, t, points[:, 0]), atol=1e-6)
+    np.testing.assert_allclose(ref.pose[:, 1:], 0, atol=1e-9)
+    expected_v = np.interp(tk + DT / 2, [0, 6, 6, 8, 8, 11], [0.25, 0.25, 0, 0, 0.5, 0.5])
+    np.testing.assert_allclose(ref.v[:-1], expected_v[:-1], atol=1e-5)  # V_d from the times
+    np.testing.assert_allclose(ref.omega, 0, atol=1e-9)
+
+
+def test_recorded_timing_stretches_the_duration_to_whole_periods() -> None:
+    points, t = _line_with_a_stop()
+    curve = interpolate(np.unique(points, axis=0), 3)
+    ref = recorded_timing(curve, points, t * 0.1 + 0.3, DT)  # 1.1 s -> 11 steps, from t = 0.3
+    assert ref.n_samples == 12
+    ref = recorded_timing(curve, points, t * 0.105, DT)  # 1.155 s -> 12 steps of 0.09625 s
+    recorded = np.arange(13) * 1.155 / 12
+    np.testing.assert_allclose(ref.pose[:, 0], np.interp(recorded, t * 0.105, points[:, 0]),
+                               atol=1e-6)  # fmt: skip
+    with pytest.raises(ValueError, match="less than one"):
+        recorded_timing(curve, points, t * 1e-3, DT)
+
+
+def test_a_timed_circle_gives_its_recorded_speed_and_drives_laps() -> None:
+    """A lap of the unit circle recorded at 0.2 m/s every 0.1 s, interpolated (an approximation
+    to 1 cm RMS would let the curvature itself vary by 5 %)."""
+    phi = np.linspace(0, 2 * np.pi, 315)
+    points = np.column_stack([np.cos(phi), np.sin(phi)])
+    points[-1] = points[0]
+    times = phi / 0.2
+    config = Config(path=PathConfig(points=tuple(map(tuple, points.tolist())),
+                                    times=tuple(times.tolist()), fit="interpolate"))  # fmt: skip
+    ref = config.reference(config.curve())
+    assert ref.closed and abs(ref.duration - 10 * np.pi) < DT
+    np.testing.assert_allclose(ref.v, 0.2, atol=2e-3)
+    np.testing.assert_allclose(ref.omega, 0.2, atol=3e-3)
+    assert ref.laps(2).n_samples == 2 * ref.n_samples - 1
+
+
+@pytest.mark.parametrize(
+    ("changes", "match"),
+    [
+        ({"times": (0.0, 1.0)}, "path.times: 2 times for no points"),
+        ({"points": ((0, 0), (1, 0), (2, 1), (3, 0)), "times": (0.0, 1.0)}, "2 times for 4"),
+        ({"points": ((0, 0), (1, 0), (2, 1), (3, 0)), "times": (0.0, 1.0, 1.0, 2.0)}, "strictly"),
+    ],
+)
+def test_bad_path_times_name_the_field(changes, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        PathConfig(**changes)

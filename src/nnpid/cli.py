@@ -15,7 +15,7 @@ import numpy as np
 from tqdm import tqdm
 
 from nnpid.batch import supported
-from nnpid.bench.runner import Bench, run_bench
+from nnpid.bench.runner import Bench, first_run, run_bench
 from nnpid.bench.store import StoreError, unfinished
 from nnpid.bench.suite import SUITES
 from nnpid.budget import over_budget
@@ -28,14 +28,14 @@ from nnpid.learning.report import write_report as write_training_report
 from nnpid.learning.train import train
 from nnpid.outdir import OutputError, check_out_dir, resolve_out, staged
 from nnpid.plants.base import PlantFailure
-from nnpid.recording import Topics, check_target, read_recording, record_run
+from nnpid.recording import Topics, check_target, read_path, read_recording, record_run
 from nnpid.recording.pairs import recorded_pairs
 from nnpid.recording.recording import describe
 from nnpid.report.animation import animate, preferred_suffix
 from nnpid.report.outputs import write_outputs
 from nnpid.sim import Diverged
 from nnpid.trajectory.paths import path_points
-from nnpid.trajectory.points import read_points
+from nnpid.trajectory.points import Waypoints, drop_stops
 
 SUMMARY_KEYS = (
     ("max δ [mm]", "max_position_error_m", 1e3),
@@ -88,7 +88,11 @@ def _parser() -> argparse.ArgumentParser:
         "reproduce", parents=[common], help="the paper's experiment, figures and table"
     )
     track = sub.add_parser("track", parents=[common], help="track any path with any controller")
-    track.add_argument("--points", type=Path, required=True, help="CSV with x,y columns in metres")
+    track.add_argument(
+        "--points", type=Path, required=True, metavar="FILE",
+        help="the path: CSV with x,y (or pose.position.x,pose.position.y) columns in metres and "
+        "an optional t column in s (a timed path), or a bag/MCAP (docs/recording.md)",
+    )  # fmt: skip
     track.add_argument(
         "--controller", required=True, help=f"one of {', '.join(ALL_CONTROLLERS)}, or a comma list"
     )
@@ -141,8 +145,20 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--paths", help="comma list of the suite's paths (default: all)")
     bench.add_argument("--disturbances", help="comma list (default: all of the suite's)")
     bench.add_argument(
-        "--points", type=Path, action="append", help="extra path: CSV with x,y columns (repeatable)"
-    )
+        "--points", type=Path, action="append", metavar="FILE",
+        help="extra path, named by the file: CSV with x,y columns or a bag/MCAP (repeatable)",
+    )  # fmt: skip
+    bench.add_argument(
+        "--record", type=Path, metavar="FILE",
+        help="also write the first run of results.csv (the first of --paths, --disturbances and "
+        "--controllers, seed 0) as FILE.mcap (ROS 2) or FILE.csv",
+    )  # fmt: skip
+    for command in (track, bench):
+        command.add_argument(
+            "--path-topic", metavar="/NAME",
+            help="--points of a bag: the nav_msgs/Path, Odometry or PoseStamped topic "
+            "(default: /plan, else /odom)",
+        )  # fmt: skip
     bench.add_argument("--jobs", type=int, help="worker processes (default: 1)")
     bench.add_argument(
         "--no-throughput", action="store_true", help="skip the engine throughput measurement"
@@ -298,7 +314,9 @@ def _reproduce(args: argparse.Namespace) -> int:
     points = None
     controllers: tuple[str, ...] = ALL_CONTROLLERS + ((FROZEN,) if config.model else ())
     if args.command == "track":
-        points = read_points(args.points, config.path.degree, config.path.fit)
+        config, points = config.with_waypoints(
+            read_path(args.points, args.path_topic), str(args.points)
+        )
         controllers = _names("--controller", args.controller, (*ALL_CONTROLLERS, FROZEN))
     if args.record is not None:
         check_target(args.record)
@@ -367,7 +385,15 @@ def _bench(args: argparse.Namespace) -> int:
     for file in args.points or ():
         if file.stem in paths or file.stem in suite.paths:
             raise ValueError(f"{file}: path name {file.stem!r} is taken; rename the file")
-        paths[file.stem] = tuple(map(tuple, read_points(file, config.path.degree, config.path.fit)))
+        waypoints = read_path(file, args.path_topic)
+        if waypoints.times is not None:
+            logging.getLogger("nnpid").warning(
+                "note: %s: bench times every path by [timing]; the recorded times are not used",
+                file,
+            )
+            waypoints = Waypoints(drop_stops(waypoints.points))
+        _, points = config.with_waypoints(waypoints, str(file))
+        paths[file.stem] = tuple(map(tuple, points))
     # The disturbance axis: the suite's kinematic disturbances, or MuJoCo's physics scenarios.
     scenarios = suite.disturbances if config.plant.kind == "kinematic" else config.scenarios()
     bench = Bench(
@@ -390,6 +416,8 @@ def _bench(args: argparse.Namespace) -> int:
         )
     # A bench killed after its outputs were moved into place finishes on the same command.
     overwrite = args.overwrite or unfinished(resolve_out(args.out), bench.manifest())
+    if args.record is not None:
+        check_target(args.record)
     out = check_out_dir(args.out, overwrite)
     refs = bench.references()  # timing errors surface here, before any simulation
     total = sum(u.count * refs[u.path].n_samples for u in bench.units())
@@ -401,9 +429,16 @@ def _bench(args: argparse.Namespace) -> int:
     with tqdm(total=total, unit="robot-step", unit_scale=True, desc="bench",
               disable=True if args.quiet else None) as bar, _past_validation():  # fmt: skip
         rows = run_bench(bench, out, overwrite, args.jobs or 1, not args.no_throughput, bar.update)
+    if args.record is not None:
+        with np.errstate(all="ignore"):
+            record_run(args.record, first_run(bench), config.robot)
     if not args.quiet:
         failures = sum(row["failed"] for row in rows)
         print(f"{len(rows)} runs, {failures} failed; wrote {args.out}/ (summary.md, results.csv)")
+        if args.record is not None:
+            first = rows[0]
+            print(f"wrote {args.record} (the run {first['scenario']} {first['controller']} seed "
+                  f"{first['seed']}, docs/recording.md)")  # fmt: skip
     return 0
 
 

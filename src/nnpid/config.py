@@ -34,9 +34,17 @@ from nnpid.plants.mjcf import PhysicsParams
 from nnpid.robot import Robot
 from nnpid.trajectory.approximation import approximate
 from nnpid.trajectory.nurbs import Nurbs, interpolate
-from nnpid.trajectory.points import PAPER_POINTS, Fit, check_points, is_recording, log
+from nnpid.trajectory.points import (
+    PAPER_POINTS,
+    Fit,
+    Waypoints,
+    check_points,
+    drop_stops,
+    is_recording,
+    log,
+)
 from nnpid.trajectory.reference import Reference
-from nnpid.trajectory.timing import TooLong, paper_timing, profile_timing
+from nnpid.trajectory.timing import TooLong, paper_timing, profile_timing, recorded_timing
 
 OVERSHOOT = 1.5  # a chord-length curve longer than this x its way-points' polygon gets a note
 
@@ -47,15 +55,25 @@ class PathConfig:
     last) gives a C²-closed curve. parametrization: "chord" (A9.1 default) or "centripetal".
     fit: "interpolate" (A9.1 through every point), "approximate" (a recording, within
     `tolerance` metres RMS, trajectory/approximation.py) or "auto" (approximate above
-    RECORDING_POINTS points)."""
+    RECORDING_POINTS points). times: one per point, seconds, strictly increasing: a timed
+    path (trajectory/timing.py, recorded_timing; [timing] law, v_max and a_max are then not
+    used), whose repeated points are stops."""
 
     points: tuple[tuple[float, float], ...] | None = None
     degree: int = 3
     parametrization: Literal["chord", "centripetal"] = "chord"
     fit: Fit = "auto"
     tolerance: float = 0.01
+    times: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.times is not None:
+            if self.points is None or len(self.times) != len(self.points):
+                count = "no points" if self.points is None else f"{len(self.points)} points"
+                raise ValueError(f"path.times: {len(self.times)} times for {count}")
+            times = np.array(self.times, dtype=float)
+            if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+                raise ValueError("path.times must be finite and strictly increasing")
         if self.degree < 1:
             raise ValueError(f"path.degree must be >= 1, got {self.degree}")
         if self.fit not in ("auto", "interpolate", "approximate"):
@@ -172,7 +190,25 @@ class Config:
 
     def points(self) -> np.ndarray:
         pts = PAPER_POINTS if self.path.points is None else np.array(self.path.points, dtype=float)
+        if self.path.times is not None:  # a timed path's repeated points are stops
+            pts = drop_stops(pts)
         return check_points(pts, self.path.degree, "path.points", self.path.fit)
+
+    def with_waypoints(self, waypoints: Waypoints, source: str) -> tuple[Config, np.ndarray]:
+        """This config with the way-points of a file (`--points`, errors naming `source`) and
+        the checked points of its curve. A timed file's points and times become [path] points
+        and times (its repeated points are stops); an untimed file leaves the config as it is."""
+        degree, fit = self.path.degree, self.path.fit
+        if waypoints.times is None:
+            return self, check_points(waypoints.points, degree, source, fit, waypoints.lines)
+        try:
+            path = replace(self.path, points=tuple(map(tuple, waypoints.points.tolist())),
+                           times=tuple(waypoints.times.tolist()))  # fmt: skip
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from None
+        return replace(self, path=path), check_points(
+            drop_stops(waypoints.points), degree, source, fit
+        )
 
     def curve(self, points: np.ndarray | None = None, warn: bool = False) -> Nurbs:
         """The path through (or, for a recording, near) the way-points. `warn`: log a note
@@ -228,22 +264,40 @@ class Config:
         t = self.timing
         limit = None if robot_laps is None else max(2, int(self.budget // robot_laps))
         try:
-            if t.law == "paper":
+            if self.path.times is not None:
+                ref = recorded_timing(curve, np.array(self.path.points, dtype=float),
+                                      np.array(self.path.times), t.dt, limit)  # fmt: skip
+                self._note_fast(ref)
+            elif t.law == "paper":
                 ref = paper_timing(curve, t.dt, t.v_max, max_samples=limit)
             else:
                 ref = profile_timing(curve, t.dt, t.v_max, t.a_max, t.omega_max, self.robot,
                                      max_samples=limit)  # fmt: skip
         except TooLong as exc:
             limits = "v_max" if t.law == "paper" else "v_max, a_max, omega_max, robot"
+            law = "path.times" if self.path.times else f"timing.law = {t.law!r}, {limits}"
             lap = (
-                f"a {exc.duration:.4g} s lap of the {curve.arc_length():.4g} m path (timing.law "
-                f"= {t.law!r}, {limits}) sampled every timing.dt = {t.dt:g} s"
+                f"a {exc.duration:.4g} s lap of the {curve.arc_length():.4g} m path ({law}) "
+                f"sampled every timing.dt = {t.dt:g} s"
             )
             raise over_budget(exc.samples * (robot_laps or 1), self.budget,
                               f"{lap} × {robot_laps} robot-laps ({what})") from None  # fmt: skip
         if self.reference_config.feedforward == "paper":
             return ref.with_paper_feedforward()
         return ref
+
+    def _note_fast(self, ref: Reference) -> None:
+        """A note when a timed path's feedforward asks more of the wheels than they can do."""
+        limit = self.robot.max_wheel_speed
+        if limit is None:
+            return
+        worst = float(np.max(np.abs(self.robot.wheel_speeds(ref.v, ref.omega))))
+        if worst > limit:
+            log.warning(
+                "note: path.times: the recorded timing needs wheel speeds up to %.3g rad/s, "
+                "above the robot's %.3g rad/s (robot.max_wheel_speed): the commands are clipped",
+                worst, limit,
+            )  # fmt: skip
 
 
 def _mujoco() -> types.ModuleType:
@@ -342,9 +396,11 @@ def load_config(path: Path | None = None) -> Config:
                 config = replace(config, **{key: _build(NnPidConfig, value, key, base)})
         # [path] points are checked here, so that their errors name the file (a recording's
         # duplicates are dropped once, with their notice)
-        if config.path.points is not None:
+        if config.path.points is not None and config.path.times is None:
             points = tuple(map(tuple, config.points().tolist()))
             config = replace(config, path=replace(config.path, points=points))
+        elif config.path.points is not None:  # a timed path keeps its stops for the timing
+            config.points()
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{path}: {exc}") from None
     return config

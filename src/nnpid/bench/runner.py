@@ -38,8 +38,8 @@ from nnpid.budget import BUDGET
 from nnpid.config import Config
 from nnpid.experiment import make_controller
 from nnpid.outdir import staged
-from nnpid.plants.base import PlantFailure
-from nnpid.sim import simulate
+from nnpid.plants.base import Plant, PlantFailure
+from nnpid.sim import Run, simulate
 from nnpid.trajectory.reference import Reference
 
 
@@ -107,14 +107,11 @@ def run_unit(bench: Bench, unit: Unit, ref: Reference) -> UnitResult:
     a bug and propagates with its traceback.
     """
     config = bench.config
-    controller = make_controller(unit.controller, config)
     plant = config.make_plant(unit.disturbance)
-    seed = batch_seed(bench.seed, unit.path, unit.disturbance, unit.chunk)
     start = time.perf_counter()
     try:
         with np.errstate(all="ignore"):
-            run = simulate(controller, plant, ref, robot=config.robot, n_robots=unit.count,
-                           seed=seed)  # fmt: skip
+            run = _simulate(bench, unit, ref, plant)
         metrics, reasons = score(run, config.robot, bench.suite)
         for i, why in getattr(plant, "failures", {}).items():  # robots a batch plant stopped
             reasons[i] = why
@@ -140,6 +137,22 @@ def run_unit(bench: Bench, unit: Unit, ref: Reference) -> UnitResult:
         row["failure_reason"] = reason
         rows.append(row)
     return UnitResult(rows, seconds, unit.count * ref.n_samples)
+
+
+def _simulate(bench: Bench, unit: Unit, ref: Reference, plant: Plant) -> Run:
+    """The batch of one unit: its controller on `plant`, seeded by the unit's batch seed."""
+    controller = make_controller(unit.controller, bench.config)
+    seed = batch_seed(bench.seed, unit.path, unit.disturbance, unit.chunk)
+    return simulate(controller, plant, ref, robot=bench.config.robot, n_robots=unit.count,
+                    seed=seed)  # fmt: skip
+
+
+def first_run(bench: Bench) -> Run:
+    """The first run of results.csv (the first path, disturbance and controller, seed 0),
+    simulated again as in its unit: the same batch and seed, so the same run (`--record`)."""
+    unit = bench.units()[0]
+    ref = bench.references()[unit.path]
+    return _simulate(bench, unit, ref, bench.config.make_plant(unit.disturbance)).robot(0)
 
 
 Tick = Callable[[int], None]

@@ -2,7 +2,13 @@
 
 docs/recording.md describes the formats."""
 
-from nnpid.recording.files import check_target, read_recording, record_run, write_recording
+from nnpid.recording.files import (
+    check_target,
+    read_path,
+    read_recording,
+    record_run,
+    write_recording,
+)
 from nnpid.recording.recording import Recording, RecordingError
 from nnpid.recording.topics import Topics
 
@@ -11,6 +17,7 @@ __all__ = [
     "RecordingError",
     "Topics",
     "check_target",
+    "read_path",
     "read_recording",
     "record_run",
     "write_recording",

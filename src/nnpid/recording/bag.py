@@ -29,6 +29,7 @@ from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from nnpid.recording.recording import Recording, RecordingError, check_stamps
 from nnpid.recording.topics import Topics
+from nnpid.trajectory.points import Waypoints
 from nnpid.trajectory.reference import consistent_feedforward
 
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
@@ -234,3 +235,46 @@ def _check(path: Path, stream: _Stream, t: np.ndarray, what: str = "") -> None:
         check_stamps("t", t)
     except RecordingError as exc:
         raise ValueError(f"{path}: topic {stream.topic}{what}: {exc.problem}") from None
+
+
+PATH_TYPES = (PATH, ODOMETRY, POSE_STAMPED)
+
+
+def read_bag_path(path: Path, topic: str | None = None) -> Waypoints:
+    """The path in a bag (`--points FILE.mcap`): the last nav_msgs/Path on `topic`, timed by
+    its poses' stamps when they strictly increase (as nnpid's /plan; a planner's plan, stamped
+    alike, is untimed), or the positions of every nav_msgs/Odometry or geometry_msgs/PoseStamped
+    message on `topic`, timed by their header stamps. topic None: /plan, else /odom."""
+    try:
+        with AnyReader([path], default_typestore=TYPESTORE) as reader:
+            present = {c.topic: c.msgtype for c in reader.connections}
+            if topic is None:
+                topic = next((n for n in ("/plan", "/odom") if n in present), "/plan or /odom")
+            if topic not in present:
+                raise ValueError(f"{path}: topic {topic}: missing (the file has "
+                                 f"{', '.join(sorted(present)) or 'no topics'})")  # fmt: skip
+            if present[topic] not in PATH_TYPES:
+                raise ValueError(f"{path}: topic {topic}: type {present[topic]}, expected "
+                                 f"{' or '.join(PATH_TYPES)}")  # fmt: skip
+            conns = [c for c in reader.connections if c.topic == topic]
+            messages: list[Any] = [
+                reader.deserialize(d, c.msgtype) for c, _, d in reader.messages(conns)
+            ]
+    except (AnyReaderError, ReaderError, SerdeError, TypesysError, struct.error,
+            OSError, KeyError, IndexError, AssertionError) as exc:  # fmt: skip
+        raise ValueError(f"{path}: not a readable ROS 2 bag or MCAP file ({exc})") from None
+    if not messages:
+        raise ValueError(f"{path}: topic {topic}: no messages")
+    if present[topic] == PATH:
+        stamped = messages[-1].poses
+        if not stamped:
+            raise ValueError(f"{path}: topic {topic}: the last message has no poses")
+    else:
+        stamped = messages
+    poses = [getattr(m.pose, "pose", m.pose) for m in stamped]  # Odometry: pose.pose
+    points = np.array([[p.position.x, p.position.y] for p in poses], dtype=float)
+    times = np.array([_stamp(m.header) for m in stamped], dtype=np.int64)
+    if present[topic] == PATH and not np.all(np.diff(times) > 0):
+        return Waypoints(points)
+    _check(path, _Stream(topic, times, []), times / 1e9)
+    return Waypoints(points, (times - times[0]) / 1e9)

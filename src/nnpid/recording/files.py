@@ -12,12 +12,13 @@ from pathlib import Path
 import numpy as np
 
 from nnpid.outdir import OutputError
-from nnpid.recording.bag import read_bag, write_bag
+from nnpid.recording.bag import read_bag, read_bag_path, write_bag
 from nnpid.recording.recording import Recording, from_run
 from nnpid.recording.table import format_csv, read_csv
 from nnpid.recording.topics import Topics
 from nnpid.robot import Robot
 from nnpid.sim import Run
+from nnpid.trajectory.points import Waypoints, read_csv_path
 
 WRITABLE = (".mcap", ".csv")
 
@@ -29,6 +30,18 @@ def read_recording(path: Path, topics: Topics | None = None) -> Recording:
     if path.suffix.lower() == ".csv":
         return read_csv(path)
     return read_bag(path, topics or Topics())
+
+
+def read_path(path: Path, topic: str | None = None) -> Waypoints:
+    """The way-points of `--points FILE`: a CSV (trajectory/points.py) or a bag (bag.py:
+    a nav_msgs/Path or the poses of an Odometry or PoseStamped topic, `topic`)."""
+    if not path.exists():
+        raise ValueError(f"{path}: no such file")
+    if path.suffix.lower() == ".csv":
+        return read_csv_path(path)
+    if path.is_dir() or path.suffix.lower() in (".mcap", ".db3"):
+        return read_bag_path(path, topic)
+    raise ValueError(f"{path}: a path is a .csv, .mcap or .db3 file or a rosbag2 folder")
 
 
 def check_target(path: Path) -> None:

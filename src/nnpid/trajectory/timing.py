@@ -201,3 +201,36 @@ def _excess(ref: Reference, v_max: float, omega_max: float | None, robot: Robot 
         wheels = robot.wheel_speeds(ref.v, ref.omega)
         worst = max(worst, float(np.max(np.abs(wheels))) / robot.max_wheel_speed)
     return worst
+
+
+def recorded_timing(
+    curve: Nurbs,
+    points: np.ndarray,
+    times: np.ndarray,
+    dt: float = 0.1,
+    max_samples: int | None = None,
+) -> Reference:
+    """A timed path (a recording's own times): the reference is where the points were, when.
+
+    Progress along the curve at the recorded time t_i is the share d_i / d_N of its arc length,
+    d_i the distance along the recorded points up to point i (so a repeated point, a stop,
+    holds the reference still), and linear in time between recorded points. The duration
+    T = t_N − t_0 is stretched to the whole number n = ⌈T/Δt⌉ of control periods (by less than
+    one Δt), so that the last sample is the last point. V_d and Ω_d are the consistent
+    feedforward of these samples (eqs. 13–14 with the arc, trajectory/reference.py): the
+    recorded speed, not a limit of [timing]. More than `max_samples` samples raise TooLong.
+    """
+    _check_positive(dt=dt)
+    duration = float(times[-1] - times[0])
+    steps = math.ceil(duration / dt - 1e-9)
+    if duration < dt:
+        raise ValueError(f"the path's times span {duration:.4g} s, less than one Δt = {dt:g} s")
+    _check_length(steps, dt, max_samples)
+    d = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    a, b = curve.domain
+    length = curve.arc_length()
+    u = np.linspace(a, b, min(max(64, math.ceil(length / 1e-3)), _MAX_GRID) + 1)
+    s = curve.arc_length_table(u)
+    recorded = np.linspace(0.0, duration, steps + 1)  # the recorded time of sample k
+    sk = np.interp(recorded, times - times[0], d / d[-1] * s[-1])
+    return sample_curve(curve, np.interp(sk, s, u), dt)
