@@ -246,14 +246,12 @@ def test_resume_with_other_arguments_is_refused_naming_what_differs(
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--suite", "huge"], "--suite: unknown 'huge'"),
         (["--runs", "0"], "--runs must be >= 1"),
         (["--jobs", "0"], "--jobs must be >= 1"),
         (["--controllers", "pid_tv,lqr"], "--controllers: unknown lqr"),
         (["--paths", "moon"], "--paths: unknown moon"),
         (["--disturbances", "rain"], "--disturbances: unknown rain"),
         (["--points", "missing.csv"], "missing.csv"),
-        (["--scenario", "slip"], "--scenario: a bench runs every scenario"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(

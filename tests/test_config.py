@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from nnpid.config import Config, load_config
+from nnpid.controllers.pure_pursuit import NAV2_LEFT_OUT, RENAMED
 
 
 def test_defaults_are_the_papers() -> None:
@@ -86,3 +88,62 @@ def test_reference_feedforward_paper_is_eqs_13_to_15(tmp_path: Path) -> None:
     path.write_text('[reference]\nfeedforward = "exact"\n')
     with pytest.raises(ValueError, match=r"c\.toml: reference\.feedforward must be one of"):
         load_config(path)
+
+
+def _sections() -> list[tuple[str, str]]:
+    """(TOML section, one of its keys) for every section of Config, [reference] included."""
+    out = []
+    for f in dataclasses.fields(Config):
+        default = getattr(Config(), f.name)
+        if dataclasses.is_dataclass(default):
+            section = "reference" if f.name == "reference_config" else f.name
+            keys = [g.name for g in dataclasses.fields(default) if g.init and g.name != "teacher"]
+            out += [(section, key) for key in keys]
+    return out
+
+
+@pytest.mark.parametrize(("section", "key"), _sections())
+def test_a_misspelt_key_of_every_section_suggests_the_nearest(tmp_path, section, key) -> None:
+    """A key with its last letter doubled (a typo) is refused naming the valid key it meant."""
+    path = tmp_path / "c.toml"
+    path.write_text(f"[{section}]\n{key + key[-1]} = 1\n")
+    with pytest.raises(ValueError, match=f"unknown key '{section}.{key}{key[-1]}'") as info:
+        load_config(path)
+    assert f"did you mean '{key}'?" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_misspelt_top_level_key_or_section_suggests_the_nearest(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    for text, near in (("sed = 1\n", "seed"), ("[rp]\n", "rpp"), ("[refrence]\n", "reference"),
+                       ("[nn_pd]\n", "nn_pid")):  # fmt: skip
+        path.write_text(text)
+        with pytest.raises(ValueError, match=f"did you mean '{near}'"):
+            load_config(path)
+    path.write_text("zzz = 1\n")  # nothing near: the valid keys are listed
+    with pytest.raises(ValueError, match="unknown key 'zzz' \\(valid: budget, .*rpp, seed"):
+        load_config(path)
+
+
+@pytest.mark.parametrize(("old", "new"), sorted(RENAMED.items()))
+def test_rpp_old_names_say_their_nav2_name(tmp_path: Path, old: str, new: str) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(f"[rpp]\n{old} = 1\n")
+    with pytest.raises(ValueError, match=f"unknown key 'rpp.{old}': renamed '{new}'"):
+        load_config(path)
+
+
+def test_rpp_takes_nav2_names_and_says_which_nav2_ones_it_lacks(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(
+        "[rpp]\ndesired_linear_vel = 0.4\nlookahead_time = 1.5\nmin_lookahead_dist = 0.3\n"
+        "max_lookahead_dist = 0.9\nregulated_linear_scaling_min_radius = 0.9\n"
+        "regulated_linear_scaling_min_speed = 0.25\nuse_velocity_scaled_lookahead_dist = false\n"
+        "lookahead_dist = 0.6\nuse_regulated_linear_velocity_scaling = true\n"
+    )
+    rpp = load_config(path).rpp
+    assert (rpp.desired_linear_vel, rpp.lookahead_time, rpp.min_lookahead_dist) == (0.4, 1.5, 0.3)
+    assert not rpp.use_velocity_scaled_lookahead_dist and rpp.lookahead_dist == 0.6
+    for key in NAV2_LEFT_OUT:
+        path.write_text(f"[rpp]\n{key} = 1\n")
+        with pytest.raises(ValueError, match=f"'rpp.{key}': a Nav2 parameter this RPP does not"):
+            load_config(path)

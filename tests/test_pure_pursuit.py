@@ -80,7 +80,7 @@ def test_keeps_close_to_the_paper_path_from_its_start(paper_reference: Reference
     ℓ_min = 0.15 m it is 3.2 mm, at the price of the overshoot tested below)."""
     run = simulate(RegulatedPurePursuit(), KinematicPlant(), paper_reference)
     assert summarize(run).max_position_error_m < 0.015
-    short = simulate(RegulatedPurePursuit(RppParams(min_lookahead=0.15)), KinematicPlant(),
+    short = simulate(RegulatedPurePursuit(RppParams(min_lookahead_dist=0.15)), KinematicPlant(),
                      paper_reference)  # fmt: skip
     assert summarize(short).max_position_error_m < 4e-3
     np.testing.assert_array_equal(run.extra["index"], np.arange(paper_reference.n_samples))
@@ -91,8 +91,8 @@ def test_carrot_is_on_the_lookahead_circle(paper_reference: Reference) -> None:
     run = simulate(RegulatedPurePursuit(), KinematicPlant(), ref,
                    initial_pose=offset_start(ref, 0.05, 0.1))  # fmt: skip
     p = RppParams()
-    expected = np.clip(np.append(ref.v[0], run.v[:-1]) * p.lookahead_time, p.min_lookahead,
-                       p.max_lookahead)  # fmt: skip
+    expected = np.clip(np.append(ref.v[0], run.v[:-1]) * p.lookahead_time, p.min_lookahead_dist,
+                       p.max_lookahead_dist)  # fmt: skip
     np.testing.assert_allclose(run.extra["lookahead"], expected)
     dist = np.linalg.norm(run.extra["carrot"] - run.pose[:, :2], axis=1)
     np.testing.assert_allclose(dist, run.extra["lookahead"], rtol=1e-9)
@@ -105,9 +105,12 @@ def test_acceleration_limit_holds_and_binds(paper_reference: Reference) -> None:
     p = RppParams()
     run = simulate(RegulatedPurePursuit(p), KinematicPlant(), ref, initial_pose=start)
     dv = np.abs(np.diff(np.append(ref.v[0], run.v)))  # before its first command: V = V_d,0
-    assert dv.max() <= p.accel_max * DT + 1e-12
-    assert np.sum(dv > p.accel_max * DT - 1e-9) >= 2  # the limit was active
-    assert np.all((run.v >= 0) & (run.v <= p.v_max)) and np.abs(run.omega).max() <= p.omega_max
+    assert dv.max() <= p.max_linear_accel * DT + 1e-12
+    assert np.sum(dv > p.max_linear_accel * DT - 1e-9) >= 2  # the limit was active
+    assert (
+        np.all((run.v >= 0) & (run.v <= p.desired_linear_vel))
+        and np.abs(run.omega).max() <= p.max_angular_vel
+    )
 
 
 def test_along_track_term_keeps_the_timing(paper_reference: Reference) -> None:
@@ -124,15 +127,37 @@ def test_along_track_term_keeps_the_timing(paper_reference: Reference) -> None:
 
 def test_slower_on_tight_curvature_than_on_a_straight() -> None:
     """With Nav2's r_min = 0.9 m, a 0.4 m circle is driven at v_max 0.4/0.9, a line at V_d."""
-    p = RppParams(min_radius=0.9)
+    p = RppParams(regulated_linear_scaling_min_radius=0.9)
     circle = circle_reference(radius=0.4, laps=2)
     line = line_reference(0.3, circle.n_samples - 1)
     on_circle = simulate(RegulatedPurePursuit(p), KinematicPlant(), circle)
     on_line = simulate(RegulatedPurePursuit(p), KinematicPlant(), line)
     settled = circle.t > 5
-    np.testing.assert_allclose(on_circle.v[settled], p.v_max * 0.4 / 0.9, rtol=0.02)
+    np.testing.assert_allclose(on_circle.v[settled], p.desired_linear_vel * 0.4 / 0.9, rtol=0.02)
     np.testing.assert_allclose(on_line.v, 0.3)
     np.testing.assert_allclose(on_circle.extra["curvature"][settled], 1 / 0.4, rtol=0.02)
+
+
+def test_without_the_curvature_heuristic_the_tight_circle_keeps_its_speed() -> None:
+    """use_regulated_linear_velocity_scaling = false (Nav2's switch): the same 0.4 m circle at
+    the speed the time-keeping law asks (V_d = 0.3 m/s, the robot on time), not 0.5 x 0.4/0.9."""
+    p = RppParams(regulated_linear_scaling_min_radius=0.9,
+                  use_regulated_linear_velocity_scaling=False)  # fmt: skip
+    circle = circle_reference(radius=0.4, laps=2)
+    run = simulate(RegulatedPurePursuit(p), KinematicPlant(), circle)
+    np.testing.assert_allclose(run.v[circle.t > 5], 0.3, rtol=0.02)
+
+
+def test_a_fixed_lookahead_when_not_velocity_scaled(paper_reference: Reference) -> None:
+    """use_velocity_scaled_lookahead_dist = false (Nav2's default): ℓ = lookahead_dist always,
+    and the carrot is on that circle."""
+    p = RppParams(use_velocity_scaled_lookahead_dist=False, lookahead_dist=0.4)
+    ref = paper_reference
+    run = simulate(RegulatedPurePursuit(p), KinematicPlant(), ref,
+                   initial_pose=offset_start(ref, 0.05, 0.1))  # fmt: skip
+    np.testing.assert_array_equal(run.extra["lookahead"], 0.4)
+    dist = np.linalg.norm(run.extra["carrot"] - run.pose[:, :2], axis=1)
+    np.testing.assert_allclose(dist, 0.4, rtol=1e-9)
 
 
 def test_window_search_follows_laps(paper_reference: Reference) -> None:
@@ -159,7 +184,7 @@ def test_lookahead_above_the_offset_avoids_the_overshoot() -> None:
     and overshoots to 581 mm. Both settle in lap 2 (measured 17 mm)."""
     ref = paper_timing(path_curve("circle"), 0.1, 0.3).laps(2)
     for min_lookahead, bound in ((0.25, 0.23), (0.15, None)):
-        params = RppParams(min_lookahead=min_lookahead)
+        params = RppParams(min_lookahead_dist=min_lookahead)
         run = simulate(RegulatedPurePursuit(params), make_plant("combined"), ref, n_robots=4,
                        seed=3)  # fmt: skip
         delta = position_error(run)
@@ -181,8 +206,11 @@ def test_limits_hold_and_it_tracks_under_every_disturbance(
     run = simulate(RegulatedPurePursuit(p), make_plant(disturbance), ref, n_robots=3, seed=11)
     dv = np.abs(np.diff(np.concatenate([np.full((3, 1), ref.v[0]), run.v], axis=1), axis=1))
     assert np.all(np.isfinite(run.v)) and np.all(np.isfinite(run.omega))
-    assert np.all((run.v >= 0) & (run.v <= p.v_max)) and np.abs(run.omega).max() <= p.omega_max
-    assert dv.max() <= p.accel_max * ref.dt + 1e-12
+    assert (
+        np.all((run.v >= 0) & (run.v <= p.desired_linear_vel))
+        and np.abs(run.omega).max() <= p.max_angular_vel
+    )
+    assert dv.max() <= p.max_linear_accel * ref.dt + 1e-12
     assert position_error(run)[:, ref.lap == 1].max() < 0.025
     assert not run.extra["pose_invalid"].any()
 
@@ -209,9 +237,11 @@ def test_a_non_finite_pose_holds_the_last_command(paper_reference: Reference) ->
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("lookahead_time", 0.0), ("min_lookahead", -0.1), ("max_lookahead", 0.1),
-     ("min_radius", float("nan")), ("min_speed", -0.01), ("along_track_gain", -1.0),
-     ("v_max", 0.0), ("omega_max", float("inf")), ("accel_max", 0.0), ("search_window", 1)],
+    [("lookahead_time", 0.0), ("min_lookahead_dist", -0.1), ("max_lookahead_dist", 0.1),
+     ("lookahead_dist", 0.0), ("regulated_linear_scaling_min_radius", float("nan")),
+     ("regulated_linear_scaling_min_speed", -0.01), ("along_track_gain", -1.0),
+     ("desired_linear_vel", 0.0), ("max_angular_vel", float("inf")), ("max_linear_accel", 0.0),
+     ("search_window", 1)],
 )  # fmt: skip
 def test_bad_parameters_name_the_field(field: str, value: object) -> None:
     with pytest.raises(ValueError, match=f"rpp.{field} "):

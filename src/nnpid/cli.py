@@ -9,6 +9,7 @@ from collections.abc import Iterator, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import replace
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,7 @@ from nnpid.learning.report import write_report as write_training_report
 from nnpid.learning.train import train
 from nnpid.outdir import OutputError, check_out_dir, resolve_out, staged
 from nnpid.plants.base import PlantFailure
+from nnpid.plants.disturbances import DISTURBANCES
 from nnpid.recording import Topics, check_target, read_path, read_recording, record_run
 from nnpid.recording.pairs import recorded_pairs
 from nnpid.recording.recording import describe
@@ -44,6 +46,34 @@ SUMMARY_KEYS = (
     ("max|δV| [m/s]", "max_linear_velocity_error_mps", 1.0),
     ("max|δΩ| [rad/s]", "max_angular_velocity_error_radps", 1.0),
 )
+
+
+DESCRIPTION = """\
+Trajectory tracking for differential-drive robots: the paper's NN-PID (a perceptron trained
+online to imitate a time-varying PID), its teacher PID-TV, Kanayama, Nav2's Regulated Pure
+Pursuit and an LTV-MPC, on the paper's path or yours, with ROS 2 data in and out.
+Run 'nnpid COMMAND --help' for a command's options and an example; docs/ explains each part."""
+
+# The physics scenarios of plants/mujoco.py (PHYSICS_SCENARIOS), named here so that the help
+# does not import MuJoCo (tests/test_cli.py checks the two agree).
+PHYSICS_SCENARIO_NAMES = ("nominal", "payload", "low_friction", "force_limit")
+
+EXAMPLES = {
+    "reproduce": "example:\n  nnpid reproduce --out repro/ --seed 0\n"
+    "  nnpid reproduce --out repro_hard/ --scenario combined --record run.mcap",
+    "track": "example:\n"
+    "  nnpid track --points my_path.csv --controller pid_tv,nn_pid --out track/\n"
+    "  nnpid track --points run.mcap --path-topic /odom --controller rpp --out again/",
+    "bench": "example:\n  nnpid bench --out bench/ --runs 5 --paths paper,circle --controllers "
+    "pid_tv,rpp,mpc\n  nnpid bench --out bench_mine/ --points my_path.csv --paths circle "
+    "--record first.mcap",
+    "train": "example:\n  nnpid train --out model/ --seed 0\n"
+    "  nnpid train --from rec0.mcap --from rec1.mcap --out model_rec/",
+    "recording": "example:\n  nnpid recording run.mcap\n"
+    "  nnpid recording robot.db3 --topic odom=/robot/odom --topic cmd_vel=/robot/cmd_vel",
+    "export": "example:\n  nnpid export --model model/model.json --format c --out c/\n"
+    "  nnpid export --model model/model.json --format onnx --precision single --out onnx/",
+}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -64,8 +94,18 @@ def _seed(text: str) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="nnpid", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="nnpid", description=DESCRIPTION,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    parser.add_argument("--version", action="version", version=f"nnpid {version('nnpid')}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name: str, text: str, parents: list[_Parser]) -> _Parser:
+        made: _Parser = sub.add_parser(
+            name, parents=parents, help=text, description=text, epilog=EXAMPLES[name],
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )  # fmt: skip
+        return made
+
     common = _Parser(add_help=False)
     common.add_argument("--out", type=Path, required=True, help="output folder (created)")
     common.add_argument("--config", type=Path, help="TOML file; defaults are the paper's")
@@ -77,34 +117,40 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument(
         "--plant", choices=("kinematic", "mujoco"), help="plant kind (default: [plant] kind)"
     )
-    common.add_argument("--scenario", help="disturbance (kinematic) or physics scenario (mujoco)")
     common.add_argument(
         "--odometry", action="store_true", help="mujoco: pose from the wheel encoders"
     )
     common.add_argument(
         "--model", type=Path, help=f"model.json of nnpid train: adds the controller {FROZEN}"
     )
-    reproduce = sub.add_parser(
-        "reproduce", parents=[common], help="the paper's experiment, figures and table"
-    )
-    track = sub.add_parser("track", parents=[common], help="track any path with any controller")
+    single = _Parser(add_help=False)  # one plant scenario: reproduce and track
+    single.add_argument(
+        "--scenario", metavar="NAME",
+        help=f"the disturbance of the kinematic plant: {', '.join(DISTURBANCES)}; or the mujoco "
+        f"plant's physics scenario: {', '.join(PHYSICS_SCENARIO_NAMES)} (default: [plant] "
+        "scenario, nominal)",
+    )  # fmt: skip
+    reproduce = command("reproduce", "the paper's experiment, figures and table",
+                        [common, single])  # fmt: skip
+    track = command("track", "track any path with any controller", [common, single])
     track.add_argument(
         "--points", type=Path, required=True, metavar="FILE",
         help="the path: CSV with x,y (or pose.position.x,pose.position.y) columns in metres and "
         "an optional t column in s (a timed path), or a bag/MCAP (docs/recording.md)",
     )  # fmt: skip
     track.add_argument(
-        "--controller", required=True, help=f"one of {', '.join(ALL_CONTROLLERS)}, or a comma list"
-    )
-    for command in (reproduce, track):
-        command.add_argument(
+        "--controller", required=True, metavar="NAMES",
+        help=f"one of {', '.join(ALL_CONTROLLERS)} ({FROZEN} with --model), or a comma list",
+    )  # fmt: skip
+    for subcommand in (reproduce, track):
+        subcommand.add_argument(
             "--animate", action="store_true", help="also write a top-view animation of each run"
         )
-        command.add_argument(
+        subcommand.add_argument(
             "--record", type=Path, metavar="FILE",
             help="also write the first controller's run as FILE.mcap (ROS 2) or FILE.csv",
         )  # fmt: skip
-    training = sub.add_parser("train", help="train the stand-alone network on the PID-TV")
+    training = command("train", "train the stand-alone network on the PID-TV", [])
     training.add_argument("--out", type=Path, required=True, help="output folder (created)")
     training.add_argument("--config", type=Path, help="TOML file; [train] sets the training")
     training.add_argument("--seed", type=_seed, help="seed of the data set and the training")
@@ -114,18 +160,15 @@ def _parser() -> argparse.ArgumentParser:
         "--from", dest="recordings", type=Path, action="append", metavar="RECORDING",
         help="learn only from this recording (repeatable; docs/recording.md), not simulations",
     )  # fmt: skip
-    recording = sub.add_parser(
-        "recording", help="check a recording (CSV, MCAP, bag) and summarise it"
-    )
+    recording = command("recording", "check a recording (CSV, MCAP, bag) and summarise it", [])
     recording.add_argument("file", type=Path, help="FILE.csv, FILE.mcap, FILE.db3 or a bag folder")
-    for command in (training, recording):
-        command.add_argument(
+    for subcommand in (training, recording):
+        subcommand.add_argument(
             "--topic", action="append", default=[], metavar="KEY=/NAME",
-            help="ROS 2 topic of a recording, e.g. odom=/robot/odom (docs/recording.md)",
+            help="ROS 2 topic of a recording, KEY one of odom, cmd_vel, plan, desired_pose, "
+            "desired_twist; e.g. odom=/robot/odom (docs/recording.md)",
         )  # fmt: skip
-    export = sub.add_parser(
-        "export", help="write a trained model as JSON, ONNX or C99 (docs/deploy.md)"
-    )
+    export = command("export", "write a trained model as JSON, ONNX or C99 (docs/deploy.md)", [])
     export.add_argument("--model", type=Path, required=True, help="model.json of nnpid train")
     export.add_argument("--format", required=True, choices=FORMATS, help="what to write")
     export.add_argument("--out", type=Path, required=True, help="output folder (created)")
@@ -138,12 +181,31 @@ def _parser() -> argparse.ArgumentParser:
     )
     export.add_argument("--overwrite", action="store_true", help="replace an earlier export")
     export.add_argument("--quiet", action="store_true", help="no summary")
-    bench = sub.add_parser("bench", parents=[common], help="compare controllers over a suite")
-    bench.add_argument("--suite", default="standard", help="scenario suite (default: standard)")
+    bench = command("bench", "compare controllers over a suite of paths and disturbances",
+                    [common])  # fmt: skip
+    bench.set_defaults(scenario=None)  # every scenario of the suite: choose with --disturbances
+    standard = SUITES["standard"]
+    bench.add_argument(
+        "--suite",
+        default="standard",
+        choices=tuple(SUITES),
+        help="scenario suite (default: standard)",
+    )
     bench.add_argument("--runs", type=int, help="seeded runs per cell (default: the suite's)")
-    bench.add_argument("--controllers", help="comma list (default: all of the suite's)")
-    bench.add_argument("--paths", help="comma list of the suite's paths (default: all)")
-    bench.add_argument("--disturbances", help="comma list (default: all of the suite's)")
+    bench.add_argument(
+        "--controllers", metavar="NAMES",
+        help=f"comma list of {', '.join(standard.controllers)} ({FROZEN} with --model; "
+        "default: all)",
+    )  # fmt: skip
+    bench.add_argument(
+        "--paths", metavar="NAMES",
+        help=f"comma list of {', '.join(standard.paths)} (default: all)",
+    )  # fmt: skip
+    bench.add_argument(
+        "--disturbances", metavar="NAMES",
+        help=f"comma list of {', '.join(standard.disturbances)}; with --plant mujoco, of "
+        f"{', '.join(PHYSICS_SCENARIO_NAMES)} (default: all)",
+    )  # fmt: skip
     bench.add_argument(
         "--points", type=Path, action="append", metavar="FILE",
         help="extra path, named by the file: CSV with x,y columns or a bag/MCAP (repeatable)",
@@ -153,8 +215,8 @@ def _parser() -> argparse.ArgumentParser:
         help="also write the first run of results.csv (the first of --paths, --disturbances and "
         "--controllers, seed 0) as FILE.mcap (ROS 2) or FILE.csv",
     )  # fmt: skip
-    for command in (track, bench):
-        command.add_argument(
+    for subcommand in (track, bench):
+        subcommand.add_argument(
             "--path-topic", metavar="/NAME",
             help="--points of a bag: the nav_msgs/Path, Odometry or PoseStamped topic "
             "(default: /plan, else /odom)",
@@ -370,11 +432,7 @@ def _animate(repro: Reproduction, config: Config, out: Path, quiet: bool) -> Non
 
 
 def _bench(args: argparse.Namespace) -> int:
-    if args.scenario is not None:
-        raise ValueError("--scenario: a bench runs every scenario; choose with --disturbances")
     config = _config(args)
-    if args.suite not in SUITES:
-        raise ValueError(f"--suite: unknown {args.suite!r} (one of {', '.join(SUITES)})")
     suite = SUITES[args.suite]
     for option, value in (("--runs", args.runs), ("--jobs", args.jobs)):
         if value is not None and value < 1:

@@ -10,6 +10,7 @@ field.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import tomllib
 import types
@@ -26,7 +27,8 @@ from nnpid.controllers.mpc import MpcParams
 from nnpid.controllers.nn_adaptive import NnAdaptiveConfig
 from nnpid.controllers.nn_pid import NnPidConfig, online_variant, paper_variant
 from nnpid.controllers.pid_tv import PidTvGains
-from nnpid.controllers.pure_pursuit import RppParams
+from nnpid.controllers.pure_pursuit import NAV2_LEFT_OUT, RppParams
+from nnpid.controllers.pure_pursuit import RENAMED as RPP_RENAMED
 from nnpid.learning.settings import TrainSettings
 from nnpid.plants.base import Plant
 from nnpid.plants.disturbances import DISTURBANCES, make_plant
@@ -356,14 +358,29 @@ def _convert(value: Any, hint: Any, where: str) -> Any:
     raise ValueError(f"{where}: unsupported setting")
 
 
+def _unknown(cls: type, key: str, path: str, valid: list[str]) -> ValueError:
+    """The error of an unknown key: renamed (RPP's old names), a Nav2 parameter left out, or
+    the nearest valid key (difflib), if any is near."""
+    if cls is RppParams and key in RPP_RENAMED:
+        new = RPP_RENAMED[key]
+        return ValueError(f"unknown key {path!r}: renamed {new!r} (Nav2's name, docs/baselines.md)")
+    if cls is RppParams and key in NAV2_LEFT_OUT:
+        return ValueError(f"unknown key {path!r}: a Nav2 parameter this RPP does not have "
+                          "(docs/baselines.md)")  # fmt: skip
+    near = difflib.get_close_matches(key, valid, n=1, cutoff=0.6)
+    hint = f" (did you mean {near[0]!r}?)" if near else f" (valid: {', '.join(sorted(valid))})"
+    return ValueError(f"unknown key {path!r}{hint}")
+
+
 def _build(cls: type, table: dict[str, Any], where: str, base: Any = None) -> Any:
     hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    names = {f.name for f in dataclasses.fields(cls) if f.init} - {"teacher", "reference_config"}
+    valid = sorted(names | ({"reference", "nn_pid", "nn_pid_paper"} if cls is Config else set()))
     values = {}
     for key, value in table.items():
         path = f"{where}.{key}" if where else key
-        if key not in names or key in ("teacher", "reference_config"):
-            raise ValueError(f"unknown key {path!r}")
+        if key not in names:
+            raise _unknown(cls, key, path, valid)
         values[key] = _convert(value, hints[key], path)
     if base is not None:
         return replace(base, **values)

@@ -6,7 +6,8 @@ Per robot and step, as in Nav2:
 
 1. the path sample closest to the robot, searched in a window ahead of the last one (Nav2 prunes
    the plan up to the closest pose within `max_robot_pose_search_dist`);
-2. the speed-scaled lookahead ℓ = clamp(|V| t_ℓ, ℓ_min, ℓ_max) with V the last command;
+2. the speed-scaled lookahead ℓ = clamp(|V| t_ℓ, ℓ_min, ℓ_max) with V the last command (or the
+   fixed `lookahead_dist`, as Nav2 without `use_velocity_scaled_lookahead_dist`);
 3. the carrot: the first path point ahead of the closest sample at distance ℓ from the robot
    (interpolated on the segment that crosses the circle; the window's last sample if none);
 4. the curvature κ = 2 y_c / ℓ² of the arc through the carrot (x_c, y_c) in the robot frame;
@@ -42,47 +43,84 @@ import numpy as np
 from nnpid.errors import to_robot_frame
 from nnpid.trajectory.reference import Reference
 
+# Nav2 RPP parameters (parameter_handler.cpp) this RPP does not have: no costmap, no
+# rotate-to-heading, no approach slow-down, no reversing (module docstring, docs/baselines.md).
+NAV2_LEFT_OUT = (
+    "transform_tolerance", "rotate_to_heading_angular_vel", "min_approach_linear_velocity",
+    "approach_velocity_scaling_dist", "max_allowed_time_to_collision_up_to_carrot",
+    "min_distance_to_obstacle", "use_cost_regulated_linear_velocity_scaling",
+    "cost_scaling_dist", "cost_scaling_gain", "inflation_cost_scaling_factor",
+    "use_fixed_curvature_lookahead", "curvature_lookahead_dist", "use_rotate_to_heading",
+    "rotate_to_heading_min_angle", "max_angular_accel", "use_cancel_deceleration",
+    "cancel_deceleration", "allow_reversing", "max_robot_pose_search_dist",
+    "interpolate_curvature_after_goal", "use_collision_detection", "stateful",
+)  # fmt: skip
+# The names before they were Nav2's (configuration files written for nnpid 0.1 use them).
+RENAMED = {
+    "v_max": "desired_linear_vel", "min_lookahead": "min_lookahead_dist",
+    "max_lookahead": "max_lookahead_dist", "min_radius": "regulated_linear_scaling_min_radius",
+    "min_speed": "regulated_linear_scaling_min_speed", "omega_max": "max_angular_vel",
+    "accel_max": "max_linear_accel",
+}  # fmt: skip
+
 
 @dataclass(frozen=True)
 class RppParams:
-    """Parameters of :class:`RegulatedPurePursuit` (defaults and reasons: docs/baselines.md).
+    """Parameters of :class:`RegulatedPurePursuit`, named as Nav2's (defaults, Nav2's defaults
+    and reasons: docs/baselines.md).
 
-    lookahead_time: t_ℓ in s (Nav2 `lookahead_time`).  min_lookahead, max_lookahead: ℓ_min, ℓ_max
-    in m (`min_lookahead_dist`, `max_lookahead_dist`).  min_radius: r_min in m
-    (`regulated_linear_scaling_min_radius`).  min_speed: the regulated speed's floor in m/s
-    (`regulated_linear_scaling_min_speed`).  along_track_gain: k_s in 1/s (added; 0 gives
-    Nav2's speed law on V_d alone).  v_max: bound on V in m/s.  omega_max: bound on |Ω| in rad/s.
-    accel_max: a_max in m/s².  search_window: path samples searched ahead of the last closest
-    sample, for the closest sample and for the carrot (must span ℓ_max).
+    Nav2's: desired_linear_vel: the bound on the raw speed in m/s (Nav2 drives at it; here V_d
+    plus the along-track term, clipped to it).  lookahead_dist: ℓ in m when
+    use_velocity_scaled_lookahead_dist is false; else ℓ = clamp(|V| lookahead_time,
+    min_lookahead_dist, max_lookahead_dist) (s, m, m).  use_regulated_linear_velocity_scaling:
+    the curvature heuristic on or off; regulated_linear_scaling_min_radius r_min (m) and
+    regulated_linear_scaling_min_speed (m/s, the regulated speed's floor).
+    nnpid's own (Nav2 leaves them to its velocity smoother or has none): along_track_gain k_s in
+    1/s (0 gives Nav2's speed law on V_d alone), max_angular_vel: bound on |Ω| in rad/s,
+    max_linear_accel: a_max in m/s² (Nav2 Foxy's name), search_window: path samples searched
+    ahead of the last closest sample, for the closest sample and for the carrot (must span ℓ;
+    Nav2: max_robot_pose_search_dist in m).
     """
 
+    desired_linear_vel: float = 0.5
+    lookahead_dist: float = 0.6
+    min_lookahead_dist: float = 0.25
+    max_lookahead_dist: float = 0.9
     lookahead_time: float = 0.6
-    min_lookahead: float = 0.25
-    max_lookahead: float = 0.9
-    min_radius: float = 0.3
-    min_speed: float = 0.05
+    use_velocity_scaled_lookahead_dist: bool = True
+    use_regulated_linear_velocity_scaling: bool = True
+    regulated_linear_scaling_min_radius: float = 0.3
+    regulated_linear_scaling_min_speed: float = 0.05
     along_track_gain: float = 2.0
-    v_max: float = 0.5
-    omega_max: float = 2.0
-    accel_max: float = 1.0
+    max_angular_vel: float = 2.0
+    max_linear_accel: float = 1.0
     search_window: int = 80
 
     def __post_init__(self) -> None:
-        for name in ("lookahead_time", "min_lookahead", "max_lookahead", "min_radius", "v_max",
-                     "omega_max", "accel_max"):  # fmt: skip
+        for name in ("desired_linear_vel", "lookahead_dist", "min_lookahead_dist",
+                     "max_lookahead_dist", "lookahead_time", "regulated_linear_scaling_min_radius",
+                     "max_angular_vel", "max_linear_accel"):  # fmt: skip
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"rpp.{name} must be positive, got {value!r}")
-        for name in ("min_speed", "along_track_gain"):
+        for name in ("regulated_linear_scaling_min_speed", "along_track_gain"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"rpp.{name} must be >= 0, got {value!r}")
-        if self.max_lookahead < self.min_lookahead:
+        if self.max_lookahead_dist < self.min_lookahead_dist:
             raise ValueError(
-                f"rpp.max_lookahead must be >= min_lookahead, got {self.max_lookahead!r}"
+                f"rpp.max_lookahead_dist must be >= min_lookahead_dist, got "
+                f"{self.max_lookahead_dist!r}"
             )
         if self.search_window < 2:
             raise ValueError(f"rpp.search_window must be >= 2, got {self.search_window!r}")
+
+    def lookahead(self, speed: np.ndarray) -> np.ndarray:
+        """ℓ for the measured speeds |V| (Nav2's getLookAheadDistance)."""
+        if not self.use_velocity_scaled_lookahead_dist:
+            return np.full(np.shape(speed), self.lookahead_dist)
+        return np.clip(np.abs(speed) * self.lookahead_time, self.min_lookahead_dist,
+                       self.max_lookahead_dist)  # fmt: skip
 
 
 def regulated_speed(
@@ -129,22 +167,25 @@ class RegulatedPurePursuit:
         p = self.params
         pose = np.asarray(pose, dtype=float)
         if self._last_v is None:  # before its first command the robot drives the feedforward
-            self._last_v = np.full(len(pose), min(max(float(ref.v[k]), 0.0), p.v_max))
+            self._last_v = np.full(len(pose), min(max(float(ref.v[k]), 0.0),
+                                                  p.desired_linear_vel))  # fmt: skip
             self._last_omega = np.zeros(len(pose))
         valid = np.all(np.isfinite(pose), axis=1)
         pose = np.where(valid[:, None], pose, ref.pose[self._index])  # any finite stand-in
         self._index = np.where(valid, self._closest(pose, ref), self._index)
-        lookahead = np.clip(np.abs(self._last_v) * p.lookahead_time, p.min_lookahead,
-                            p.max_lookahead)  # fmt: skip
+        lookahead = p.lookahead(self._last_v)
         carrot = self._carrot(pose, ref, lookahead)
         rel = np.column_stack([carrot - pose[:, :2], np.zeros(len(pose))])
         curvature = arc_curvature(to_robot_frame(rel, pose[:, 2])[:, :2])
         along = self._along_track_error(k, pose, ref)
-        raw = np.clip(ref.v[k] + p.along_track_gain * along, 0.0, p.v_max)
-        v = regulated_speed(raw, curvature, p.min_radius, p.min_speed)
-        step = p.accel_max * ref.dt
+        raw = np.clip(ref.v[k] + p.along_track_gain * along, 0.0, p.desired_linear_vel)
+        v = raw
+        if p.use_regulated_linear_velocity_scaling:
+            v = regulated_speed(raw, curvature, p.regulated_linear_scaling_min_radius,
+                                p.regulated_linear_scaling_min_speed)  # fmt: skip
+        step = p.max_linear_accel * ref.dt
         v = np.clip(v, self._last_v - step, self._last_v + step)
-        omega = np.clip(v * curvature, -p.omega_max, p.omega_max)
+        omega = np.clip(v * curvature, -p.max_angular_vel, p.max_angular_vel)
         v = np.where(valid, v, self._last_v)  # a non-finite measurement: hold the last command
         omega = np.where(valid, omega, self._last_omega)
         self._last_v, self._last_omega = v, omega
