@@ -18,17 +18,29 @@ from nnpid.trajectory.points import PAPER_POINTS
 from nnpid.trajectory.reference import Reference, from_samples
 from nnpid.trajectory.timing import paper_timing
 
-# CI runs derandomised (HYPOTHESIS_PROFILE=ci in .ci/run): the same examples on every run, no
-# deadline, so a submission never fails on an unlucky draw; locally hypothesis explores.
-settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+# Hypothesis profiles. Both: no deadline (the machine is shared, a wall-clock limit fails at
+# random) and the failing example printed as a reproducible blob. "dev", the default, explores
+# new examples on every run and replays a failure it found first (.hypothesis/). "ci"
+# (HYPOTHESIS_PROFILE=ci in .ci/run) is derandomised, without an example database: the same
+# examples on every run, so a submission never fails on an unlucky draw.
+settings.register_profile("dev", deadline=None, print_blob=True)
+settings.register_profile("ci", parent=settings.get_profile("dev"), derandomize=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "dev"))
 
 FINITE = {"allow_nan": False, "allow_infinity": False, "allow_subnormal": False}
 
 
-def physical(low: float, high: float, tiny: float = 1e-9) -> st.SearchStrategy[float]:
-    """Floats a robot can have: finite, no subnormals, magnitudes below `tiny` taken as 0."""
+def physical(low: float, high: float, tiny: float = 1e-6) -> st.SearchStrategy[float]:
+    """Floats a robot can have: finite, no subnormals, magnitudes below `tiny` taken as exactly 0
+    (1e-6: a micrometre, a microradian; below that a robot cannot tell a value from 0)."""
     return st.floats(low, high, **FINITE).map(lambda x: 0.0 if abs(x) < tiny else x)
+
+
+def rate(low: float, high: float) -> st.SearchStrategy[float]:
+    """A commanded speed (m/s), turn rate (rad/s) or wheel speed (rad/s): 0, or at least 1e-3
+    in magnitude (a wheel encoder's resolution, far above where an ODE solver's step control
+    or a float's range gets in the way)."""
+    return physical(low, high, tiny=1e-3)
 
 
 @pytest.fixture(scope="session")

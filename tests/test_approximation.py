@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import physical
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -33,8 +34,8 @@ def distance_to_ellipse(xy: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("closed", [False, True])
-@given(seed=st.integers(0, 2**32 - 1), noise=st.floats(0.0, 0.004))
-@settings(max_examples=4, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), noise=physical(0.0, 0.004))
+@settings(max_examples=4)
 def test_noisy_recording_is_fitted_within_tolerance_near_the_true_path(closed, seed, noise):
     rec = ellipse(1500, closed, noise, seed)
     tol = 0.01

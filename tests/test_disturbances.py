@@ -12,6 +12,7 @@ import re
 
 import numpy as np
 import pytest
+from conftest import physical, rate
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import truncnorm
@@ -257,10 +258,10 @@ def test_wheel_dynamics_limits_the_acceleration():
     np.testing.assert_allclose(wheels[-1, 0], [8.0, -8.0], rtol=1e-3)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30)
 @given(
-    st.lists(st.tuples(st.floats(-1.0, 1.0), st.floats(-8.0, 8.0)), min_size=2, max_size=15),
-    st.floats(0.02, 0.2),
+    st.lists(st.tuples(rate(-1.0, 1.0), rate(-8.0, 8.0)), min_size=2, max_size=15),
+    physical(0.02, 0.2),
 )
 def test_wheel_dynamics_never_exceeds_its_limits(commands, dt):
     plant = WheelDynamics(KinematicPlant(), tau=0.05, max_speed=6.0, max_accel=20.0)

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import FINITE, physical
+from conftest import physical, rate
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
@@ -22,7 +22,6 @@ from nnpid.errors import (
     wrap_angle,
 )
 
-finite = FINITE
 BELOW_MINUS_PI = float(np.nextafter(-np.pi, -np.inf))
 
 
@@ -87,7 +86,7 @@ def test_wrap_angle_stays_in_half_open_interval_at_the_boundary(angle):
     assert -math.pi <= w < math.pi, f"wrap_angle({angle!r}) = {w!r} is outside [-π, π)"
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200)
 @given(angle=physical(-1e3, 1e3))
 @example(angle=BELOW_MINUS_PI)
 def test_wrap_angle_in_interval_and_equal_modulo_two_pi(angle):
@@ -140,7 +139,7 @@ def test_eq4_target_ahead_is_positive_e_x():
     np.testing.assert_allclose(robot_frame_error(target, pose), [2.0, 0.0, 0.0], atol=1e-15)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(
     ex=physical(-10, 10),
     ey=physical(-10, 10),
@@ -194,14 +193,14 @@ def test_eq5_zero_error_and_matching_commands_is_an_equilibrium():
     np.testing.assert_array_equal(de, np.zeros(3))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(
-    pose_d=st.tuples(physical(-3, 3), physical(-3, 3), st.floats(-math.pi, math.pi)),
-    offset=st.tuples(physical(-0.5, 0.5), physical(-0.5, 0.5), st.floats(-1.5, 1.5)),
-    v_d=physical(-0.5, 0.5),
-    omega_d=physical(-2, 2),
-    v=physical(-0.5, 0.5),
-    omega=physical(-2, 2),
+    pose_d=st.tuples(physical(-3, 3), physical(-3, 3), physical(-math.pi, math.pi)),
+    offset=st.tuples(physical(-0.5, 0.5), physical(-0.5, 0.5), physical(-1.5, 1.5)),
+    v_d=rate(-0.5, 0.5),
+    omega_d=rate(-2, 2),
+    v=rate(-0.5, 0.5),
+    omega=rate(-2, 2),
 )
 def test_eq5_error_dynamics_equals_finite_difference_of_true_error(
     pose_d, offset, v_d, omega_d, v, omega

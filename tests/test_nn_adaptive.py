@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import physical
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -133,12 +134,12 @@ def test_anti_windup_keeps_only_inward_steps_where_clipped() -> None:
     assert grad[0, 0] == 0.0 and grad[1, 0] > 0.0
 
 
-@settings(max_examples=5, deadline=None)
+@settings(max_examples=5)
 @given(
-    eps_v=st.floats(0.001, 0.05),
-    eps_w=st.floats(0.01, 0.5),
+    eps_v=physical(0.001, 0.05),
+    eps_w=physical(0.01, 0.5),
     seed=st.integers(0, 2**16),
-    lateral=st.floats(-0.2, 0.2),
+    lateral=physical(-0.2, 0.2),
 )
 def test_the_supervisor_bounds_the_correction(eps_v: float, eps_w: float, seed: int,
                                               lateral: float) -> None:  # fmt: skip

@@ -7,6 +7,7 @@ from typing import Literal
 
 import numpy as np
 import pytest
+from conftest import physical
 from geomdl import NURBS
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
@@ -132,10 +133,10 @@ def test_table2_open_when_closed_is_false(degree: int) -> None:
         assert not np.allclose(d[1][0], d[1][1], atol=1e-3)  # an open fit has a seam corner
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40)
 @given(
     degree=st.integers(1, 4),
-    raw=st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5)), min_size=5, max_size=10),
+    raw=st.lists(st.tuples(physical(-5, 5), physical(-5, 5)), min_size=5, max_size=10),
 )
 def test_closed_property_interpolates_and_closes(
     degree: int, raw: list[tuple[float, float]]
@@ -159,15 +160,15 @@ def test_closed_property_interpolates_and_closes(
 def open_polylines(draw: st.DrawFn) -> tuple[int, np.ndarray]:
     degree = draw(st.integers(1, 3))  # higher degrees get ill-conditioned on such data
     count = draw(st.integers(degree + 1, 12))
-    start = draw(st.tuples(st.floats(-10, 10), st.floats(-10, 10)))
-    lengths = draw(st.lists(st.floats(1e-3, 3.0), min_size=count - 1, max_size=count - 1))
-    angles = draw(st.lists(st.floats(0.0, 2 * math.pi), min_size=count - 1, max_size=count - 1))
+    start = draw(st.tuples(physical(-10, 10), physical(-10, 10)))
+    lengths = draw(st.lists(physical(1e-3, 3.0), min_size=count - 1, max_size=count - 1))
+    angles = draw(st.lists(physical(0.0, 2 * math.pi), min_size=count - 1, max_size=count - 1))
     steps = np.c_[np.cos(angles), np.sin(angles)] * np.array(lengths)[:, None]
     return degree, np.vstack([start, np.asarray(start) + np.cumsum(steps, axis=0)])
 
 
 @pytest.mark.parametrize("kind", ["chord", "centripetal"])
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(case=open_polylines())
 def test_open_interpolation_passes_through_points(kind: Kind, case: tuple[int, np.ndarray]) -> None:
     degree, points = case

@@ -336,9 +336,7 @@ actions = st.lists(
 )
 
 
-@settings(
-    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
-)
+@settings(max_examples=60, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(actions=actions)
 def test_no_file_of_the_user_is_ever_changed(
     tmp_path_factory: pytest.TempPathFactory, actions

@@ -42,7 +42,7 @@ def test_lemniscate_turns_both_ways_and_s_curve_is_open() -> None:
     assert all(np.allclose(path_points(n)[0], path_points(n)[-1]) for n in PATHS if n != "s_curve")
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=15)
 @given(st.integers(min_value=0, max_value=2**32 - 1))
 def test_random_paths_are_closed_smooth_and_depend_on_the_seed_only(seed: int) -> None:
     points = random_closed(seed)

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import physical
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -36,9 +37,9 @@ def test_reads_columns_by_name_in_any_order(tmp_path: Path) -> None:
     np.testing.assert_array_equal(read_points(path), [[0, 0], [1, 1], [2, 0], [3, 1]])
 
 
-@given(st.lists(st.tuples(st.floats(-1e3, 1e3), st.floats(-1e3, 1e3)), min_size=4, max_size=30,
+@given(st.lists(st.tuples(physical(-1e3, 1e3), physical(-1e3, 1e3)), min_size=4, max_size=30,
                 unique=True))  # fmt: skip
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40)
 def test_round_trip_of_any_finite_points(tmp_path_factory, pairs) -> None:
     pts = np.array(pairs)
     if np.any(np.all(np.diff(pts, axis=0) == 0, axis=1)):

@@ -10,13 +10,11 @@ import math
 
 import numpy as np
 import pytest
-from conftest import FINITE, physical
+from conftest import physical, rate
 from hypothesis import given, settings
 from scipy.integrate import solve_ivp
 
 from nnpid.robot import Robot, unicycle_step
-
-finite = FINITE
 
 
 def arc_closed_form(pose: np.ndarray, v: float, omega: float, t: np.ndarray) -> np.ndarray:
@@ -81,10 +79,10 @@ def test_eq1_pure_rotation_and_pure_translation():
     assert right == pytest.approx(0.5 * 0.3 / 0.0475, rel=1e-15)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(
-    v=physical(-2, 2),
-    omega=physical(-5, 5),
+    v=rate(-2, 2),
+    omega=rate(-5, 5),
     r=physical(0.01, 0.5),
     track=physical(0.05, 1.0),
 )
@@ -95,10 +93,10 @@ def test_eq1_round_trip_body_wheels_body(v, omega, r, track):
     assert omega2 == pytest.approx(omega, abs=1e-12)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(
-    left=physical(-50, 50),
-    right=physical(-50, 50),
+    left=rate(-50, 50),
+    right=rate(-50, 50),
     r=physical(0.01, 0.5),
     track=physical(0.05, 1.0),
 )
@@ -195,10 +193,10 @@ def test_eq2_step_is_continuous_in_omega_across_zero():
         np.testing.assert_allclose(s[:2], steps[2][:2], rtol=0, atol=1e-11)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30)
 @given(
-    v=physical(-1, 1),
-    omega=physical(-3, 3),
+    v=rate(-1, 1),
+    omega=rate(-3, 3),
     theta=physical(-math.pi, math.pi),
     dt=physical(0.01, 1.0),
 )
@@ -270,10 +268,10 @@ def test_saturate_without_limit_is_identity():
     np.testing.assert_array_equal(omega, [50.0, 0.0])
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(
-    v=physical(-3, 3),
-    omega=physical(-20, 20),
+    v=rate(-3, 3),
+    omega=rate(-20, 20),
     limit=physical(0.5, 30),
 )
 def test_saturate_caps_wheels_and_keeps_curvature_property(v, omega, limit):

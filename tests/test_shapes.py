@@ -84,7 +84,7 @@ def _path(points: list[tuple[float, float]]) -> np.ndarray:
 WAYPOINTS = st.lists(st.tuples(physical(-3, 3), physical(-3, 3)), min_size=4, max_size=7)
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=15)
 @given(
     points=WAYPOINTS, a_max=physical(0.01, 5.0), dt=st.sampled_from([0.05, 0.1, 0.2]),
     omega_max=st.none() | physical(0.2, 3.0), wheel=st.none() | physical(2.0, 20.0),
@@ -115,7 +115,7 @@ def test_the_profile_law_on_the_papers_path_with_a_small_a_max() -> None:
     assert 0.29 < np.max(ref.v) <= 0.3 and ref.closed
 
 
-@settings(max_examples=5, deadline=None)
+@settings(max_examples=5)
 @given(
     angle=physical(-np.pi, np.pi), shift=st.tuples(physical(-1e4, 1e4), physical(-1e4, 1e4)),
     start=st.tuples(physical(-0.1, 0.1), physical(-0.1, 0.1), physical(-0.3, 0.3)),

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import physical, rate
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -21,7 +22,6 @@ from nnpid.trajectory.points import PAPER_POINTS
 from nnpid.trajectory.reference import Reference, consistent_feedforward, from_samples
 from nnpid.trajectory.timing import paper_timing, profile_timing, recorded_timing, speed_limit
 
-finite = {"allow_nan": False, "allow_infinity": False, "allow_subnormal": False}
 DT, V_MAX = 0.1, 0.3  # paper §4
 
 
@@ -231,7 +231,7 @@ def test_direction_changes_hand_example_with_zero_curvature():
     assert ref.direction_changes().tolist() == [2, 6, 8] == sign_flips(kappa)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40)
 @given(st.lists(st.sampled_from([-2.0, -0.5, 0.0, 0.5, 2.0]), min_size=2, max_size=30))
 def test_direction_changes_property(kappa):
     kappa = np.array(kappa)
@@ -264,11 +264,11 @@ def test_consistent_feedforward_one_step_residual_on_paper_path(paper_ref):
     np.testing.assert_allclose(nxt[:, 2], ref.pose[1:, 2], rtol=0, atol=1e-12)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40)
 @given(
-    v=st.lists(st.floats(0.01, 1.0, **finite), min_size=2, max_size=6),
-    omega=st.lists(st.floats(-3.0, 3.0, **finite), min_size=6, max_size=6),
-    theta0=st.floats(-math.pi, math.pi, **finite),
+    v=st.lists(physical(0.01, 1.0), min_size=2, max_size=6),
+    omega=st.lists(rate(-3.0, 3.0), min_size=6, max_size=6),
+    theta0=physical(-math.pi, math.pi),
 )
 def test_consistent_feedforward_recovers_arc_commands(v, omega, theta0):
     # Samples produced by chaining closed-form arcs: the feedforward must give back (V, Ω).
