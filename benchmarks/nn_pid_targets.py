@@ -86,7 +86,7 @@ def measure(config: Config, path: str, n_seeds: int) -> dict[str, np.ndarray]:
         alone = controllers["nn_pid"].with_config(mode="frozen", trust_region=None)
         with np.errstate(all="ignore"):  # a frozen network that diverges is reported, not raised
             runs["frozen"] = simulate(alone, plant(), lap, robot=config.robot, n_robots=n_seeds,
-                                      seed=config.seed, reset=False)  # fmt: skip
+                                      seed=config.seed, keep_learned=True)  # fmt: skip
         for name, run in runs.items():
             out[f"{scenario}/{name}"] = _first_lap_max(run)
             out[f"{scenario}/{name}_tail"] = _first_lap_max(run, tail=True)

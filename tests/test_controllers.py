@@ -186,7 +186,7 @@ def test_default_nn_pid_learns_online_what_lasts_frozen(circle) -> None:
     nn = NnPid(Config().nn_pid)
     simulate(nn, KinematicPlant(), circle_reference(laps=2.0), seed=0, initial_pose=start)
     alone = nn.with_config(mode="frozen", trust_region=None)
-    frozen = simulate(alone, KinematicPlant(), circle, initial_pose=start, reset=False)
+    frozen = simulate(alone, KinematicPlant(), circle, initial_pose=start, keep_learned=True)
     pid = simulate(PidTv(), KinematicPlant(), circle, initial_pose=start)
     ff = simulate(Feedforward(), KinematicPlant(), circle, initial_pose=start)
     tail = circle.t >= circle.t[-1] / 2
@@ -243,7 +243,7 @@ def test_supervisor_bounds_a_bad_network(paper_reference) -> None:
     nn = NnPid(NnPidConfig(learning_rate=1e-9))
     nn.reset(1, seed=0)
     nn.biases_[-1][:] = 100.0
-    run = simulate(nn, KinematicPlant(), paper_reference, reset=False)
+    run = simulate(nn, KinematicPlant(), paper_reference, keep_learned=True)
     u_applied = np.column_stack([run.v_d - run.v, run.omega_d - run.omega])
     eps = np.asarray(nn.config.trust_region)
     assert np.all(np.abs(u_applied - run.extra["u_m"]) <= eps + 1e-12)
@@ -257,8 +257,24 @@ def test_supervisor_falls_back_to_the_teacher_when_the_network_diverges(paper_re
     for w in nn.weights_:
         w[:] = np.inf  # a diverged network: every output is non-finite
     with np.errstate(invalid="ignore", over="ignore"):
-        run = simulate(nn, KinematicPlant(), paper_reference, reset=False)
+        run = simulate(nn, KinematicPlant(), paper_reference, keep_learned=True)
     pid = simulate(PidTv(), KinematicPlant(), paper_reference)
     assert run.extra["clipped"].all()
     np.testing.assert_array_equal(run.v, pid.v)
     np.testing.assert_array_equal(run.omega, pid.omega)
+
+
+def test_keep_learned_starts_a_new_episode_with_what_the_network_learned(circle) -> None:
+    """reset(keep_learned=True): the teacher starts afresh, the network does not (base.py)."""
+    nn = NnPid()
+    simulate(nn, KinematicPlant(), circle, seed=3, initial_pose=circle.pose[0] + [0, 0.05, 0.1])
+    weights, updates = [w.copy() for w in nn.weights_], nn.n_updates_
+    nn.reset(1, seed=4, keep_learned=True)
+    assert nn.n_updates_ == updates == circle.n_samples
+    for w, learned in zip(nn.weights_, weights, strict=True):
+        np.testing.assert_array_equal(w, learned)
+    np.testing.assert_array_equal(nn.teacher.states.integral, 0.0)
+    with pytest.raises(ValueError, match="the networks are for 1 robots, not 2"):
+        nn.reset(2, keep_learned=True)
+    nn.reset(1, seed=3)
+    assert nn.n_updates_ == 0 and not np.array_equal(nn.weights_[0], weights[0])

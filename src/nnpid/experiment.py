@@ -365,7 +365,7 @@ def _episode(
     if frozen:
         alone = controller.with_config(mode="frozen", trust_region=None)
         frozen_run = check_finite(simulate(
-            alone, scenario.make_plant(), lap, robot=own.robot, seed=own.seed, reset=False,
+            alone, scenario.make_plant(), lap, robot=own.robot, seed=own.seed, keep_learned=True,
             name=f"{name}_online_frozen",
         ))  # fmt: skip
         parts.append(
@@ -420,19 +420,18 @@ def _simulate(
     scenario: _Scenario,
     tick: Callable[[int], None] | None,
 ) -> Run:
-    """All laps in one closed loop; an open path restarts the robot (not the learning) each pass."""
+    """All laps in one closed loop; each pass of an open path is a new episode from its start
+    (a network keeps what it has learned)."""
     plant = scenario.make_plant()
     if lap.closed:
         ref = lap.laps(config.laps)
         return simulate(controller, plant, ref, robot=config.robot, seed=config.seed, progress=tick)
     passes = []
     for i in range(config.laps):
-        if i and isinstance(controller, NnPid):
-            controller.restart()
         offset = i * lap.n_samples
         step_tick = None if tick is None else partial(_shifted, tick, offset)
         run = simulate(
-            controller, plant, lap, robot=config.robot, seed=config.seed, reset=(i == 0),
+            controller, plant, lap, robot=config.robot, seed=config.seed, keep_learned=i > 0,
             progress=step_tick,
         )  # fmt: skip
         passes.append(replace(run, t=run.t + i * (lap.duration + lap.dt), lap=run.lap + i))

@@ -103,22 +103,21 @@ def simulate(
     initial_pose: np.ndarray | None = None,
     n_robots: int = 1,
     seed: int | None = None,
-    reset: bool = True,
+    keep_learned: bool = False,
     name: str | None = None,
     progress: Progress | None = None,
 ) -> Run:
     """Run the closed loop over every sample of `ref` for `n_robots` robots.
 
     initial_pose: (3,) or (M, 3); default the first desired pose (the robot starts on the path).
-    reset: reset the controller (fresh state and, for learning controllers, fresh weights from
-        `seed`); pass False to continue with a controller's learned state.
+    The run is a new episode of the controller (controllers/base.py): reset for n_robots with
+    `seed`; keep_learned: a learning controller continues from what it has learned so far.
     Returns a Run with (K, ...) arrays when n_robots == 1, (M, K, ...) otherwise.
     """
     robot = robot or Robot()
     start = ref.pose[0] if initial_pose is None else np.asarray(initial_pose, dtype=float)
     start = np.broadcast_to(start, (n_robots, 3)).copy()
-    if reset:
-        controller.reset(n_robots, seed=seed)
+    controller.reset(n_robots, seed=seed, keep_learned=keep_learned)
     plant.reset(start, seed=seed)
     n = ref.n_samples
     pose = np.empty((n, n_robots, 3))

@@ -16,7 +16,9 @@ class Feedforward:
 
     name = "feedforward"
 
-    def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
+    def reset(
+        self, n_robots: int = 1, *, seed: int | None = None, keep_learned: bool = False
+    ) -> None:
         """Nothing to clear: the controller has no state."""
 
     def command(self, k: int, pose: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray]:

@@ -38,7 +38,9 @@ class Kanayama:
     def __init__(self, gains: KanayamaGains | None = None) -> None:
         self.gains = gains or KanayamaGains()
 
-    def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
+    def reset(
+        self, n_robots: int = 1, *, seed: int | None = None, keep_learned: bool = False
+    ) -> None:
         """Stateless: nothing to clear."""
 
     def command(self, k: int, pose: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray]:

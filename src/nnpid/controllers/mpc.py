@@ -279,7 +279,9 @@ class LtvMpc:
         self._model: _ReferenceModel | None = None
         self.reset()
 
-    def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
+    def reset(
+        self, n_robots: int = 1, *, seed: int | None = None, keep_learned: bool = False
+    ) -> None:
         """Forget the solver (set up again on the next command), plans and last commands."""
         horizon, lay = self.params.horizon, self._layout
         self._solver: osqp.OSQP | None = None

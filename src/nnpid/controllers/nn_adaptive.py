@@ -212,7 +212,7 @@ def command_gradient(
 
 
 class NnAdaptive:
-    """The adaptive NN-PID. Learned state ends in `_` and is cleared by reset()."""
+    """The adaptive NN-PID. Learned state ends in `_`; reset() clears it unless keep_learned."""
 
     def __init__(self, config: NnAdaptiveConfig | None = None, name: str = "nn_pid_adaptive"):
         self.config = config or NnAdaptiveConfig()
@@ -225,15 +225,26 @@ class NnAdaptive:
         self._last: tuple[np.ndarray, ...] | None = None
         self._telemetry: dict[str, np.ndarray] = {}
 
-    def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
-        """Fresh seeded weights (output layer zero by default) and a fresh teacher."""
+    def reset(
+        self, n_robots: int = 1, *, seed: int | None = None, keep_learned: bool = False
+    ) -> None:
+        """A fresh teacher and fresh seeded weights (output layer zero by default); with
+        `keep_learned`, the weights and update count learned so far (fresh before the first
+        episode)."""
         self.teacher.reset(n_robots)
+        self._last = None
+        self._telemetry = {}
+        if keep_learned and self.weights_:
+            if self.weights_[0].shape[0] != n_robots:
+                raise ValueError(
+                    f"keep_learned: the networks are for {self.weights_[0].shape[0]} robots, "
+                    f"not {n_robots}"
+                )
+            return
         self.weights_, self.biases_ = self.network.init(np.random.default_rng(seed), n_robots)
         if self.config.init == "zero_output":
             self.weights_[-1][:] = 0.0
         self.n_updates_ = 0
-        self._last = None
-        self._telemetry = {}
 
     def features(self, k: int, ref: Reference, e_r: np.ndarray) -> np.ndarray:
         """The network's input (M, n_inputs) at sample k."""

@@ -24,7 +24,9 @@ class NnFrozen:
         self.name = name
         self.reset()
 
-    def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
+    def reset(
+        self, n_robots: int = 1, *, seed: int | None = None, keep_learned: bool = False
+    ) -> None:
         self.states = PidStates(self.model.teacher, n_robots)
         self._u = np.zeros((n_robots, 2))
 

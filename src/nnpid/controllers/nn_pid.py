@@ -196,7 +196,8 @@ def initial_weights(
 
 
 class NnPid:
-    """Online-trained NN-PID controller. Learned state ends in `_` and is cleared by reset()."""
+    """Online-trained NN-PID controller. Learned state ends in `_`; reset() clears it (unless
+    keep_learned)."""
 
     def __init__(
         self,
@@ -240,10 +241,21 @@ class NnPid:
                 )
         return weights, biases
 
-    def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
-        """Fresh seeded weights (or the warm start) for each of `n_robots` networks and a fresh
-        teacher."""
+    def reset(
+        self, n_robots: int = 1, *, seed: int | None = None, keep_learned: bool = False
+    ) -> None:
+        """A fresh teacher and fresh seeded weights (or the warm start) for each of `n_robots`
+        networks; with `keep_learned`, the weights, update count and generator learned so far
+        (fresh ones before the first episode)."""
         self.teacher.reset(n_robots)
+        self._telemetry = {}
+        if keep_learned and self.weights_:
+            if self.weights_[0].shape[0] != n_robots:
+                raise ValueError(
+                    f"keep_learned: the networks are for {self.weights_[0].shape[0]} robots, "
+                    f"not {n_robots}"
+                )
+            return
         if self.initial is None:
             rng = np.random.default_rng(seed)
             self.weights_, self.biases_ = initial_weights(
@@ -254,11 +266,6 @@ class NnPid:
             self.biases_ = [_per_robot(b, n_robots, 1) for b in self.initial[1]]
         self.n_updates_ = 0
         self.rng_ = np.random.default_rng(seed)
-        self._telemetry = {}
-
-    def restart(self, n_robots: int = 1) -> None:
-        """Keep the learned weights, clear the teacher's integral/derivative state."""
-        self.teacher.reset(n_robots)
 
     def with_config(self, **changes: object) -> NnPid:
         """A copy sharing nothing mutable, with the learned weights and a changed config."""

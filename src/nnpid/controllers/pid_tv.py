@@ -116,7 +116,9 @@ class PidTv:
         self.gains = gains or PidTvGains()
         self.reset()
 
-    def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
+    def reset(
+        self, n_robots: int = 1, *, seed: int | None = None, keep_learned: bool = False
+    ) -> None:
         self.states = PidStates(self.gains, n_robots)
         self._last_u = np.zeros((n_robots, 2))
 

@@ -156,7 +156,9 @@ class RegulatedPurePursuit:
         self.params = params or RppParams()
         self.reset()
 
-    def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
+    def reset(
+        self, n_robots: int = 1, *, seed: int | None = None, keep_learned: bool = False
+    ) -> None:
         """Start the path search at sample 0; the last command is set on the first call."""
         self._index = np.zeros(n_robots, dtype=int)
         self._last_v: np.ndarray | None = None

@@ -43,7 +43,9 @@ class Labelled:
         self.noise = np.asarray(noise)
         self._telemetry: dict[str, np.ndarray] = {}
 
-    def reset(self, n_robots: int = 1, *, seed: int | None = None) -> None:
+    def reset(
+        self, n_robots: int = 1, *, seed: int | None = None, keep_learned: bool = False
+    ) -> None:
         self.teacher.reset(n_robots)
         if self.driver is not None:
             self.driver.reset(n_robots)
