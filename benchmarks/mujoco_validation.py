@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from nnpid.config import Config
-from nnpid.experiment import ALL_CONTROLLERS, make_controller
+from nnpid.controllers.registry import controller_names, make_controller
 from nnpid.metrics import summarize
 from nnpid.plants.base import Plant
 from nnpid.plants.kinematic import KinematicPlant
@@ -69,7 +69,7 @@ def main() -> None:
     print("\n## (3) closed loop, paper path, 2 laps: max δ (whole run / lap 2), rms δ lap 2, mm")
     print("| controller | kinematic | MuJoCo nominal |")
     print("|---|---|---|")
-    for name in ALL_CONTROLLERS:
+    for name in controller_names():
         kin = closed_loop(name, KinematicPlant(config.robot), config)
         mj = closed_loop(name, make_mujoco_plant("nominal", config.robot), config)
         cells = [f"{a:.2f} / {b:.2f} / {c:.2f}" for a, b, c, _ in (kin, mj)]
@@ -79,7 +79,7 @@ def main() -> None:
         print("\n## closed loop on every scenario: max δ whole run / lap 2, mm")
         print("| controller | " + " | ".join(PHYSICS_SCENARIOS) + " |")
         print("|---" * (len(PHYSICS_SCENARIOS) + 1) + "|")
-        for name in ALL_CONTROLLERS:
+        for name in controller_names():
             cells = []
             for scenario in PHYSICS_SCENARIOS:
                 a, b, _, _ = closed_loop(name, make_mujoco_plant(scenario, config.robot), config)

@@ -17,7 +17,7 @@ from nnpid.bench.suite import STANDARD, batch_seed
 from nnpid.bench.throughput import measure
 from nnpid.cli import main
 from nnpid.config import Config
-from nnpid.experiment import make_controller
+from nnpid.controllers.registry import make_controller
 from nnpid.metrics import summarize
 from nnpid.plants.base import PlantFailure
 from nnpid.plants.disturbances import make_plant

@@ -12,7 +12,7 @@ from nnpid.config import Config
 from nnpid.controllers.mlp import Mlp
 from nnpid.controllers.pid_tv import PidTv
 from nnpid.controllers.pure_pursuit import RegulatedPurePursuit
-from nnpid.experiment import ALL_CONTROLLERS, FROZEN, make_controller
+from nnpid.controllers.registry import REGISTRY, controller_names, make_controller
 from nnpid.learning.model import INPUTS, Model
 from nnpid.plants.disturbances import DISTURBANCES, make_plant
 from nnpid.plants.kinematic import KinematicPlant
@@ -34,9 +34,10 @@ def model_config(tmp_path_factory: pytest.TempPathFactory) -> Config:
     return Config(model=str(path))
 
 
-@pytest.mark.parametrize("name", [*ALL_CONTROLLERS, FROZEN])
+@pytest.mark.parametrize("name", controller_names(with_model=True))
 def test_every_controller_keeps_the_contract(name: str, model_config: Config) -> None:
-    nnpid.check_controller(make_controller(name, Config() if name != FROZEN else model_config))
+    config = model_config if REGISTRY[name].needs_model else Config()
+    nnpid.check_controller(make_controller(name, config))
 
 
 def test_a_warm_started_nn_pid_keeps_the_contract(model_config: Config) -> None:

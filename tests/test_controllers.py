@@ -11,27 +11,22 @@ from conftest import circle_reference
 from nnpid.config import Config
 from nnpid.controllers.base import Controller
 from nnpid.controllers.feedforward import Feedforward
-from nnpid.controllers.kanayama import Kanayama, KanayamaGains
-from nnpid.controllers.nn_pid import NnPid, NnPidConfig, paper_variant
+from nnpid.controllers.kanayama import KanayamaGains
+from nnpid.controllers.nn_pid import NnPid, NnPidConfig
 from nnpid.controllers.pid_tv import PidTv, PidTvGains, pid_law
+from nnpid.controllers.registry import controller_names, make_controller
 from nnpid.errors import global_error, to_robot_frame
 from nnpid.metrics import position_error, summarize
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.sim import simulate
 
-FACTORIES = {
-    "feedforward": Feedforward,
-    "pid_tv": PidTv,
-    "kanayama": Kanayama,
-    "nn_pid": NnPid,
-    "nn_pid_paper": lambda: NnPid(paper_variant(), name="nn_pid_paper"),
-    "nn_pid_teacher": lambda: NnPid(NnPidConfig(mode="teacher")),
-}
 
-
-@pytest.fixture(params=sorted(FACTORIES))
+@pytest.fixture(params=[*controller_names(), "nn_pid_teacher"])
 def controller(request: pytest.FixtureRequest) -> Controller:
-    return FACTORIES[request.param]()
+    """Every registered controller (the defaults), and NN-PID in teacher mode."""
+    if request.param == "nn_pid_teacher":
+        return NnPid(NnPidConfig(mode="teacher"))
+    return make_controller(request.param, Config())
 
 
 def test_contract_finite_bounded_deterministic_and_pure(

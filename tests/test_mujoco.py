@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from nnpid.config import Config
-from nnpid.experiment import make_controller
+from nnpid.controllers.registry import make_controller
 from nnpid.metrics import summarize
 from nnpid.plants.base import Plant, PlantFailure, true_pose_of
 from nnpid.plants.kinematic import KinematicPlant

@@ -21,7 +21,8 @@ from nnpid.bench.store import StoreError, unfinished
 from nnpid.bench.suite import SUITES
 from nnpid.budget import over_budget
 from nnpid.config import Config, PlantConfig, load_config
-from nnpid.experiment import ALL_CONTROLLERS, FROZEN, Reproduction, robot_laps, run_experiment
+from nnpid.controllers.registry import controller_names, model_controllers
+from nnpid.experiment import Reproduction, robot_laps, run_experiment
 from nnpid.export.files import FORMATS, PRECISIONS, write_export
 from nnpid.interrupts import Terminated, exit_status, signals_as_exceptions
 from nnpid.learning.model import load_model
@@ -94,6 +95,7 @@ def _seed(text: str) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
+    frozen = ", ".join(model_controllers())  # controllers that need --model
     parser = _Parser(prog="nnpid", description=DESCRIPTION,
                      formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     parser.add_argument("--version", action="version", version=f"nnpid {version('nnpid')}")
@@ -121,7 +123,9 @@ def _parser() -> argparse.ArgumentParser:
         "--odometry", action="store_true", help="mujoco: pose from the wheel encoders"
     )
     common.add_argument(
-        "--model", type=Path, help=f"model.json of nnpid train: adds the controller {FROZEN}"
+        "--model",
+        type=Path,
+        help=f"model.json of nnpid train: adds the controller {frozen}",
     )
     single = _Parser(add_help=False)  # one plant scenario: reproduce and track
     single.add_argument(
@@ -140,7 +144,7 @@ def _parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     track.add_argument(
         "--controller", required=True, metavar="NAMES",
-        help=f"one of {', '.join(ALL_CONTROLLERS)} ({FROZEN} with --model), or a comma list",
+        help=f"one of {', '.join(controller_names())} ({frozen} with --model), or a comma list",
     )  # fmt: skip
     for subcommand in (reproduce, track):
         subcommand.add_argument(
@@ -194,7 +198,7 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--runs", type=int, help="seeded runs per cell (default: the suite's)")
     bench.add_argument(
         "--controllers", metavar="NAMES",
-        help=f"comma list of {', '.join(standard.controllers)} ({FROZEN} with --model; "
+        help=f"comma list of {', '.join(standard.controllers)} ({frozen} with --model; "
         "default: all)",
     )  # fmt: skip
     bench.add_argument(
@@ -374,12 +378,12 @@ def _names(option: str, text: str | None, valid: Sequence[str]) -> tuple[str, ..
 def _reproduce(args: argparse.Namespace) -> int:
     config = _config(args)
     points = None
-    controllers: tuple[str, ...] = ALL_CONTROLLERS + ((FROZEN,) if config.model else ())
+    controllers = controller_names(with_model=bool(config.model))
     if args.command == "track":
         config, points = config.with_waypoints(
             read_path(args.points, args.path_topic), str(args.points)
         )
-        controllers = _names("--controller", args.controller, (*ALL_CONTROLLERS, FROZEN))
+        controllers = _names("--controller", args.controller, controller_names(with_model=True))
     if args.record is not None:
         check_target(args.record)
     out = check_out_dir(args.out, args.overwrite)
@@ -463,7 +467,7 @@ def _bench(args: argparse.Namespace) -> int:
         controllers=_names(
             "--controllers",
             args.controllers,
-            suite.controllers + ((FROZEN,) if config.model else ()),
+            suite.controllers + (model_controllers() if config.model else ()),
         ),
         config=config,
     )

@@ -2,7 +2,9 @@
 
 Sections mirror the dataclasses they fill: [robot], [path], [timing], [reference], [pid_tv],
 [kanayama], [nn_pid], [nn_pid_paper], [nn_pid_adaptive], [rpp], [mpc], [plant], [physics],
-[train]; top-level keys `seed`, `laps`, `budget` (robot-steps, budget.py) and `model`.
+[train], and the section of any controller registered with its own parameters
+(controllers/registry.py); top-level keys `seed`, `laps`, `budget` (robot-steps, budget.py) and
+`model`.
 An unknown key, a wrong type or an out-of-range value raises ValueError naming the file and the
 field.
 """
@@ -29,6 +31,7 @@ from nnpid.controllers.nn_pid import NnPidConfig, online_variant, paper_variant
 from nnpid.controllers.pid_tv import PidTvGains
 from nnpid.controllers.pure_pursuit import NAV2_LEFT_OUT, RppParams
 from nnpid.controllers.pure_pursuit import RENAMED as RPP_RENAMED
+from nnpid.controllers.registry import REGISTRY, extra_sections
 from nnpid.learning.settings import TrainSettings
 from nnpid.plants.base import Plant
 from nnpid.plants.disturbances import DISTURBANCES, make_plant
@@ -48,6 +51,7 @@ from nnpid.trajectory.points import (
 from nnpid.trajectory.reference import Reference
 from nnpid.trajectory.timing import TooLong, paper_timing, profile_timing, recorded_timing
 
+TAUGHT = ("nn_pid", "nn_pid_paper", "nn_pid_adaptive")  # the networks taught by [pid_tv]
 OVERSHOOT = 1.5  # a chord-length curve longer than this x its way-points' polygon gets a note
 
 
@@ -172,6 +176,8 @@ class Config:
     physics: PhysicsParams = field(default_factory=PhysicsParams)
     train: TrainSettings = field(default_factory=TrainSettings)
     model: str | None = None  # model.json of `nnpid train`, for nn_pid_frozen (--model)
+    # the sections of registered controllers that have no attribute here (see `section`)
+    sections: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.seed < 0:
@@ -184,11 +190,29 @@ class Config:
             raise ValueError(f"budget must be a positive number of robot-steps, got {self.budget}")
         if not self.cost_threshold > 0:
             raise ValueError(f"cost_threshold must be positive, got {self.cost_threshold}")
-        # The network's teacher is the PID-TV of [pid_tv]: one sample controller, not two.
-        object.__setattr__(self, "nn_pid", replace(self.nn_pid, teacher=self.pid_tv))
-        object.__setattr__(self, "nn_pid_paper", replace(self.nn_pid_paper, teacher=self.pid_tv))
-        adaptive = replace(self.nn_pid_adaptive, teacher=self.pid_tv)
-        object.__setattr__(self, "nn_pid_adaptive", adaptive)
+        # Every network's teacher is the PID-TV of [pid_tv]: one sample controller, not two. A
+        # network config keeps its default teacher, which is set to pid_tv here; one that names
+        # another teacher is refused, not silently replaced.
+        for key in TAUGHT:
+            taught = getattr(self, key)
+            if taught.teacher not in (self.pid_tv, PidTvGains()):
+                raise ValueError(
+                    f"{key}.teacher: a network's teacher is pid_tv ([pid_tv]); set pid_tv "
+                    f"instead (to change pid_tv of a Config, build a new one)"
+                )
+            object.__setattr__(self, key, replace(taught, teacher=self.pid_tv))
+
+    def section(self, name: str) -> Any:
+        """The parameters in TOML section `name`: this Config's attribute ([pid_tv], [rpp], …)
+        or a registered controller's own section (its dataclass's defaults if not given)."""
+        if name in self.sections:
+            return self.sections[name]
+        params = extra_sections().get(name)
+        if params is not None:
+            return params()
+        if name not in {spec.section for spec in REGISTRY.values()}:
+            raise ValueError(f"no controller section [{name}]")
+        return getattr(self, name)
 
     def points(self) -> np.ndarray:
         pts = PAPER_POINTS if self.path.points is None else np.array(self.path.points, dtype=float)
@@ -374,7 +398,11 @@ def _unknown(cls: type, key: str, path: str, valid: list[str]) -> ValueError:
 
 def _build(cls: type, table: dict[str, Any], where: str, base: Any = None) -> Any:
     hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls) if f.init} - {"teacher", "reference_config"}
+    names = {f.name for f in dataclasses.fields(cls) if f.init} - {
+        "teacher",
+        "reference_config",
+        "sections",
+    }
     valid = sorted(names | ({"reference", "nn_pid", "nn_pid_paper"} if cls is Config else set()))
     values = {}
     for key, value in table.items():
@@ -401,7 +429,15 @@ def load_config(path: Path | None = None) -> Config:
         online = table.pop("nn_pid", {})
         paper = table.pop("nn_pid_paper", {})
         reference = table.pop("reference", {})
+        sections = {}
+        for key, params in extra_sections().items():
+            if key in table:
+                value = table.pop(key)
+                if not isinstance(value, dict):
+                    raise ValueError(f"{key} must be a table")
+                sections[key] = _build(params, value, key)
         config = _build(Config, table, "")
+        config = replace(config, sections=sections)
         if not isinstance(reference, dict):
             raise ValueError("reference must be a table")
         config = replace(config, reference_config=_build(ReferenceConfig, reference, "reference"))

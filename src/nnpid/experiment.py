@@ -17,22 +17,15 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import partial
-from pathlib import Path
 
 import numpy as np
 
 from nnpid.config import Config, PlantConfig, ReferenceConfig
 from nnpid.controllers.base import Controller
 from nnpid.controllers.feedforward import Feedforward
-from nnpid.controllers.kanayama import Kanayama
 from nnpid.controllers.mlp import parameter_names
-from nnpid.controllers.mpc import LtvMpc
-from nnpid.controllers.nn_adaptive import NnAdaptive
-from nnpid.controllers.nn_frozen import NnFrozen
-from nnpid.controllers.nn_pid import NnPid, seeded_weights, warm_config
-from nnpid.controllers.pid_tv import PidTv
-from nnpid.controllers.pure_pursuit import RegulatedPurePursuit
-from nnpid.learning.model import load_model
+from nnpid.controllers.nn_pid import NnPid, seeded_weights
+from nnpid.controllers.registry import make_controller
 from nnpid.metrics import Metrics, direction_change_table, settling_time, summarize
 from nnpid.plants.base import Plant
 from nnpid.plants.disturbances import make_plant
@@ -175,44 +168,12 @@ def evaluate(name: str, run: Run, changes: np.ndarray, nn: NnStats | None = None
 Progress = Callable[[str, int, int], None]
 
 
-# The controllers of the paper's experiment (with the trivial baseline), and the stronger modern
-# trackers to compare with.
+# The controllers of the paper's experiment (with the trivial baseline); every controller is in
+# controllers/registry.py.
 CONTROLLERS = ("feedforward", "pid_tv", "kanayama", "nn_pid", "nn_pid_paper")
-BASELINES = ("rpp", "mpc")
-ADAPTIVE = ("nn_pid_adaptive",)  # the network that learns from its tracking error (issue 8 §5)
-ALL_CONTROLLERS = CONTROLLERS + BASELINES + ADAPTIVE
-FROZEN = "nn_pid_frozen"  # the network of `nnpid train` driving alone; needs config.model
 # Controllers too slow to run SEEDS robots at once in the discriminating scenario (one run each).
 SINGLE_CONTROLLERS = ("mpc",)
 PAPER_REFERENCE = "nn_pid_paper"  # the controller run on the paper's literal feedforward
-
-
-def make_controller(name: str, config: Config) -> Controller:
-    """The controller called `name`, configured from `config`."""
-    if name == "feedforward":
-        return Feedforward()
-    if name == "pid_tv":
-        return PidTv(config.pid_tv)
-    if name == "kanayama":
-        return Kanayama(config.kanayama)
-    if name == "nn_pid":
-        if config.model is None:
-            return NnPid(config.nn_pid, name="nn_pid")
-        model = load_model(Path(config.model))  # warm start from the trained network
-        return NnPid(warm_config(config.nn_pid, model), name="nn_pid", model=model)
-    if name == "nn_pid_paper":
-        return NnPid(config.nn_pid_paper, name="nn_pid_paper")
-    if name == "nn_pid_adaptive":
-        return NnAdaptive(config.nn_pid_adaptive, name="nn_pid_adaptive")
-    if name == FROZEN:
-        if config.model is None:
-            raise ValueError(f"{FROZEN} needs a trained model (--model FILE from nnpid train)")
-        return NnFrozen(load_model(Path(config.model)), name=FROZEN)
-    if name == "rpp":
-        return RegulatedPurePursuit(config.rpp)
-    if name == "mpc":
-        return LtvMpc(config.mpc)
-    raise ValueError(f"unknown controller {name!r} (one of {', '.join(ALL_CONTROLLERS)})")
 
 
 def controller_config(name: str, config: Config) -> Config:

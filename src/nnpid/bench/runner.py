@@ -36,7 +36,7 @@ from nnpid.bench.suite import Suite, Unit, batch_seed, reference, units
 from nnpid.bench.throughput import measure
 from nnpid.budget import BUDGET
 from nnpid.config import Config
-from nnpid.experiment import make_controller
+from nnpid.controllers.registry import make_controller
 from nnpid.outdir import staged
 from nnpid.plants.base import Plant, PlantFailure
 from nnpid.sim import Run, simulate

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nnpid.config import Config
-from nnpid.experiment import ALL_CONTROLLERS
+from nnpid.controllers.registry import controller_names
 from nnpid.plants.disturbances import DISTURBANCES
 from nnpid.trajectory.paths import PATHS
 from nnpid.trajectory.reference import Reference
@@ -52,7 +52,7 @@ STANDARD = Suite(
     version=2,
     paths=tuple(PATHS),
     disturbances=DISTURBANCES,
-    controllers=ALL_CONTROLLERS,
+    controllers=controller_names(),
 )
 SUITES = {STANDARD.name: STANDARD}
 
