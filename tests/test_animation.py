@@ -103,7 +103,8 @@ def test_animation_arguments_are_checked(run, tmp_path, monkeypatch):
         animate(run, tmp_path / "run.gif", fps=0)
     with pytest.raises(ValueError, match=r"path_xy must be an \(N, 2\) array"):
         animate(run, tmp_path / "run.gif", path_xy=np.zeros((4, 3)))
-    batch = replace(run, pose=np.stack([run.pose, run.pose]))
+    per_robot = ("pose", "e", "e_r", "v", "omega", "wheel")
+    batch = replace(run, **{f: np.stack([getattr(run, f)] * 2) for f in per_robot}, extra={})
     with pytest.raises(ValueError, match="single-robot run"):
         animate(batch, tmp_path / "run.gif")
     monkeypatch.setattr(animation.shutil, "which", lambda name: None)

@@ -207,7 +207,8 @@ def test_timeseries_csv_without_telemetry_and_batches(repro: Reproduction, tmp_p
     header, _ = _read_csv(tables.write_timeseries_csv(repro.runs["pid_tv"], tmp_path / "p.csv"))
     assert header[-1] == "wheel_right_d" and "cost" not in header
     run = repro.runs["pid_tv"]
-    batch = replace(run, pose=np.stack([run.pose, run.pose]))
+    per_robot = ("pose", "e", "e_r", "v", "omega", "wheel")
+    batch = replace(run, **{f: np.stack([getattr(run, f)] * 2) for f in per_robot}, extra={})
     with pytest.raises(ValueError, match="batch"):
         tables.write_timeseries_csv(batch, tmp_path / "batch.csv")
 

@@ -7,11 +7,13 @@ robot and desired motions against their closed forms, and a batch against single
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from nnpid.controllers.feedforward import Feedforward
 from nnpid.controllers.kanayama import Kanayama
 from nnpid.controllers.pid_tv import PidTv
 from nnpid.plants.kinematic import KinematicPlant
@@ -291,3 +293,16 @@ def test_concat_runs_joins_single_runs_end_to_end(circle_two_laps):
     back = joined.select(np.arange(2 * k) < k)
     np.testing.assert_array_equal(back.e_r, first.e_r)
     np.testing.assert_array_equal(back.v, first.v)
+
+
+def test_a_run_with_mismatched_shapes_is_refused_naming_the_field(circle) -> None:
+    """Issue 11 §3: a Run with 5 poses and 7 commands is not accepted."""
+    run = simulate(Feedforward(), KinematicPlant(), circle)
+    with pytest.raises(ValueError, match=r"Run 'feedforward': v has shape \(7,\), expected"):
+        replace(run, v=np.zeros(7))
+    with pytest.raises(ValueError, match=r"extra\['cost'\] has shape \(3,\), expected"):
+        replace(run, extra={"cost": np.zeros(3)})
+    batch = simulate(Feedforward(), KinematicPlant(), circle, n_robots=2)
+    with pytest.raises(ValueError, match=r"wheel has shape"):
+        replace(batch, wheel=batch.wheel[0])
+    assert replace(batch, extra={"cost": np.zeros((2, len(circle.t)))}).n_robots == 2

@@ -45,6 +45,33 @@ class Run:
     kappa: np.ndarray
     extra: dict[str, np.ndarray] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        """Every array has K = len(t) samples, with (M,) in front of the per-robot ones (pose,
+        e, e_r, v, omega, wheel, extra) for a batch: ValueError naming the first field that
+        has not."""
+        k = len(self.t)
+        lead = np.shape(self.pose)[:-2]
+        expected = {"t": (k,), "lap": (k,), "pose_d": (k, 3), "v_d": (k,), "omega_d": (k,),
+                    "wheel_d": (k, 2), "kappa": (k,), "pose": (*lead, k, 3), "e": (*lead, k, 3),
+                    "e_r": (*lead, k, 3), "v": (*lead, k), "omega": (*lead, k),
+                    "wheel": (*lead, k, 2)}  # fmt: skip
+        if np.ndim(self.t) != 1 or len(lead) > 1:
+            raise ValueError(
+                f"Run {self.name!r}: t must have shape (K,) and pose (K, 3) or (M, K, 3), got "
+                f"{np.shape(self.t)} and {np.shape(self.pose)}"
+            )
+        for name, shape in expected.items():
+            got = np.shape(getattr(self, name))
+            if got != shape:
+                raise ValueError(f"Run {self.name!r}: {name} has shape {got}, expected {shape}")
+        for key, value in self.extra.items():
+            got = np.shape(value)
+            if got[: len(lead) + 1] != (*lead, k):
+                raise ValueError(
+                    f"Run {self.name!r}: extra[{key!r}] has shape {got}, expected "
+                    f"{(*lead, k)} in front"
+                )
+
     @property
     def n_robots(self) -> int:
         return 1 if self.pose.ndim == 2 else self.pose.shape[0]
