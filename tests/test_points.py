@@ -130,7 +130,7 @@ def test_recording_threshold() -> None:
 # The CSV parser over the spellings a user's file may have: robot-sized coordinates (no
 # subnormals, |x| <= 50 m), any separator, plain/unit/ROS-style column names in any order and
 # case, an extra column, and an optional strictly increasing t column (steps 1 ms .. 10 s).
-COORDINATE = st.floats(-50, 50, allow_nan=False, allow_subnormal=False)
+COORDINATE = physical(-50, 50)
 NAMES = {
     "plain": ("x", "y", "t"),
     "units": ("x_m", "y_m", "t_s"),
@@ -145,8 +145,8 @@ def csv_files(draw: st.DrawFn) -> tuple[str, np.ndarray, np.ndarray | None]:
     n = draw(st.integers(4, 30))
     points = np.array(draw(st.lists(st.tuples(COORDINATE, COORDINATE), min_size=n, max_size=n)))
     timed = draw(st.booleans())
-    steps = draw(st.lists(st.floats(1e-3, 10.0), min_size=n - 1, max_size=n - 1))
-    times = np.cumsum([draw(st.floats(-100.0, 100.0)), *steps]) if timed else None
+    steps = draw(st.lists(physical(1e-3, 10.0), min_size=n - 1, max_size=n - 1))
+    times = np.cumsum([draw(physical(-100.0, 100.0)), *steps]) if timed else None
     x, y, t = NAMES[draw(st.sampled_from(sorted(NAMES)))]
     columns = {x: points[:, 0], y: points[:, 1], "note": np.arange(n)}
     if times is not None:
@@ -174,7 +174,7 @@ def test_csv_parser_reads_every_spelling_back_exactly(tmp_path_factory, case) ->
     assert read.lines == list(range(2, len(points) + 2))
 
 
-@given(st.lists(st.floats(0.0, 10.0), min_size=5, max_size=20))
+@given(st.lists(physical(0.0, 10.0), min_size=5, max_size=20))
 @settings(max_examples=30, deadline=None)
 def test_times_that_do_not_increase_are_refused_naming_the_line(tmp_path_factory, t) -> None:
     path = tmp_path_factory.mktemp("csv") / "p.csv"
