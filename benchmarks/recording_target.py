@@ -1,13 +1,17 @@
 """Issue 8 §4's target: a model trained only from recordings of `pid_tv`, frozen, on paper/combined.
 
     nice -n 10 python benchmarks/recording_target.py [--runs 100] [--seeds 3] [--keep DIR]
+                                                     [--epochs 400 --patience 30]
 
 In a fresh temporary folder (or `--keep DIR`, which must not exist), runs the `nnpid` commands
 of docs/recording.md and prints each before running it:
 1. the way-points of paper, lemniscate, s_curve and tight_turn as CSV files;
 2. `nnpid track --points P.csv --controller pid_tv --scenario combined --seed S --record
    rec_P_S.mcap` for every path and seed 0 … seeds − 1;
-3. `nnpid train --from rec_*.mcap ... --out model` (no simulated data, no DAgger);
+3. `nnpid train --from rec_*.mcap ... --out model` (no simulated data, no DAgger), with
+   `--config train.toml` holding `[train] epochs, patience` when `--epochs`/`--patience` are
+   given (the defaults are sized for the ~80 000 simulated samples of a round: on the ~6 000
+   recorded ones 30 epochs are 360 Adam steps, and the fit stops still improving);
 4. `nnpid bench --paths paper --disturbances combined --controllers pid_tv,nn_pid_frozen
    --model model/model.json --runs N`;
 then the p95 final-lap max δ of both controllers, their ratio (target ≤ 1.5) and the failures.
@@ -37,7 +41,7 @@ def run(args: list[str], cwd: Path) -> None:
     subprocess.run(args, cwd=cwd, check=True, stdout=subprocess.DEVNULL)
 
 
-def measure(folder: Path, runs: int, seeds: int) -> None:
+def measure(folder: Path, runs: int, seeds: int, fit: dict[str, int]) -> None:
     recordings = []
     for path in PATHS:
         points = folder / f"{path}.csv"
@@ -48,7 +52,14 @@ def measure(folder: Path, runs: int, seeds: int) -> None:
                  "combined", "--seed", str(seed), "--out", f"track_{path}_{seed}", "--quiet",
                  "--record", rec], folder)  # fmt: skip
             recordings += ["--from", rec]
-    run([NNPID, "train", *recordings, "--out", "model", "--quiet"], folder)
+    config: list[str] = []
+    if fit:
+        (folder / "train.toml").write_text(
+            "[train]\n" + "".join(f"{k} = {v}\n" for k, v in fit.items())
+        )
+        print("# train.toml: " + ", ".join(f"{k} = {v}" for k, v in fit.items()))
+        config = ["--config", "train.toml"]
+    run([NNPID, "train", *recordings, *config, "--out", "model", "--quiet"], folder)
     run([NNPID, "bench", "--paths", "paper", "--disturbances", "combined", "--controllers",
          "pid_tv,nn_pid_frozen", "--model", "model/model.json", "--runs", str(runs), "--jobs", "2",
          "--no-throughput", "--quiet", "--out", "bench"], folder)  # fmt: skip
@@ -74,13 +85,16 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=100)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--keep", type=Path, help="work in this new folder and keep it")
+    parser.add_argument("--epochs", type=int, help="[train] epochs of the fit")
+    parser.add_argument("--patience", type=int, help="[train] patience of the fit")
     args = parser.parse_args()
+    fit = {k: v for k, v in (("epochs", args.epochs), ("patience", args.patience)) if v}
     if args.keep is not None:
         args.keep.mkdir(parents=True)
-        measure(args.keep, args.runs, args.seeds)
+        measure(args.keep, args.runs, args.seeds, fit)
     else:
         with tempfile.TemporaryDirectory() as folder:
-            measure(Path(folder), args.runs, args.seeds)
+            measure(Path(folder), args.runs, args.seeds, fit)
 
 
 if __name__ == "__main__":
