@@ -62,8 +62,9 @@ def test_reproduce_meets_the_papers_bounds(reproduced: Path) -> None:
 
 
 def test_same_seed_gives_byte_identical_outputs(reproduced: Path, tmp_path: Path) -> None:
+    """Also in one process: the outputs do not depend on --jobs (the fixture's is the cores')."""
     again = tmp_path / "again"
-    assert main(["reproduce", "--out", str(again), "--quiet"]) == 0
+    assert main(["reproduce", "--out", str(again), "--quiet", "--jobs", "1"]) == 0
     for name in ("metrics.json", "run_nn_pid.csv", "fig04_cost.png", "report.html"):
         assert (again / name).read_bytes() == (reproduced / name).read_bytes(), name
 

@@ -9,6 +9,7 @@ from collections.abc import Iterator, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import replace
+from functools import partial
 from importlib.metadata import version
 from pathlib import Path
 
@@ -29,6 +30,7 @@ from nnpid.learning.model import load_model
 from nnpid.learning.report import write_report as write_training_report
 from nnpid.learning.train import train
 from nnpid.outdir import OutputError, check_out_dir, resolve_out, staged
+from nnpid.parallel import available_cores
 from nnpid.plants.base import PlantFailure
 from nnpid.plants.disturbances import DISTURBANCES
 from nnpid.recording import Topics, check_target, read_path, read_recording, record_run
@@ -94,6 +96,17 @@ def _seed(text: str) -> int:
     return value
 
 
+def _jobs(text: str) -> int:
+    """--jobs: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 def _parser() -> argparse.ArgumentParser:
     frozen = ", ".join(model_controllers())  # controllers that need --model
     parser = _Parser(prog="nnpid", description=DESCRIPTION,
@@ -153,6 +166,10 @@ def _parser() -> argparse.ArgumentParser:
         subcommand.add_argument(
             "--record", type=Path, metavar="FILE",
             help="also write the first controller's run as FILE.mcap (ROS 2) or FILE.csv",
+        )  # fmt: skip
+        subcommand.add_argument(
+            "--jobs", type=_jobs, default=available_cores(),
+            help="worker processes for the runs and figures (default: the cores, %(default)s)",
         )  # fmt: skip
     training = command("train", "train the stand-alone network on the PID-TV", [])
     training.add_argument("--out", type=Path, required=True, help="output folder (created)")
@@ -238,16 +255,19 @@ class _Progress:
         self.bar: tqdm | None = None
         self.name = ""
 
-    def __call__(self, name: str, k: int, total: int) -> None:
+    def __call__(self, name: str, done: float, total: int) -> None:
+        """`done` of `total` pieces of work called `name` (a float: parts count by fraction)."""
         if not self.enabled:
             return
         if name != self.name:
             self.close()
             self.name = name
-            self.bar = tqdm(total=total, desc=f"{name:<13}", unit="step", leave=False, disable=None)
-        if self.bar is not None and k % 50 == 0:
-            self.bar.n = k
-            self.bar.refresh()
+            self.bar = tqdm(
+                total=total, desc=f"{name:<13}", leave=False, disable=None,
+                bar_format="{desc} {percentage:3.0f}%|{bar}| {elapsed}<{remaining}",
+            )  # fmt: skip
+        if self.bar is not None:
+            self.bar.update(done - self.bar.n)
 
     def close(self) -> None:
         if self.bar is not None:
@@ -313,9 +333,9 @@ def _run(args: argparse.Namespace) -> int:
     except StoreError as exc:  # the bench's store is busy, from other arguments or damaged
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except BrokenProcessPool:  # the OS killed a worker (out of memory?): the store is intact
-        print("error: a bench worker process died (killed by the system?); run the same "
-              "command again to resume", file=sys.stderr)  # fmt: skip
+    except BrokenProcessPool:  # the OS killed a worker (out of memory?): a bench's store is intact
+        print("error: a worker process died (killed by the system?); run the same command "
+              "again (a bench resumes)", file=sys.stderr)  # fmt: skip
         return 1
 
 
@@ -401,15 +421,17 @@ def _reproduce(args: argparse.Namespace) -> int:
     with staged(out, args.overwrite, args.command) as tmp:
         # A diverging controller is reported by Diverged in one line, not by numpy's warnings.
         with np.errstate(over="ignore", invalid="ignore"):
-            repro = run_experiment(config, controllers, points, progress)
+            repro = run_experiment(config, controllers, points, progress, jobs=args.jobs)
             baseline = None
             if config.plant != PlantConfig():
+                ideal = replace(config, plant=PlantConfig())
                 baseline = run_experiment(
-                    replace(config, plant=PlantConfig()), controllers, points, discriminating=False
+                    ideal, controllers, points, discriminating=False, jobs=args.jobs
                 )
         progress.close()
         with _past_validation():
-            write_outputs(repro, tmp, baseline)
+            write_outputs(repro, tmp, baseline, args.jobs, partial(progress, "writing"))
+        progress.close()
         if args.record is not None:
             record_run(args.record, repro.runs[controllers[0]], config.robot)
         if args.animate:

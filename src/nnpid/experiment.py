@@ -27,6 +27,7 @@ from nnpid.controllers.mlp import parameter_names
 from nnpid.controllers.nn_pid import NnPid, seeded_weights
 from nnpid.controllers.registry import make_controller
 from nnpid.metrics import Metrics, direction_change_table, settling_time, summarize
+from nnpid.parallel import Task, Tick, run_tasks
 from nnpid.plants.base import Plant
 from nnpid.plants.disturbances import make_plant
 from nnpid.sim import Run, check_finite, concat_runs, simulate
@@ -165,7 +166,7 @@ def evaluate(name: str, run: Run, changes: np.ndarray, nn: NnStats | None = None
     return Evaluation(name=name, run=run, metrics=summarize(run), table3=table3, nn=nn)
 
 
-Progress = Callable[[str, int, int], None]
+Progress = Callable[[str, float, int], None]
 
 
 # The controllers of the paper's experiment (with the trivial baseline); every controller is in
@@ -202,6 +203,7 @@ def run_experiment(
     points: np.ndarray | None = None,
     progress: Progress | None = None,
     discriminating: bool = True,
+    jobs: int = 1,
 ) -> Reproduction:
     """Track the configured path with each controller, in the ideal and discriminating scenarios.
 
@@ -217,6 +219,9 @@ def run_experiment(
     every controller but SINGLE_CONTROLLERS in the discriminating one, whose single-seed
     evaluations are robot 0 of those batches.
     A run whose poses or commands become non-finite raises Diverged: it has failed.
+    Every run and batch is a task of its own, run `jobs` at a time in worker processes
+    (parallel.py); the results are the same for any `jobs`. progress(label, done, total) is told
+    how many of the `total` tasks are done (a float: running tasks count by their fraction).
     """
     pts = config.points() if points is None else points
     for name in controllers:
@@ -224,40 +229,37 @@ def run_experiment(
     lap = config.reference(config.curve(pts))
     changes = lap.direction_changes()
     names = _with_paper_feedforward(controllers)
+    ideal = _Scenario(config.make_plant)
+    tasks: list[Task[_Outcome]] = [
+        partial(_timed, partial(_episode, name, config, pts, ideal)) for name in names
+    ]
+    # spreads run 10 robots at once: on the kinematic plants only (MuJoCo would take minutes)
+    networks = [name for name in names if isinstance(_controller(name, config), NnPid)]
+    spread_names = networks if config.plant.kind == "kinematic" else []
+    tasks += [partial(_timed, partial(_spread, name, config, pts, ideal)) for name in spread_names]
+    hard_names = [name for name in names if name != "feedforward_paper"] if discriminating else []
+    scenario = _discriminating(config)
+    for name in hard_names:
+        task = _episode if name in SINGLE_CONTROLLERS else _spread
+        tasks.append(partial(_timed, partial(task, name, config, pts, scenario, frozen=False)))
+    tick = None if progress is None else partial(progress, "simulating")
+    results = iter(run_tasks(tasks, jobs, tick))
     runs: dict[str, Run] = {}
     evaluations: dict[str, Evaluation] = {}
     wall_s: dict[str, float] = {}
-    ideal = _Scenario(config.make_plant)
-    for name in names:
-        total = lap.n_samples * config.laps
-        tick = None if progress is None else (lambda k, n=name, m=total: progress(n, k, m))
-        start = time.perf_counter()
-        run, parts = _episode(name, config, pts, ideal, tick)
-        wall_s[name] = time.perf_counter() - start
-        runs[name] = run
-        evaluations |= {label: evaluate(label, part, changes, nn) for label, (part, nn) in parts}
-    # spreads run 10 robots at once: on the kinematic plants only (MuJoCo would take minutes)
+    for name, outcome in zip(names, results, strict=False):
+        assert outcome.run is not None  # an episode's
+        runs[name], wall_s[name] = outcome.run, outcome.seconds
+        evaluations |= outcome.evaluations(changes)
     spreads: dict[str, dict[str, Spread]] = {}
-    if config.plant.kind == "kinematic":  # 10 robots at once: MuJoCo would take minutes
-        spreads["ideal"] = {
-            label: spread
-            for name in names
-            if isinstance(_controller(name, config), NnPid)
-            for label, spread in _spread(name, config, pts, ideal)[1].items()
-        }
+    if spread_names:
+        spreads["ideal"] = {k: v for _ in spread_names for k, v in next(results).spreads.items()}
     hard: dict[str, Evaluation] = {}
     if discriminating:
-        scenario = _discriminating(config)
         spreads["discriminating"] = {}
-        for name in names:
-            if name == "feedforward_paper":
-                continue
-            if name in SINGLE_CONTROLLERS:
-                _, parts = _episode(name, config, pts, scenario, None, frozen=False)
-            else:
-                parts, spread = _spread(name, config, pts, scenario)
-                spreads["discriminating"] |= spread
-            hard |= {label: evaluate(label, part, changes, nn) for label, (part, nn) in parts}
+        for outcome in results:
+            spreads["discriminating"] |= outcome.spreads
+            hard |= outcome.evaluations(changes)
     nn = make_controller("nn_pid", config)
     params = parameter_names(nn.network.sizes if isinstance(nn, NnPid) else ())
     return Reproduction(pts, lap, runs, evaluations, params, config.plant, wall_s, hard, spreads)
@@ -286,6 +288,37 @@ def robot_laps(config: Config, controllers: tuple[str, ...], discriminating: boo
 
 
 Parts = list[tuple[str, tuple[Run, NnStats | None]]]
+TICK_EVERY = 50  # control steps between a task's progress reports
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    """One task of run_experiment: its reported slices with their NN statistics, the whole run
+    of an episode, the spreads of a batch, and its wall-clock time."""
+
+    parts: Parts
+    run: Run | None = None
+    spreads: dict[str, Spread] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def evaluations(self, changes: np.ndarray) -> dict[str, Evaluation]:
+        return {label: evaluate(label, part, changes, nn) for label, (part, nn) in self.parts}
+
+
+def _timed(task: Callable[[Tick], _Outcome], _: None, tick: Tick) -> _Outcome:
+    start = time.perf_counter()
+    outcome = task(tick)
+    return replace(outcome, seconds=time.perf_counter() - start)
+
+
+def _steps(tick: Tick, offset: int, total: int) -> Callable[[int], None]:
+    """A simulation's step callback reporting (offset + k + 1) / total of a task to `tick`."""
+
+    def step(k: int) -> None:
+        if k % TICK_EVERY == 0:
+            tick((offset + k + 1) / total)
+
+    return step
 
 
 def _controller(name: str, config: Config, n_robots: int = 1) -> Controller:
@@ -305,18 +338,20 @@ def _episode(
     config: Config,
     points: np.ndarray,
     scenario: _Scenario,
-    tick: Callable[[int], None] | None,
+    tick: Tick,
     frozen: bool = True,
-) -> tuple[Run, Parts]:
+) -> _Outcome:
     """One controller's run over every lap, and its reported slices with their NN statistics
     (and, with `frozen`, a network's lap with its learned weights frozen)."""
     own = controller_config(name, config)
     lap = own.reference(own.curve(points))
     controller = _controller(name, own)
-    run = check_finite(_simulate(controller, own, lap, scenario, tick))
+    total = lap.n_samples * (own.laps + (frozen and isinstance(controller, NnPid)))
+    steps = partial(_steps, tick, total=total)
+    run = check_finite(_simulate(controller, own, lap, scenario, steps))
     first, last = run.select(run.lap == 0), run.select(run.lap == own.laps - 1)
     if not isinstance(controller, NnPid):
-        return run, [(f"{name}_first_lap", (first, None)), (name, (last, None))]
+        return _Outcome([(f"{name}_first_lap", (first, None)), (name, (last, None))], run)
     supervised = controller.config.trust_region is not None and controller.config.mode == "online"
     threshold = own.cost_threshold
     parts: Parts = [
@@ -327,7 +362,7 @@ def _episode(
         alone = controller.with_config(mode="frozen", trust_region=None)
         frozen_run = check_finite(simulate(
             alone, scenario.make_plant(), lap, robot=own.robot, seed=own.seed, keep_learned=True,
-            name=f"{name}_online_frozen",
+            name=f"{name}_online_frozen", progress=_steps(tick, own.laps * lap.n_samples, total),
         ))  # fmt: skip
         parts.append(
             (
@@ -335,20 +370,26 @@ def _episode(
                 (frozen_run, nn_stats(frozen_run, frozen_run, threshold, False)),
             )
         )
-    return run, parts
+    return _Outcome(parts, run)
 
 
 def _spread(
-    name: str, config: Config, points: np.ndarray, scenario: _Scenario
-) -> tuple[Parts, dict[str, Spread]]:
+    name: str,
+    config: Config,
+    points: np.ndarray,
+    scenario: _Scenario,
+    tick: Tick,
+    frozen: bool = False,
+) -> _Outcome:
     """NAME_first_lap and NAME over SEEDS as one batch: robot 0's slices (with their NN
-    statistics) and every metric's spread."""
+    statistics) and every metric's spread. (`frozen` is _episode's; a spread has no frozen lap.)"""
     own = controller_config(name, config)
     lap = own.reference(own.curve(points))
     ref = lap.laps(own.laps) if lap.closed else lap
     controller = _controller(name, own, len(SEEDS))
     batch = simulate(controller, scenario.make_plant(), ref, robot=own.robot,
-                     n_robots=len(SEEDS), seed=own.seed)  # fmt: skip
+                     n_robots=len(SEEDS), seed=own.seed,
+                     progress=_steps(tick, 0, ref.n_samples))  # fmt: skip
     labels = ((f"{name}_first_lap", 0), (name, own.laps - 1 if lap.closed else 0))
     values: dict[str, dict[str, list[float]]] = {label: {} for label, _ in labels}
     network = isinstance(controller, NnPid)
@@ -371,7 +412,7 @@ def _spread(
         label: Spread(seeds, {k: np.array(v) for k, v in per.items()})
         for label, per in values.items()
     }
-    return parts, spreads
+    return _Outcome(parts, spreads=spreads)
 
 
 def _simulate(
@@ -379,25 +420,22 @@ def _simulate(
     config: Config,
     lap: Reference,
     scenario: _Scenario,
-    tick: Callable[[int], None] | None,
+    steps: Callable[[int], Callable[[int], None]],
 ) -> Run:
     """All laps in one closed loop; each pass of an open path is a new episode from its start
-    (a network keeps what it has learned)."""
+    (a network keeps what it has learned). steps(offset) is the step callback of a simulation
+    starting `offset` steps into the task."""
     plant = scenario.make_plant()
     if lap.closed:
         ref = lap.laps(config.laps)
-        return simulate(controller, plant, ref, robot=config.robot, seed=config.seed, progress=tick)
+        return simulate(
+            controller, plant, ref, robot=config.robot, seed=config.seed, progress=steps(0)
+        )
     passes = []
     for i in range(config.laps):
-        offset = i * lap.n_samples
-        step_tick = None if tick is None else partial(_shifted, tick, offset)
         run = simulate(
             controller, plant, lap, robot=config.robot, seed=config.seed, keep_learned=i > 0,
-            progress=step_tick,
+            progress=steps(i * lap.n_samples),
         )  # fmt: skip
         passes.append(replace(run, t=run.t + i * (lap.duration + lap.dt), lap=run.lap + i))
     return concat_runs(passes)
-
-
-def _shifted(tick: Callable[[int], None], offset: int, k: int) -> None:
-    tick(k + offset)

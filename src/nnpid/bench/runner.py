@@ -3,24 +3,17 @@
 Finished units go to the bench's store (bench/store.py: SQLite, one transaction per unit, locked
 against a second process). Started again with the same arguments and code, a bench loads them
 and computes only the others. When every unit is done the outputs are written to a temporary
-sibling, moved into place, and the store is removed. Worker processes ignore SIGINT (the parent
-handles it), are terminated at once when the parent is interrupted, and die with the parent
-even when it is killed (PR_SET_PDEATHSIG on Linux, and a watchdog on the parent's pid).
+sibling, moved into place, and the store is removed. The worker processes are those of
+parallel.py (they stop with the parent).
 """
 
 from __future__ import annotations
 
-import ctypes
-import multiprocessing
 import os
-import signal
-import sys
-import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from contextlib import contextmanager
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import asdict, dataclass, replace
 from hashlib import sha256
 from importlib.metadata import version
@@ -38,6 +31,7 @@ from nnpid.budget import BUDGET
 from nnpid.config import Config
 from nnpid.controllers.registry import make_controller
 from nnpid.outdir import staged
+from nnpid.parallel import worker_pool
 from nnpid.plants.base import Plant, PlantFailure
 from nnpid.sim import Run, simulate
 from nnpid.trajectory.reference import Reference
@@ -186,7 +180,7 @@ def _compute(
         for unit in pending:
             yield unit, run_unit(bench, unit, refs[unit.path])
         return
-    with _pool(jobs) as pool:
+    with worker_pool(jobs) as pool:
         futures: dict[Future[UnitResult], Unit] = {}
         queue = iter(pending)
         # Keep a few units per worker in flight: finished units are saved as they arrive.
@@ -204,41 +198,6 @@ def _compute(
                     futures[pool.submit(run_unit, bench, following, refs[following.path])] = (
                         following
                     )
-
-
-@contextmanager
-def _pool(jobs: int) -> Iterator[ProcessPoolExecutor]:
-    """Worker processes that end with the block: at once if it is left by an exception."""
-    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init,
-                               initargs=(os.getpid(),))  # fmt: skip
-    try:
-        yield pool
-    except BaseException:
-        for child in multiprocessing.active_children():  # the pool's workers
-            child.terminate()
-        raise
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-
-
-PR_SET_PDEATHSIG = 1  # linux/prctl.h
-WATCHDOG_PERIOD_S = 1.0
-
-
-def _worker_init(parent: int) -> None:
-    """In each worker: leave SIGINT to the parent, and die with the parent."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    if sys.platform == "linux":
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-    threading.Thread(target=_watch, args=(parent,), daemon=True).start()
-
-
-def _watch(parent: int) -> None:
-    """Exit as soon as the parent is gone (where PR_SET_PDEATHSIG is missing or came late)."""
-    while os.getppid() == parent:
-        time.sleep(WATCHDOG_PERIOD_S)
-    os._exit(1)
 
 
 def per_step_us(bench: Bench, results: list[UnitResult]) -> dict[str, float]:

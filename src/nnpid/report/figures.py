@@ -455,13 +455,17 @@ FIGURES: dict[str, Maker] = {
 }
 
 
+def write_figure(repro: Reproduction, stem: str, path: Path) -> None:
+    """Draw figure `stem` of FIGURES and save it as a PNG at `path` (no metadata)."""
+    FIGURES[stem](repro).savefig(path, dpi=DPI, metadata={"Software": None})
+
+
 def write_figures(repro: Reproduction, out_dir: Path) -> dict[str, Path]:
     """Write Figures 3-12 as ``<stem>.png`` into `out_dir`; returns {stem: path} in paper order."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written: dict[str, Path] = {}
-    for stem, make in FIGURES.items():
-        path = out_dir / f"{stem}.png"
-        make(repro).savefig(path, dpi=DPI, metadata={"Software": None})
-        written[stem] = path
+    for stem in FIGURES:
+        write_figure(repro, stem, out_dir / f"{stem}.png")
+        written[stem] = out_dir / f"{stem}.png"
     return written

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,8 @@ from nnpid.experiment import (
     Evaluation,
     Reproduction,
 )
-from nnpid.report.figures import write_figures
+from nnpid.parallel import Task, Tick, run_tasks
+from nnpid.report.figures import FIGURES, write_figure
 from nnpid.report.html import write_report
 from nnpid.report.tables import (
     table3_markdown,
@@ -94,28 +96,48 @@ def _no_value_as_null(value: Any) -> Any:
     return value
 
 
-def write_outputs(repro: Reproduction, out: Path, baseline: Reproduction | None = None) -> None:
+def write_outputs(
+    repro: Reproduction,
+    out: Path,
+    baseline: Reproduction | None = None,
+    jobs: int = 1,
+    progress: Callable[[float, int], None] | None = None,
+) -> None:
     """Write metrics.json, CSVs, Table 3, figures and the reports into the folder `out`.
 
     baseline: the same experiment on another plant, put side by side in metrics.json and the
-    report (see :func:`metrics_document`).
+    report (see :func:`metrics_document`). The figures and run CSVs are drawn and written `jobs`
+    at a time in worker processes (the files do not depend on `jobs`); progress(done, total)
+    counts them.
     """
     document = metrics_document(repro, baseline)
     text = json.dumps(_no_value_as_null(document), indent=2, allow_nan=False)
     (out / "metrics.json").write_text(text + "\n")
     write_trajectory_csv(repro.reference, out / "trajectory.csv")
-    for name, run in repro.runs.items():
-        write_timeseries_csv(run, out / f"run_{name}.csv")
-    for name, ev in repro.evaluations.items():
-        if name.endswith("_online_frozen"):
-            write_timeseries_csv(ev.run, out / f"run_{name}.csv")
     write_table3_csv(repro, out / "table3.csv")
     (out / "table3.md").write_text(table3_markdown(repro) + "\n")
-    figures = write_figures(repro, out)
+    run_tasks(file_tasks(repro, out), jobs, progress, shared=repro)
+    figures = {stem: out / f"{stem}.png" for stem in FIGURES}
     notes = differences(repro)
     if baseline is not None:
         notes += "\n\n" + plant_comparison(repro, baseline)
     write_report(repro, figures, out, notes)
+
+
+def file_tasks(repro: Reproduction, out: Path) -> list[Task[None]]:
+    """One task per figure and per run CSV, the costliest (the figures) first."""
+    tasks: list[Task[None]] = [partial(_figure, stem, out) for stem in FIGURES]
+    names = [*repro.runs, *(n for n in repro.evaluations if n.endswith("_online_frozen"))]
+    return tasks + [partial(_run_csv, name, out) for name in names]
+
+
+def _figure(stem: str, out: Path, repro: Reproduction, _: Tick) -> None:
+    write_figure(repro, stem, out / f"{stem}.png")
+
+
+def _run_csv(name: str, out: Path, repro: Reproduction, _: Tick) -> None:
+    run = repro.runs[name] if name in repro.runs else repro.evaluations[name].run
+    write_timeseries_csv(run, out / f"run_{name}.csv")
 
 
 def _mm(value: float) -> str:

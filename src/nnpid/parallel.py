@@ -1,0 +1,129 @@
+"""Independent pieces of work over worker processes, with the results in the order given.
+
+Used by `reproduce`/`track` (one task per run, figure or CSV) and by the bench. Worker processes
+ignore SIGINT (the parent handles it), are terminated at once when the parent is interrupted,
+and die with the parent even when it is killed (PR_SET_PDEATHSIG on Linux, and a watchdog on
+the parent's pid). Results do not depend on the number of workers: every task is seeded by
+its own arguments, never by the process it runs in.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import multiprocessing
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+Tick = Callable[[float], None]
+"""A task's progress: the fraction of it done, in [0, 1]."""
+Task = Callable[[Any, Tick], T]
+"""A piece of work, called with the read-only data shared by every task, and its tick."""
+
+POLL_S = 0.25  # how often the parent reports progress while tasks run
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its affinity mask where the system has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def run_tasks(
+    tasks: Sequence[Task[T]],
+    jobs: int,
+    progress: Callable[[float, int], None] | None = None,
+    shared: Any = None,
+) -> list[T]:
+    """Every task's result, in order; up to `jobs` at once in worker processes (1: in this one).
+
+    Each task is called as task(shared, tick): `shared` is handed to each worker once when it
+    starts (not once per task; with the fork start method, without being pickled), and tick may
+    be called with the task's fraction done. progress(done, len(tasks)) is called with the tasks'
+    summed fractions at least every POLL_S s. A task's exception is raised here, after the
+    other workers are stopped. Tasks and their results must pickle.
+    """
+    done = [0.0] * len(tasks)
+
+    def report() -> None:
+        if progress is not None:
+            progress(sum(done), len(tasks))
+
+    if jobs <= 1 or len(tasks) <= 1:
+        results = []
+        for i, task in enumerate(tasks):
+
+            def tick(fraction: float, i: int = i) -> None:
+                done[i] = fraction
+                report()
+
+            results.append(task(shared, tick))
+            tick(1.0)
+        return results
+    progress_slots = multiprocessing.RawArray("d", len(tasks))
+    with worker_pool(min(jobs, len(tasks)), (progress_slots, shared)) as pool:
+        futures = [pool.submit(_call, i, task) for i, task in enumerate(tasks)]
+        pending = set(futures)
+        while pending:
+            _, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+            done[:] = [1.0 if f.done() else progress_slots[i] for i, f in enumerate(futures)]
+            report()
+        return [future.result() for future in futures]
+
+
+_WORKER: tuple[Any, Any] = (None, None)  # in a worker: the progress slots and the shared data
+
+
+def _call(index: int, task: Task[T]) -> T:
+    slots, shared = _WORKER
+
+    def tick(fraction: float) -> None:
+        slots[index] = fraction
+
+    return task(shared, tick)
+
+
+@contextmanager
+def worker_pool(jobs: int, data: tuple[Any, Any] = (None, None)) -> Iterator[ProcessPoolExecutor]:
+    """Worker processes that end with the block: at once if it is left by an exception.
+    `data` is kept by each worker for run_tasks' tasks."""
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init,
+                               initargs=(os.getpid(), data))  # fmt: skip
+    try:
+        yield pool
+    except BaseException:
+        for child in multiprocessing.active_children():  # the pool's workers
+            child.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+WATCHDOG_PERIOD_S = 1.0
+
+
+def _worker_init(parent: int, data: tuple[Any, Any]) -> None:
+    """In each worker: leave SIGINT to the parent, and die with the parent."""
+    global _WORKER
+    _WORKER = data
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if sys.platform == "linux":
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    threading.Thread(target=_watch, args=(parent,), daemon=True).start()
+
+
+def _watch(parent: int) -> None:
+    """Exit as soon as the parent is gone (where PR_SET_PDEATHSIG is missing or came late)."""
+    while os.getppid() == parent:
+        time.sleep(WATCHDOG_PERIOD_S)
+    os._exit(1)
