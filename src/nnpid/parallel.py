@@ -100,7 +100,7 @@ def worker_pool(jobs: int, data: tuple[Any, Any] = (None, None)) -> Iterator[Pro
     try:
         yield pool
     except BaseException:
-        for child in multiprocessing.active_children():  # the pool's workers
+        for child in list((pool._processes or {}).values()):  # this pool's workers, no others
             child.terminate()
         raise
     finally:
