@@ -23,6 +23,7 @@ import nnpid.bench.runner as runner
 from nnpid.bench.suite import STANDARD
 from nnpid.cli import main
 from nnpid.config import Config
+from nnpid.interrupts import raise_if_interrupted, signals_as_exceptions
 from nnpid.trajectory.paths import path_curve, path_points
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="needs /proc and fork")
@@ -264,3 +265,21 @@ def test_an_interrupt_while_the_arguments_are_parsed_is_one_line(
     monkeypatch.setattr(cli, "_parser", Interrupted)
     assert cli.main(["reproduce", "--out", "unused"]) == 130
     assert capsys.readouterr().err == "interrupted\n"
+
+
+def test_a_signal_python_swallows_is_raised_again_silently(capsys) -> None:
+    """A signal whose exception lands in a __del__ ("Exception ignored in …") is not lost: no
+    message, and raise_if_interrupted (before outputs are moved into place) raises it again."""
+
+    class Dropped:
+        def __del__(self) -> None:
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(10_000):  # the handler runs here, inside __del__
+                pass
+
+    with signals_as_exceptions():
+        Dropped()  # deleted at once: its __del__ swallows the KeyboardInterrupt
+        with pytest.raises(KeyboardInterrupt):
+            raise_if_interrupted()
+    raise_if_interrupted()  # outside the block: forgotten
+    assert "Exception ignored" not in capsys.readouterr().err

@@ -35,6 +35,8 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
+from nnpid.interrupts import raise_if_interrupted
+
 MARKER = ".nnpid.json"
 MARKER_VERSION = 1
 _PARTIAL = ".partial"  # suffix of staging folders: .NAME.XXXXXXXX.partial
@@ -213,6 +215,7 @@ def staged(out: Path, overwrite: bool, command: str) -> Iterator[Path]:
     try:
         try:
             yield tmp
+            raise_if_interrupted()  # a signal Python swallowed: the work is not to be kept
             (tmp / _OWNER).unlink()
             write_marker(tmp, command)
             os.chmod(tmp, 0o777 & ~_umask())

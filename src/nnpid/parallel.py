@@ -21,6 +21,8 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
+from nnpid.interrupts import raise_if_interrupted
+
 T = TypeVar("T")
 Tick = Callable[[float], None]
 """A task's progress: the fraction of it done, in [0, 1]."""
@@ -66,6 +68,7 @@ def run_tasks(
                 report()
 
             results.append(task(shared, tick))
+            raise_if_interrupted()
             tick(1.0)
         return results
     progress_slots = multiprocessing.RawArray("d", len(tasks))
@@ -74,6 +77,7 @@ def run_tasks(
         pending = set(futures)
         while pending:
             _, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+            raise_if_interrupted()
             done[:] = [1.0 if f.done() else progress_slots[i] for i, f in enumerate(futures)]
             report()
         return [future.result() for future in futures]
