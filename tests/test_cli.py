@@ -61,12 +61,29 @@ def test_reproduce_meets_the_papers_bounds(reproduced: Path) -> None:
     assert runs["nn_pid"]["max_angular_velocity_error_radps"] <= 0.0007
 
 
-def test_same_seed_gives_byte_identical_outputs(reproduced: Path, tmp_path: Path) -> None:
-    """Also in one process: the outputs do not depend on --jobs (the fixture's is the cores')."""
+def test_the_written_config_reproduces_the_run_byte_identically(
+    reproduced: Path, tmp_path: Path
+) -> None:
+    """--config DIR/config.toml (the effective configuration) gives the same outputs, byte for
+    byte, also in one process (the fixture's --jobs is the cores'); only the provenance block
+    (date, command line) differs."""
     again = tmp_path / "again"
-    assert main(["reproduce", "--out", str(again), "--quiet", "--jobs", "1"]) == 0
-    for name in ("metrics.json", "run_nn_pid.csv", "fig04_cost.png", "report.html"):
+    config = reproduced / "config.toml"
+    assert main(["reproduce", "--out", str(again), "--quiet", "--jobs", "1", "--config",
+                 str(config)]) == 0  # fmt: skip
+    names = sorted(p.name for p in reproduced.iterdir() if not p.name.startswith("."))
+    assert sorted(p.name for p in again.iterdir() if not p.name.startswith(".")) == names
+    for name in names:
+        if name in ("metrics.json", "report.html", "report.md"):
+            continue
         assert (again / name).read_bytes() == (reproduced / name).read_bytes(), name
+    first, second = (json.loads((d / "metrics.json").read_text()) for d in (reproduced, again))
+    assert first.pop("provenance")["command"] == f"nnpid reproduce --out {reproduced} --quiet"
+    assert second.pop("provenance")["command"].endswith(f"--config {config}")
+    assert first == second
+    for name in ("report.md", "report.html"):
+        texts = [(d / name).read_text().split("Provenance")[0] for d in (reproduced, again)]
+        assert texts[0] == texts[1], name
 
 
 def test_another_seed_changes_the_network_only() -> None:

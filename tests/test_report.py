@@ -15,6 +15,7 @@ from matplotlib.image import imread
 
 from nnpid.controllers.mlp import parameter_names
 from nnpid.errors import global_error, to_robot_frame
+from nnpid.errors import wrap_angle
 from nnpid.experiment import PAPER_TABLE3, Reproduction, evaluate, nn_stats
 from nnpid.report import figures, html, tables
 from nnpid.robot import Robot
@@ -180,21 +181,29 @@ def test_metrics_markdown_has_every_evaluation_and_the_paper(repro: Reproduction
 def test_timeseries_csv_round_trips_exactly(repro: Reproduction, tmp_path: Path) -> None:
     run = repro.runs["nn_pid"]
     header, body = _read_csv(tables.write_timeseries_csv(run, tmp_path / "run.csv"))
-    assert header[:4] == ["t", "lap", "x", "y"] and header[-1] == "clipped"
+    assert header[:5] == ["t_s", "lap", "x_m", "y_m", "theta_rad"] and header[-1] == "clipped"
     assert len(body) == len(run.t)
     cols = {name: [row[i] for row in body] for i, name in enumerate(header)}
     expected = {
-        "t": run.t,
         "lap": run.lap,
-        "theta_d": run.pose_d[:, 2],
-        "e_y": run.e[:, 1],
-        "e_thetar": run.e_r[:, 2],
-        "omega": run.omega,
-        "wheel_right_d": run.wheel_d[:, 1],
+        "theta_unwrapped_rad": run.pose[:, 2],
+        "e_y_m": run.e[:, 1],
+        "e_thetar_rad": run.e_r[:, 2],
+        "omega_radps": run.omega,
+        "wheel_right_d_radps": run.wheel_d[:, 1],
         "cost": run.extra["cost"],
-        "u_n_omega": run.extra["u_n"][:, 1],
+        "u_n_omega_radps": run.extra["u_n"][:, 1],
         "clipped": run.extra["clipped"],
     }
+    # times without float noise (k Δt to 1 ns), angles wrapped to [-π, π)
+    t = np.array([float(c) for c in cols["t_s"]])
+    np.testing.assert_allclose(t, run.t, rtol=0, atol=1e-9)
+    assert all(len(c) <= 12 for c in cols["t_s"])  # "58.3", never "58.300000000000004"
+    for name, angle in (("theta_rad", run.pose[:, 2]), ("theta_d_rad", run.pose_d[:, 2])):
+        read = np.array([float(c) for c in cols[name]])
+        assert ((-np.pi <= read) & (read < np.pi)).all(), name
+        np.testing.assert_allclose(np.cos(read), np.cos(angle), atol=1e-12)
+        np.testing.assert_allclose(np.sin(read), np.sin(angle), atol=1e-12)
     for name, values in expected.items():
         read = np.array([float(c) for c in cols[name]])
         np.testing.assert_array_equal(read, np.asarray(values, dtype=float), err_msg=name)
@@ -205,7 +214,7 @@ def test_timeseries_csv_round_trips_exactly(repro: Reproduction, tmp_path: Path)
 
 def test_timeseries_csv_without_telemetry_and_batches(repro: Reproduction, tmp_path: Path) -> None:
     header, _ = _read_csv(tables.write_timeseries_csv(repro.runs["pid_tv"], tmp_path / "p.csv"))
-    assert header[-1] == "wheel_right_d" and "cost" not in header
+    assert header[-1] == "wheel_right_d_radps" and "cost" not in header
     run = repro.runs["pid_tv"]
     per_robot = ("pose", "e", "e_r", "v", "omega", "wheel")
     batch = replace(run, **{f: np.stack([getattr(run, f)] * 2) for f in per_robot}, extra={})
@@ -216,10 +225,14 @@ def test_timeseries_csv_without_telemetry_and_batches(repro: Reproduction, tmp_p
 def test_trajectory_csv_round_trips_exactly(repro: Reproduction, tmp_path: Path) -> None:
     ref = repro.reference
     header, body = _read_csv(tables.write_trajectory_csv(ref, tmp_path / "trajectory.csv"))
-    assert header == ["t", "x_d", "y_d", "theta_d", "v_d", "omega_d", "kappa"]
+    assert header == [
+        "t_s", "x_d_m", "y_d_m", "theta_d_rad", "v_d_mps", "omega_d_radps", "kappa_per_m"
+    ]  # fmt: skip
     read = np.array(body, dtype=float)
-    expected = np.column_stack([ref.t, ref.pose, ref.v, ref.omega, ref.kappa])
-    np.testing.assert_array_equal(read, expected)
+    expected = np.column_stack([ref.pose[:, :2], ref.v, ref.omega, ref.kappa])
+    np.testing.assert_array_equal(read[:, [1, 2, 4, 5, 6]], expected)
+    np.testing.assert_allclose(read[:, 0], ref.t, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(read[:, 3], wrap_angle(ref.pose[:, 2]), rtol=0, atol=0)
 
 
 # --- figures -------------------------------------------------------------------------------------

@@ -32,6 +32,7 @@ from nnpid.learning.train import train
 from nnpid.outdir import OutputError, check_out_dir, resolve_out, staged
 from nnpid.parallel import available_cores
 from nnpid.plants.base import PlantFailure
+from nnpid.provenance import config_toml, provenance
 from nnpid.plants.disturbances import DISTURBANCES
 from nnpid.recording import Topics, check_target, read_path, read_recording, record_run
 from nnpid.recording.pairs import recorded_pairs
@@ -298,6 +299,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         command = None
         try:  # a signal while the arguments are parsed is an interrupt too
             args = _parser().parse_args(argv)
+            args.argv = list(sys.argv[1:] if argv is None else argv)  # for the provenance
             command = args.command
             _notices(getattr(args, "quiet", False))  # not every subcommand has --quiet
             return _run(args)
@@ -430,7 +432,8 @@ def _reproduce(args: argparse.Namespace) -> int:
                 )
         progress.close()
         with _past_validation():
-            write_outputs(repro, tmp, baseline, args.jobs, partial(progress, "writing"))
+            write_outputs(repro, tmp, baseline, args.jobs, partial(progress, "writing"),
+                          provenance(config, args.argv), config_toml(config))  # fmt: skip
         progress.close()
         if args.record is not None:
             record_run(args.record, repro.runs[controllers[0]], config.robot)

@@ -31,11 +31,16 @@ from nnpid.report.tables import (
 )
 
 
-def metrics_document(repro: Reproduction, baseline: Reproduction | None = None) -> dict[str, Any]:
+def metrics_document(
+    repro: Reproduction,
+    baseline: Reproduction | None = None,
+    provenance: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """The content of metrics.json (plain floats, insertion-ordered: deterministic).
 
     baseline: the same experiment on another plant (the kinematic one when `repro` ran on
-    MuJoCo); its metrics are added as "baseline_runs" beside "runs".
+    MuJoCo); its metrics are added as "baseline_runs" beside "runs". provenance: how the
+    result was made (provenance.py), added last.
     """
     ref = repro.reference
     document = {
@@ -77,6 +82,8 @@ def metrics_document(repro: Reproduction, baseline: Reproduction | None = None) 
         document["baseline_runs"] = {
             n: e.metrics.as_dict() for n, e in baseline.evaluations.items()
         }
+    if provenance is not None:
+        document["provenance"] = provenance
     return document
 
 
@@ -102,15 +109,18 @@ def write_outputs(
     baseline: Reproduction | None = None,
     jobs: int = 1,
     progress: Callable[[float, int], None] | None = None,
+    provenance: dict[str, Any] | None = None,
+    config_text: str | None = None,
 ) -> None:
     """Write metrics.json, CSVs, Table 3, figures and the reports into the folder `out`.
 
     baseline: the same experiment on another plant, put side by side in metrics.json and the
     report (see :func:`metrics_document`). The figures and run CSVs are drawn and written `jobs`
     at a time in worker processes (the files do not depend on `jobs`); progress(done, total)
-    counts them.
+    counts them. provenance and config_text (the effective configuration as TOML, written as
+    config.toml) say how the result was made (provenance.py).
     """
-    document = metrics_document(repro, baseline)
+    document = metrics_document(repro, baseline, provenance)
     text = json.dumps(_no_value_as_null(document), indent=2, allow_nan=False)
     (out / "metrics.json").write_text(text + "\n")
     write_trajectory_csv(repro.reference, out / "trajectory.csv")
@@ -121,7 +131,21 @@ def write_outputs(
     notes = differences(repro)
     if baseline is not None:
         notes += "\n\n" + plant_comparison(repro, baseline)
+    if config_text is not None:
+        (out / "config.toml").write_text(config_text)
+    if provenance is not None:
+        notes += "\n\n" + provenance_markdown(provenance)
     write_report(repro, figures, out, notes)
+
+
+def provenance_markdown(block: dict[str, Any]) -> str:
+    """The report's provenance section: one line per entry of the block."""
+    lines = ["## Provenance", ""]
+    for key, value in block.items():
+        if isinstance(value, dict):
+            value = ", ".join(f"{k} {v}" for k, v in value.items())
+        lines.append(f"- {key}: `{value}`")
+    return "\n".join(lines)
 
 
 def file_tasks(repro: Reproduction, out: Path) -> list[Task[None]]:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nnpid.errors import wrap_angle
 from nnpid.experiment import (
     NOT_DISCRIMINATING,
     PAPER,
@@ -32,11 +33,12 @@ TABLE3_COLUMNS = ("run", "point", "sample", "t_s", "e_x_mm", "e_y_mm", "delta_mm
 # Controller telemetry written to the time-series CSV: key of Run.extra -> column names.
 EXTRA_COLUMNS = {
     "cost": ("cost",),
-    "u_m": ("u_m_v", "u_m_omega"),
-    "u_n": ("u_n_v", "u_n_omega"),
-    "u": ("u_v", "u_omega"),
+    "u_m": ("u_m_v_mps", "u_m_omega_radps"),
+    "u_n": ("u_n_v_mps", "u_n_omega_radps"),
+    "u": ("u_v_mps", "u_omega_radps"),
     "clipped": ("clipped",),
 }
+TIME_DECIMALS = 9  # t = k Δt is written rounded to 1 ns: 58.3, not 58.300000000000004
 # A paper Table 3 row whose δ differs from sqrt(e_x² + e_y²) by more than this (mm) is flagged.
 PAPER_DELTA_TOLERANCE_MM = 0.01
 MISSING = "—"
@@ -311,15 +313,19 @@ def timeseries_columns(run: Run) -> list[tuple[str, np.ndarray]]:
     """The named per-sample columns of a single-robot run (see :func:`write_timeseries_csv`)."""
     if run.pose.ndim != 2:
         raise ValueError(f"run {run.name!r} is a batch of {run.n_robots} robots; pick one")
-    columns = [("t", run.t), ("lap", run.lap)]
-    for prefix, pose in (("", run.pose), ("_d", run.pose_d)):
-        columns += [(f"{axis}{prefix}", pose[:, i]) for i, axis in enumerate(("x", "y", "theta"))]
+    columns = [("t_s", np.round(run.t, TIME_DECIMALS)), ("lap", run.lap)]
+    for suffix, pose in (("", run.pose), ("_d", run.pose_d)):
+        columns += [(f"x{suffix}_m", pose[:, 0]), (f"y{suffix}_m", pose[:, 1]),
+                    (f"theta{suffix}_rad", wrap_angle(pose[:, 2]))]  # fmt: skip
+    columns.append(("theta_unwrapped_rad", run.pose[:, 2]))
     for suffix, err in (("", run.e), ("r", run.e_r)):
-        columns += [(f"e_{axis}{suffix}", err[:, i]) for i, axis in enumerate(("x", "y", "theta"))]
-    columns += [("v", run.v), ("omega", run.omega), ("v_d", run.v_d), ("omega_d", run.omega_d)]
+        columns += [(f"e_x{suffix}_m", err[:, 0]), (f"e_y{suffix}_m", err[:, 1]),
+                    (f"e_theta{suffix}_rad", err[:, 2])]  # fmt: skip
+    columns += [("v_mps", run.v), ("omega_radps", run.omega), ("v_d_mps", run.v_d),
+                ("omega_d_radps", run.omega_d)]  # fmt: skip
     for suffix, wheel in (("", run.wheel), ("_d", run.wheel_d)):
         columns += [
-            (f"wheel_{side}{suffix}", wheel[:, i]) for i, side in enumerate(("left", "right"))
+            (f"wheel_{side}{suffix}_radps", wheel[:, i]) for i, side in enumerate(("left", "right"))
         ]
     for key, names in EXTRA_COLUMNS.items():
         if key in run.extra:
@@ -331,10 +337,12 @@ def timeseries_columns(run: Run) -> list[tuple[str, np.ndarray]]:
 def write_timeseries_csv(run: Run, path: Path) -> Path:
     """Every recorded signal of a single-robot run, one row per sample (Figures 8-12's data).
 
-    Columns: t, lap, x, y, theta, x_d, y_d, theta_d, e_x, e_y, e_theta (eq. 3), e_xr, e_yr,
-    e_thetar (eq. 4), v, omega, v_d, omega_d, wheel_left, wheel_right, wheel_left_d,
-    wheel_right_d, then cost, u_m_v, u_m_omega, u_n_v, u_n_omega, u_v, u_omega (the applied
-    u = q̇_dR − q̇), clipped when recorded.
+    Columns (SI units in their names; docs/outputs.md): t_s, lap, x_m, y_m, theta_rad, x_d_m,
+    y_d_m, theta_d_rad (angles wrapped to [-π, π)), theta_unwrapped_rad (the robot's heading,
+    continuous), e_x_m, e_y_m, e_theta_rad (eq. 3), e_xr_m, e_yr_m, e_thetar_rad (eq. 4), v_mps,
+    omega_radps, v_d_mps, omega_d_radps, wheel_left_radps, wheel_right_radps,
+    wheel_left_d_radps, wheel_right_d_radps, then for a network cost (E, eq. 11), u_m_*, u_n_*,
+    u_* (the applied u = q̇_dR − q̇; _v_mps, _omega_radps) and clipped (0/1).
     """
     return _write_columns(path, timeseries_columns(run))
 
@@ -342,12 +350,12 @@ def write_timeseries_csv(run: Run, path: Path) -> Path:
 def write_trajectory_csv(reference: Reference, path: Path) -> Path:
     """The sampled desired trajectory (Figure 3) with its feedforward: eqs. (13)-(15)."""
     columns = [
-        ("t", reference.t),
-        ("x_d", reference.pose[:, 0]),
-        ("y_d", reference.pose[:, 1]),
-        ("theta_d", reference.pose[:, 2]),
-        ("v_d", reference.v),
-        ("omega_d", reference.omega),
-        ("kappa", reference.kappa),
+        ("t_s", np.round(reference.t, TIME_DECIMALS)),
+        ("x_d_m", reference.pose[:, 0]),
+        ("y_d_m", reference.pose[:, 1]),
+        ("theta_d_rad", wrap_angle(reference.pose[:, 2])),
+        ("v_d_mps", reference.v),
+        ("omega_d_radps", reference.omega),
+        ("kappa_per_m", reference.kappa),
     ]
     return _write_columns(path, columns)

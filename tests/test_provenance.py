@@ -1,0 +1,38 @@
+"""config.toml and the provenance block (provenance.py): what a run was made with."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from nnpid.config import Config, PathConfig, PlantConfig, load_config
+from nnpid.provenance import config_toml, provenance
+
+CONFIGS = {
+    "defaults": Config(),
+    "changed": replace(
+        Config(seed=7, laps=3, budget=1e6),
+        path=PathConfig(points=((0.0, 0.0), (1.0, 0.5), (2.0, 0.0), (3.0, 1.0)), degree=2),
+        plant=PlantConfig(scenario="combined"),
+    ),
+}
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_config_toml_reads_back_into_an_equal_config(name: str, tmp_path: Path) -> None:
+    config = CONFIGS[name]
+    file = tmp_path / "config.toml"
+    file.write_text(config_toml(config))
+    assert load_config(file) == config
+
+
+def test_provenance_names_version_command_seed_and_a_fixed_date(monkeypatch) -> None:
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
+    block = provenance(Config(seed=4), ["track", "--points", "my path.csv"])
+    assert block["command"] == "nnpid track --points 'my path.csv'"
+    assert block["seed"] == 4 and block["nnpid_version"]
+    assert block["date_utc"] == "2023-11-14T22:13:20+00:00"
+    json.dumps(block, allow_nan=False)  # strict JSON
