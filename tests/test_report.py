@@ -14,8 +14,7 @@ from matplotlib.figure import Figure
 from matplotlib.image import imread
 
 from nnpid.controllers.mlp import parameter_names
-from nnpid.errors import global_error, to_robot_frame
-from nnpid.errors import wrap_angle
+from nnpid.errors import global_error, to_robot_frame, wrap_angle
 from nnpid.experiment import PAPER_TABLE3, Reproduction, evaluate, nn_stats
 from nnpid.report import figures, html, tables
 from nnpid.robot import Robot

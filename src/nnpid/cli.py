@@ -32,8 +32,8 @@ from nnpid.learning.train import train
 from nnpid.outdir import OutputError, check_out_dir, resolve_out, staged
 from nnpid.parallel import available_cores
 from nnpid.plants.base import PlantFailure
-from nnpid.provenance import config_toml, provenance
 from nnpid.plants.disturbances import DISTURBANCES
+from nnpid.provenance import config_toml, provenance
 from nnpid.recording import Topics, check_target, read_path, read_recording, record_run
 from nnpid.recording.pairs import recorded_pairs
 from nnpid.recording.recording import describe

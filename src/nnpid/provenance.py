@@ -37,9 +37,7 @@ def config_toml(config: Config) -> str:
 def _plain(value: Any) -> Any:
     """TOML's values: tables without None (TOML has no null) or the fields not read, lists."""
     if isinstance(value, dict):
-        return {
-            k: _plain(v) for k, v in value.items() if v is not None and k not in NOT_WRITTEN
-        }
+        return {k: _plain(v) for k, v in value.items() if v is not None and k not in NOT_WRITTEN}
     if isinstance(value, list | tuple):
         return [_plain(v) for v in value]
     return value
