@@ -18,7 +18,9 @@ def test_each_pass_of_an_open_path_drives_as_the_first(name: str) -> None:
     config = Config(path=PathConfig(points=tuple(map(tuple, points.tolist()))))
     lap = config.reference(config.curve())
     assert not lap.closed
-    run = _simulate(make_controller(name, config), config, lap, _Scenario(config.make_plant), None)
+    run = _simulate(
+        make_controller(name, config), config, lap, _Scenario(config.make_plant), lambda _: None
+    )
     first, second = run.select(run.lap == 0), run.select(run.lap == 1)
     np.testing.assert_array_equal(second.pose, first.pose)
     np.testing.assert_array_equal(second.v, first.v)

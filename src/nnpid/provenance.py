@@ -24,6 +24,7 @@ from nnpid.config import Config
 
 # Config fields written under another TOML name, and fields load_config does not read.
 SECTION_NAMES = {"reference_config": "reference"}
+EXTRA_SECTIONS = "sections"  # registered controllers' own sections: top-level tables
 NOT_WRITTEN = ("teacher",)  # a network's teacher is [pid_tv] (Config sets it)
 LIBRARIES = ("numpy", "scipy", "matplotlib", "osqp")
 
@@ -31,6 +32,7 @@ LIBRARIES = ("numpy", "scipy", "matplotlib", "osqp")
 def config_toml(config: Config) -> str:
     """`config` as TOML that load_config reads back into an equal Config (every field)."""
     table = {SECTION_NAMES.get(k, k): v for k, v in dataclasses.asdict(config).items()}
+    table |= table.pop(EXTRA_SECTIONS)
     return tomli_w.dumps(_plain(table))
 
 
