@@ -415,11 +415,13 @@ def test_train_from_recordings_only(tmp_path: Path, capsys) -> None:
     start = ref.pose[0] + np.array([0.05, 0.05, -0.1])
     write_recording(rec, from_run(simulate(PidTv(), KinematicPlant(), ref, initial_pose=start)))
     toml = tmp_path / "c.toml"
-    toml.write_text("[train]\nepochs = 3\n")
+    toml.write_text("[train]\nepochs = 50\nrecorded_epochs = 3\n")  # recordings: the latter
     out = tmp_path / "model"
     assert main(["train", "--from", str(rec), "--config", str(toml), "--out", str(out),
                  "--quiet"]) == 0  # fmt: skip
-    dataset = json.loads((out / "model.json").read_text())["dataset"]
+    info = json.loads((out / "model.json").read_text())
+    assert info["training"]["epochs_run"] <= 3
+    dataset = info["dataset"]
     assert dataset["samples_per_round"] == [ref.n_samples]  # the recording alone, no DAgger
     assert dataset["source"] == "recordings"
     bad = tmp_path / "short.csv"

@@ -28,7 +28,10 @@ class TrainSettings:
     Fit. hidden, activations: the network between its 11 inputs and 2 outputs.
     Adam (learning_rate, β = 0.9, 0.999), mini-batches of batch_size, at most `epochs`
     epochs per round, stopped after `patience` epochs without a better validation loss (the
-    best weights are kept). validation_fraction: share of robot trajectories held out.
+    best weights are kept). recorded_epochs, recorded_patience: the same two for a data set of
+    recordings (`--from`): ~6 000 recorded pairs make ~12 Adam steps an epoch against ~155 for
+    a simulated round, so the fit needs more epochs to converge (docs/recording.md).
+    validation_fraction: share of robot trajectories held out.
     relative_floor: the loss weights each sample by 1 / (‖u_m / u_max‖ + floor)², so small
     corrections near the path are fitted to the same relative accuracy as large ones.
     """
@@ -51,6 +54,8 @@ class TrainSettings:
     learning_rate: float = 0.003
     epochs: int = 30
     patience: int = 6
+    recorded_epochs: int = 400
+    recorded_patience: int = 30
     validation_fraction: float = 0.2
     relative_floor: float = 0.05
 
@@ -66,7 +71,8 @@ class TrainSettings:
                 f"train.disturbances: unknown {unknown or 'empty list'} "
                 f"(one of {', '.join(DISTURBANCES)})"
             )
-        for name in ("robots", "laps", "stride", "batch_size", "epochs", "patience"):
+        for name in ("robots", "laps", "stride", "batch_size", "epochs", "patience",
+                     "recorded_epochs", "recorded_patience"):  # fmt: skip
             if getattr(self, name) < 1:
                 raise ValueError(f"train.{name} must be >= 1, got {getattr(self, name)}")
         if self.random_paths < 0:

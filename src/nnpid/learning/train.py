@@ -150,7 +150,8 @@ def train(
     """`nnpid train`: the data set, DAgger rounds and fits; returns (model, history, validation).
 
     recorded: a data set from recordings (recording/pairs.py) used instead of the simulated
-    rollouts; then there are no DAgger rounds (a recording has no teacher to ask).
+    rollouts; then there are no DAgger rounds (a recording has no teacher to ask), and the fit
+    runs recorded_epochs with recorded_patience.
     Deterministic: the same config and seed give the same model to the bit.
     """
     settings = config.train
@@ -163,6 +164,9 @@ def train(
         data = rollouts(config, settings, int(seeds[0].generate_state(1)[0]))
     else:
         data = recorded
+        settings = replace(
+            settings, epochs=settings.recorded_epochs, patience=settings.recorded_patience
+        )
     train_set, valid = split(data, settings.validation_fraction, rng)
     history.samples.append(len(data))
     model = initial_model(config, settings, train_set, int(seeds[0].generate_state(2)[1]))
