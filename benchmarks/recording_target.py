@@ -9,9 +9,9 @@ of docs/recording.md and prints each before running it:
 2. `nnpid track --points P.csv --controller pid_tv --scenario combined --seed S --record
    rec_P_S.mcap` for every path and seed 0 … seeds − 1;
 3. `nnpid train --from rec_*.mcap ... --out model` (no simulated data, no DAgger), with
-   `--config train.toml` holding `[train] epochs, patience` when `--epochs`/`--patience` are
-   given (the defaults are sized for the ~80 000 simulated samples of a round: on the ~6 000
-   recorded ones 30 epochs are 360 Adam steps, and the fit stops still improving);
+   `--config train.toml` holding `[train] recorded_epochs, recorded_patience` when
+   `--epochs`/`--patience` are given (defaults 400 and 30: the simulated round's 30 and 6 are
+   360 Adam steps on the ~6 000 recorded pairs, and that fit stops still improving);
 4. `nnpid bench --paths paper --disturbances combined --controllers pid_tv,nn_pid_frozen
    --model model/model.json --runs N`;
 then the p95 final-lap max δ of both controllers, their ratio (target ≤ 1.5) and the failures.
@@ -85,10 +85,11 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=100)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--keep", type=Path, help="work in this new folder and keep it")
-    parser.add_argument("--epochs", type=int, help="[train] epochs of the fit")
-    parser.add_argument("--patience", type=int, help="[train] patience of the fit")
+    parser.add_argument("--epochs", type=int, help="[train] recorded_epochs of the fit")
+    parser.add_argument("--patience", type=int, help="[train] recorded_patience of the fit")
     args = parser.parse_args()
-    fit = {k: v for k, v in (("epochs", args.epochs), ("patience", args.patience)) if v}
+    given = (("recorded_epochs", args.epochs), ("recorded_patience", args.patience))
+    fit = {k: v for k, v in given if v}
     if args.keep is not None:
         args.keep.mkdir(parents=True)
         measure(args.keep, args.runs, args.seeds, fit)

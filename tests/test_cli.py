@@ -31,7 +31,7 @@ RUN_KEYS = {
 @pytest.fixture(scope="module")
 def reproduced(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("repro") / "paper"
-    assert main(["reproduce", "--out", str(out), "--quiet"]) == 0
+    assert main(["reproduce", "--out", str(out), "--quiet", "--jobs", "2"]) == 0
     return out
 
 
@@ -65,7 +65,7 @@ def test_the_written_config_reproduces_the_run_byte_identically(
     reproduced: Path, tmp_path: Path
 ) -> None:
     """--config DIR/config.toml (the effective configuration) gives the same outputs, byte for
-    byte, also in one process (the fixture's --jobs is the cores'); only the provenance block
+    byte, also in one process (the fixture's runs in two); only the provenance block
     (date, command line) differs."""
     again = tmp_path / "again"
     config = reproduced / "config.toml"
@@ -78,7 +78,9 @@ def test_the_written_config_reproduces_the_run_byte_identically(
             continue
         assert (again / name).read_bytes() == (reproduced / name).read_bytes(), name
     first, second = (json.loads((d / "metrics.json").read_text()) for d in (reproduced, again))
-    assert first.pop("provenance")["command"] == f"nnpid reproduce --out {reproduced} --quiet"
+    assert first.pop("provenance")["command"] == (
+        f"nnpid reproduce --out {reproduced} --quiet --jobs 2"
+    )
     assert second.pop("provenance")["command"].endswith(f"--config {config}")
     assert first == second
     for name in ("report.md", "report.html"):

@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 
 from nnpid.config import Config, PathConfig, PlantConfig, load_config
+from nnpid.controllers.nn_pid import online_variant
+from nnpid.controllers.pid_tv import PidTvGains
 from nnpid.provenance import config_toml, provenance
 
 CONFIGS = {
@@ -17,6 +19,12 @@ CONFIGS = {
         Config(seed=7, laps=3, budget=1e6),
         path=PathConfig(points=((0.0, 0.0), (1.0, 0.5), (2.0, 0.0), (3.0, 1.0)), degree=2),
         plant=PlantConfig(scenario="combined"),
+    ),
+    # features switched off (None, written as `false`) and a model file
+    "switched_off": replace(
+        Config(model="/tmp/model.json"),
+        pid_tv=PidTvGains(t_i=None),
+        nn_pid=replace(online_variant(), trust_region=None),
     ),
 }
 

@@ -26,6 +26,7 @@ class Terminated(BaseException):
 
 
 _caught: list[int] = []  # the signal raised within signals_as_exceptions, if one was
+_depth: list[None] = []  # the signals_as_exceptions blocks entered (the outermost clears _caught)
 
 
 def _raise(signum: int, frame: FrameType | None) -> None:
@@ -64,7 +65,9 @@ def signals_as_exceptions() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    _caught.clear()
+    if not _depth:
+        _caught.clear()
+    _depth.append(None)
     hook = sys.unraisablehook
     sys.unraisablehook = _quiet(hook)  # type: ignore[assignment]
     before = {s: signal.signal(s, _raise) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -74,7 +77,9 @@ def signals_as_exceptions() -> Iterator[None]:
         for s, handler in before.items():
             signal.signal(s, handler)
         sys.unraisablehook = hook
-        _caught.clear()
+        _depth.pop()
+        if not _depth:
+            _caught.clear()
 
 
 def exit_status(exc: BaseException) -> int:

@@ -76,8 +76,10 @@ def run_tasks(
         futures = [pool.submit(_call, i, task) for i, task in enumerate(tasks)]
         pending = set(futures)
         while pending:
-            _, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+            finished, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
             raise_if_interrupted()
+            for future in finished:
+                future.result()  # a failed task stops the others at once
             done[:] = [1.0 if f.done() else progress_slots[i] for i, f in enumerate(futures)]
             report()
         return [future.result() for future in futures]
@@ -99,7 +101,7 @@ def _call(index: int, task: Task[T]) -> T:
 def worker_pool(jobs: int, data: tuple[Any, Any] = (None, None)) -> Iterator[ProcessPoolExecutor]:
     """Worker processes that end with the block: at once if it is left by an exception.
     `data` is kept by each worker for run_tasks' tasks."""
-    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init,
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=_CONTEXT, initializer=_worker_init,
                                initargs=(os.getpid(), data))  # fmt: skip
     try:
         yield pool
@@ -111,6 +113,9 @@ def worker_pool(jobs: int, data: tuple[Any, Any] = (None, None)) -> Iterator[Pro
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+# Forked workers on Linux: they start at once, and each is the child of this process (Python
+# 3.14's default "forkserver" would make them the server's, which the watchdog below watches).
+_CONTEXT = multiprocessing.get_context("fork") if sys.platform == "linux" else None
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 WATCHDOG_PERIOD_S = 1.0
 

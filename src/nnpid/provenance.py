@@ -3,8 +3,9 @@
 `reproduce` and `track` write it as the "provenance" block of metrics.json and of the report,
 and the effective configuration as config.toml beside them: the same command with
 `--config DIR/config.toml` runs the same experiment again, with byte-identical CSVs and figures
-(tests/test_cli.py). The block is the only part of the outputs that differs between two such
-runs (its date and command line); SOURCE_DATE_EPOCH, where set, fixes the date.
+(tests/test_cli.py). The block (its date and command line) and the folder's `.nnpid.json`
+marker are the only parts of the outputs that differ between two such runs; SOURCE_DATE_EPOCH,
+where set, fixes the block's date.
 """
 
 from __future__ import annotations
@@ -37,9 +38,12 @@ def config_toml(config: Config) -> str:
 
 
 def _plain(value: Any) -> Any:
-    """TOML's values: tables without None (TOML has no null) or the fields not read, lists."""
+    """TOML's values: None (a feature switched off; TOML has no null) as `false`, which
+    load_config reads back as None; lists for tuples; tables without the fields not read."""
+    if value is None:
+        return False
     if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items() if v is not None and k not in NOT_WRITTEN}
+        return {k: _plain(v) for k, v in value.items() if k not in NOT_WRITTEN}
     if isinstance(value, list | tuple):
         return [_plain(v) for v in value]
     return value

@@ -30,6 +30,7 @@ from nnpid.bench.throughput import measure
 from nnpid.budget import BUDGET
 from nnpid.config import Config
 from nnpid.controllers.registry import make_controller
+from nnpid.interrupts import raise_if_interrupted
 from nnpid.outdir import staged
 from nnpid.parallel import worker_pool
 from nnpid.plants.base import Plant, PlantFailure
@@ -179,6 +180,7 @@ def _compute(
     if jobs == 1:
         for unit in pending:
             yield unit, run_unit(bench, unit, refs[unit.path])
+            raise_if_interrupted()
         return
     with worker_pool(jobs) as pool:
         futures: dict[Future[UnitResult], Unit] = {}
@@ -190,6 +192,7 @@ def _compute(
                 break
         while futures:
             done, _ = wait(futures, return_when=FIRST_COMPLETED)
+            raise_if_interrupted()
             for future in done:
                 unit = futures.pop(future)
                 yield unit, future.result()

@@ -38,7 +38,7 @@ def metrics_document(
 ) -> dict[str, Any]:
     """The content of metrics.json (plain floats, insertion-ordered: deterministic).
 
-    baseline: the same experiment on another plant (the kinematic one when `repro` ran on
+    baseline: the same experiment on the ideal kinematic plant (when `repro` ran on another, e.g.
     MuJoCo); its metrics are added as "baseline_runs" beside "runs". provenance: how the
     result was made (provenance.py), added last.
     """
