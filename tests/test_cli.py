@@ -195,6 +195,13 @@ def test_missing_file_unknown_controller_and_bad_arguments(tmp_path: Path, capsy
         == "error: argument --seed: must be >= 0, got -1 (see 'nnpid --help')\n"
     )
     with pytest.raises(SystemExit) as info:
+        main(["reproduce", "--out", out, "--jobs", "0"])
+    assert info.value.code == 2
+    assert (
+        capsys.readouterr().err
+        == "error: argument --jobs: must be >= 1, got 0 (see 'nnpid --help')\n"
+    )
+    with pytest.raises(SystemExit) as info:
         main(["reproduce"])
     assert info.value.code == 2
     assert capsys.readouterr().err.startswith("error: ")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import assert_gradients_match_central_differences
 
-from nnpid.controllers.mlp import ACTIVATIONS, Mlp, flatten, parameter_names
+from nnpid.controllers.mlp import ACTIVATIONS, Mlp, flatten, keep_learned_for, parameter_names
 
 
 def test_table1_f1_is_bipolar_sigmoid_not_tansig() -> None:
@@ -119,3 +119,11 @@ def test_seeded_init_is_reproducible_and_seed_dependent() -> None:
 def test_bad_network_shapes_are_rejected(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         Mlp(**kwargs)
+
+
+def test_keep_learned_for_needs_learned_networks_for_as_many_robots() -> None:
+    weights, _ = Mlp().init(np.random.default_rng(0), 2)
+    assert not keep_learned_for([], 2)  # before the first episode: nothing to keep
+    assert keep_learned_for(weights, 2)
+    with pytest.raises(ValueError, match="for 2 robots, not 3"):
+        keep_learned_for(weights, 3)

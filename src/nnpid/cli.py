@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import replace
@@ -86,26 +86,20 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {message} (see 'nnpid --help')\n")
 
 
-def _seed(text: str) -> int:
-    """--seed: an integer >= 0 (numpy's generators take no negative seed)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
+def _at_least(minimum: int) -> Callable[[str], int]:
+    """An argparse type: an integer >= minimum (--seed: numpy's generators take no negative
+    seed; --jobs: at least one process)."""
 
+    def integer(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
 
-def _jobs(text: str) -> int:
-    """--jobs: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+    return integer
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -125,7 +119,7 @@ def _parser() -> argparse.ArgumentParser:
     common = _Parser(add_help=False)
     common.add_argument("--out", type=Path, required=True, help="output folder (created)")
     common.add_argument("--config", type=Path, help="TOML file; defaults are the paper's")
-    common.add_argument("--seed", type=_seed, help="seed of the network initialisation")
+    common.add_argument("--seed", type=_at_least(0), help="seed of the network initialisation")
     common.add_argument(
         "--overwrite", action="store_true", help="replace an earlier nnpid output folder --out"
     )
@@ -169,13 +163,13 @@ def _parser() -> argparse.ArgumentParser:
             help="also write the first controller's run as FILE.mcap (ROS 2) or FILE.csv",
         )  # fmt: skip
         subcommand.add_argument(
-            "--jobs", type=_jobs, default=available_cores(),
+            "--jobs", type=_at_least(1), default=available_cores(),
             help="worker processes for the runs and figures (default: the cores, %(default)s)",
         )  # fmt: skip
     training = command("train", "train the stand-alone network on the PID-TV", [])
     training.add_argument("--out", type=Path, required=True, help="output folder (created)")
     training.add_argument("--config", type=Path, help="TOML file; [train] sets the training")
-    training.add_argument("--seed", type=_seed, help="seed of the data set and the training")
+    training.add_argument("--seed", type=_at_least(0), help="seed of the data set and the training")
     training.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     training.add_argument("--quiet", action="store_true", help="no summary")
     training.add_argument(

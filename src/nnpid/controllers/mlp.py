@@ -157,3 +157,16 @@ def parameter_names(sizes: Sequence[int]) -> list[str]:
         names += [f"W{layer}[{i},{j}]" for i in range(fan_out) for j in range(fan_in)]
         names += [f"b{layer}[{i}]" for i in range(fan_out)]
     return names
+
+
+def keep_learned_for(weights: Sequence[np.ndarray], n_robots: int) -> bool:
+    """Whether a controller's networks learned so far (`weights`, one network per robot) can be
+    kept for an episode of `n_robots`: False before the first episode (none learned yet); a
+    ValueError for another number of robots."""
+    if not weights:
+        return False
+    if weights[0].shape[0] != n_robots:
+        raise ValueError(
+            f"keep_learned: the networks are for {weights[0].shape[0]} robots, not {n_robots}"
+        )
+    return True

@@ -30,7 +30,7 @@ from typing import Literal
 
 import numpy as np
 
-from nnpid.controllers.mlp import Mlp, flatten
+from nnpid.controllers.mlp import Mlp, flatten, keep_learned_for
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
 from nnpid.errors import robot_frame_error
 from nnpid.trajectory.reference import Reference
@@ -234,12 +234,7 @@ class NnAdaptive:
         self.teacher.reset(n_robots)
         self._last = None
         self._telemetry = {}
-        if keep_learned and self.weights_:
-            if self.weights_[0].shape[0] != n_robots:
-                raise ValueError(
-                    f"keep_learned: the networks are for {self.weights_[0].shape[0]} robots, "
-                    f"not {n_robots}"
-                )
+        if keep_learned and keep_learned_for(self.weights_, n_robots):
             return
         self.weights_, self.biases_ = self.network.init(np.random.default_rng(seed), n_robots)
         if self.config.init == "zero_output":

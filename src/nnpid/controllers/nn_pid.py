@@ -32,7 +32,7 @@ from typing import Literal
 
 import numpy as np
 
-from nnpid.controllers.mlp import Mlp, flatten
+from nnpid.controllers.mlp import Mlp, flatten, keep_learned_for
 from nnpid.controllers.pid_tv import PidTv, PidTvGains, pid_law
 from nnpid.errors import global_error, to_robot_frame
 from nnpid.learning.model import INPUTS, N_ERROR_INPUTS, Model, anchor, features
@@ -249,12 +249,7 @@ class NnPid:
         (fresh ones before the first episode)."""
         self.teacher.reset(n_robots)
         self._telemetry = {}
-        if keep_learned and self.weights_:
-            if self.weights_[0].shape[0] != n_robots:
-                raise ValueError(
-                    f"keep_learned: the networks are for {self.weights_[0].shape[0]} robots, "
-                    f"not {n_robots}"
-                )
+        if keep_learned and keep_learned_for(self.weights_, n_robots):
             return
         if self.initial is None:
             rng = np.random.default_rng(seed)
