@@ -146,44 +146,68 @@ def simulate(
     start = np.broadcast_to(start, (n_robots, 3)).copy()
     controller.reset(n_robots, seed=seed, keep_learned=keep_learned)
     plant.reset(start, seed=seed)
+    from nnpid.engine import loop  # numba: imported on the first simulation, not with nnpid
+
+    compiled = loop.compile_controller(controller, n_robots)
+    compiled_plant = loop.compile_plant(plant) if compiled is not None else None
+    if compiled is not None and compiled_plant is not None:
+        # the compiled path: the built-in laws and plants (engine/loop.py says which)
+        signals = loop.run(compiled, compiled_plant, ref.pose, ref.v, ref.omega, ref.dt)
+        pose, cmd, wheel, extra = signals.pose, signals.command, signals.wheel, signals.extra
+        if progress is not None:
+            for k in range(ref.n_samples):
+                progress(k)
+    else:
+        # the Python path: any other controller or plant, one command() and step() per sample
+        pose, cmd, wheel, extra = _python_loop(controller, plant, ref, progress)
+    v, omega = cmd[..., 0], cmd[..., 1]
+    wheel[:, -1] = robot.wheel_speeds(*robot.saturate(v[:, -1], omega[:, -1]))
+    e = global_error(ref.pose[None], pose)
+    run = Run(
+        name=name or controller.name,
+        t=ref.t,
+        lap=ref.lap,
+        pose=pose,
+        pose_d=ref.pose,
+        e=e,
+        e_r=to_robot_frame(e, pose[..., 2]),
+        v=v,
+        omega=omega,
+        v_d=ref.v,
+        omega_d=ref.omega,
+        wheel=wheel,
+        wheel_d=robot.wheel_speeds(ref.v, ref.omega),
+        kappa=ref.kappa,
+        extra=extra,
+    )
+    return run.robot(0) if n_robots == 1 else run
+
+
+def _python_loop(
+    controller: Controller, plant: Plant, ref: Reference, progress: Progress | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """The closed loop in Python, for a reset controller and plant: the true poses (M, K, 3),
+    commands (M, K, 2), wheel speeds (M, K, 2) of steps 0 … K − 2, and the telemetry."""
     n = ref.n_samples
+    n_robots = len(plant.pose())
     pose = np.empty((n, n_robots, 3))
-    cmd = np.empty((n, 2, n_robots))
-    wheel = np.empty((n, n_robots, 2))
+    cmd = np.empty((n, n_robots, 2))
+    wheel = np.zeros((n, n_robots, 2))
     extra: dict[str, list[np.ndarray]] = {}
     true_pose = true_pose_source(plant)
     for k in range(n):
         pose[k] = true_pose()
         v, omega = controller.command(k, plant.pose(), ref)
-        cmd[k, 0], cmd[k, 1] = v, omega
+        cmd[k, :, 0], cmd[k, :, 1] = v, omega
         for key, value in controller.telemetry().items():
             extra.setdefault(key, []).append(np.array(value, copy=True))
         if k < n - 1:
             plant.step(v, omega, ref.dt)
             wheel[k] = plant.wheel_speeds()
-        else:
-            wheel[k] = robot.wheel_speeds(*robot.saturate(v, omega))
         if progress is not None:
             progress(k)
-    e = global_error(ref.pose[:, None, :], pose)
-    run = Run(
-        name=name or controller.name,
-        t=ref.t,
-        lap=ref.lap,
-        pose=np.swapaxes(pose, 0, 1),
-        pose_d=ref.pose,
-        e=np.swapaxes(e, 0, 1),
-        e_r=np.swapaxes(to_robot_frame(e, pose[..., 2]), 0, 1),
-        v=cmd[:, 0].T,
-        omega=cmd[:, 1].T,
-        v_d=ref.v,
-        omega_d=ref.omega,
-        wheel=np.swapaxes(wheel, 0, 1),
-        wheel_d=robot.wheel_speeds(ref.v, ref.omega),
-        kappa=ref.kappa,
-        extra={key: np.swapaxes(np.stack(vals), 0, 1) for key, vals in extra.items()},
-    )
-    return run.robot(0) if n_robots == 1 else run
+    telemetry = {key: np.swapaxes(np.stack(vals), 0, 1) for key, vals in extra.items()}
+    return np.swapaxes(pose, 0, 1), np.swapaxes(cmd, 0, 1), np.swapaxes(wheel, 0, 1), telemetry
 
 
 def concat_runs(runs: list[Run]) -> Run:

@@ -90,6 +90,21 @@ class _RobotStreams:
         self._row += 1
         return self._block[:, self._row - 1]
 
+    def take(self, n: int) -> np.ndarray:
+        """The next n rows (M, n, width) at once: the same numbers as n calls of :meth:`next`."""
+        left = self._block[:, self._row :]
+        if left.shape[1] >= n:
+            self._row += n
+            return left[:, :n]
+        shape = (-(-(n - left.shape[1]) // _BLOCK) * _BLOCK, self._shape[1])
+        if self._normal:
+            rows = [rng.standard_normal(shape) for rng in self._rngs]
+        else:
+            rows = [rng.random(shape) for rng in self._rngs]
+        self._block = np.concatenate([left, np.stack(rows)], axis=1)
+        self._row = n
+        return self._block[:, :n]
+
 
 def _check(ok: bool, field: str, rule: str, value: object) -> None:
     if not ok:
@@ -159,6 +174,16 @@ def jittered_period(dt: float, sigma: float, rng: np.random.Generator) -> float:
         period = dt + sigma * float(rng.standard_normal())
         if period > 0:
             return period
+
+
+def jittered_periods(dt: float, sigma: float, rng: np.random.Generator, n: int) -> np.ndarray:
+    """n periods of :func:`jittered_period` in turn (the same numbers), drawn at once."""
+    before = rng.bit_generator.state
+    periods = dt + sigma * rng.standard_normal(n)
+    if n and periods.min() <= 0:  # a redraw shifts the stream: draw one at a time instead
+        rng.bit_generator.state = before
+        periods = np.array([jittered_period(dt, sigma, rng) for _ in range(n)])
+    return periods
 
 
 # --------------------------------------------------------------------------- wrappers

@@ -1,0 +1,365 @@
+"""The compiled closed loop: one robot's control steps, and the drivers over M robots.
+
+Each law is written once here, as numba code on one robot's scalars: the PID-TV (eq. 12,
+controllers/pid_tv.py), the NN-PID's perceptron forward pass (eq. 8) and its online step of
+eq. (10) (controllers/nn_pid.py, controllers/mlp.py), the feedforward, and the kinematic plant
+(eq. 2, exact) with the standard disturbances of plants/disturbances.py as flags. The Python
+classes hold the parameters and the seeds; :mod:`nnpid.engine.loop` turns them into these
+arrays, draws every random number in advance from the same generators (so the draws are the
+classes' own), and calls :func:`advance_serial` or :func:`advance_parallel` (robots over the
+cores, for large M). Robots are independent: robot i's steps are the same whatever M.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+FEEDFORWARD, PID_TV, NN_PID = 0, 1, 2  # controller kinds
+ONLINE, TEACHER, FROZEN = 0, 1, 2  # NnPidConfig.mode
+PAPER, ROBOT, ROBOT_FF, MODEL = 0, 1, 2, 3  # NnPidConfig.inputs
+BIPOLAR, LOGISTIC, LINEAR, TANH = 0, 1, 2, 3  # activations of controllers/mlp.py
+
+# plant flags (int array `pf`)
+P_NOISE, P_SLIP, P_WD, P_SUBSTEPS, P_LATENCY, P_MISMATCH = 0, 1, 2, 3, 4, 5
+# plant floats (`pp`): robot r, L, wheel limit (0: none); wheel dynamics τ, max speed, max accel
+P_R, P_L, P_WMAX, P_TAU, P_WSPEED, P_WACCEL = 0, 1, 2, 3, 4, 5
+# PID-TV floats (`gp`): ζ, g, a_min, t_i (0: none), t_d, τ_d, u_max (2), i_max
+G_ZETA, G_G, G_AMIN, G_TI, G_TD, G_TAUD, G_UMAX, G_IMAX = 0, 1, 2, 3, 4, 5, 6, 8
+# NN ints (`ni`): layers, mode, inputs, excitation samples, supervisor
+N_LAYERS, N_MODE, N_INPUTS, N_EXC, N_TR = 0, 1, 2, 3, 4
+# NN floats (`nf`): α, half-life (0: none), output scale (2), trust region (2), v_scale,
+# omega_scale, excitation spread
+F_LR, F_HALF, F_OUT, F_TR, F_VS, F_OS, F_SPREAD = 0, 1, 2, 4, 6, 7, 8
+
+_JIT = {"cache": True, "error_model": "numpy", "nogil": True}
+
+
+@numba.njit(inline="always", **_JIT)
+def _wrap(a: float) -> float:
+    """errors.wrap_angle: a wrapped to [-π, π)."""
+    w = (a + math.pi) % (2 * math.pi) - math.pi
+    return w - 2 * math.pi if w >= math.pi else w
+
+
+@numba.njit(inline="always", **_JIT)
+def _clip(a: float, limit: float) -> float:
+    return min(max(a, -limit), limit)
+
+
+@numba.njit(inline="always", **_JIT)
+def _activate(code: int, n: float) -> float:
+    if code == BIPOLAR:
+        return math.tanh(0.5 * n)
+    if code == LOGISTIC:
+        return 1.0 / (1.0 + math.exp(-n)) if n >= 0 else math.exp(n) / (1.0 + math.exp(n))
+    if code == TANH:
+        return math.tanh(n)
+    return n
+
+
+@numba.njit(inline="always", **_JIT)
+def _slope(code: int, a: float) -> float:
+    """f'(n) written in terms of the output a = f(n), as back-propagation uses it."""
+    if code == BIPOLAR:
+        return 0.5 * (1.0 - a * a)
+    if code == LOGISTIC:
+        return a * (1.0 - a)
+    if code == TANH:
+        return 1.0 - a * a
+    return 1.0
+
+
+@numba.njit(inline="always", **_JIT)
+def pid_law(gp, v_d, om_d, e0, e1, e2, d0, d1, d2, i0, i1, i2):
+    """The unclipped PID-TV output (u_1, u_2) (controllers/pid_tv.py `pid_law`)."""
+    a = max(math.sqrt(om_d**2 + gp[G_G] * v_d**2), gp[G_AMIN])
+    k = 2 * gp[G_ZETA] * a
+    ky = gp[G_G] * v_d
+    b0, b1, b2 = e0 + gp[G_TD] * d0, e1 + gp[G_TD] * d1, e2 + gp[G_TD] * d2
+    if gp[G_TI] > 0:
+        b0, b1, b2 = b0 + i0 / gp[G_TI], b1 + i1 / gp[G_TI], b2 + i2 / gp[G_TI]
+    return -(k * b0), -(ky * b1 + k * b2)
+
+
+@numba.njit(**_JIT)
+def _forward(params, sizes, acts, wo, uo, a, row):
+    """Eq. (8) for the network `params` on the input already in a[row, :sizes[0]]."""
+    for m in range(len(sizes) - 1):
+        n_in, n_out, w, b = sizes[m], sizes[m + 1], wo[m], wo[m] + sizes[m] * sizes[m + 1]
+        for i in range(n_out):
+            total = 0.0
+            for j in range(n_in):
+                total += params[w + i * n_in + j] * a[row, uo[m] + j]
+            a[row, uo[m + 1] + i] = _activate(acts[m], total + params[b + i])
+
+
+@numba.njit(**_JIT)
+def _backward(params, sizes, acts, wo, uo, a, row, g0, g1, grad, s, s_new):
+    """Adds eq. (10)'s ∂L/∂W, ∂L/∂b of sample `row` with ∂L/∂a_N = (g0, g1) to `grad`."""
+    last = len(sizes) - 1
+    s[0] = _slope(acts[last - 1], a[row, uo[last]]) * g0
+    s[1] = _slope(acts[last - 1], a[row, uo[last] + 1]) * g1
+    for m in range(last - 1, -1, -1):
+        n_in, n_out, w = sizes[m], sizes[m + 1], wo[m]
+        b = w + n_in * n_out
+        for i in range(n_out):
+            for j in range(n_in):
+                grad[w + i * n_in + j] += s[i] * a[row, uo[m] + j]
+            grad[b + i] += s[i]
+        if m:
+            for j in range(n_in):
+                back = 0.0
+                for i in range(n_out):
+                    back += s[i] * params[w + i * n_in + j]
+                s_new[j] = _slope(acts[m - 1], a[row, uo[m] + j]) * back
+            for j in range(n_in):
+                s[j] = s_new[j]
+
+
+@numba.njit(**_JIT)
+def _robot(
+    i, k0, k1, pose_d, v_d, om_d, dt, periods, kind, pf, pp, scales, noise, slip,
+    gp, ni, nf, sizes, acts, in_off, in_scale, exc, n_updates,
+    pose, kin_w, wd_w, pid, params,
+    pose_rec, cmd_rec, wheel_rec, um_rec, x_rec, un_rec, u_rec, cost_rec, clip_rec, par_rec,
+):  # fmt: skip
+    """Steps k0 … k1 − 1 of robot i; its state (pose, wheels, PID states, weights) in place."""
+    n_steps = pose_d.shape[0]
+    record = um_rec.shape[1] > 0
+    r, track, w_max = pp[P_R], pp[P_L], pp[P_WMAX]
+    sr, sl = scales[i, 0], scales[i, 1]
+    n_sub = pf[P_SUBSTEPS]
+    # the network's scratch: activations of the samples (rows), the anchor in the last row
+    n_layers = ni[N_LAYERS]
+    n_exc = ni[N_EXC] if ni[N_INPUTS] == MODEL and ni[N_MODE] != FROZEN else 0
+    wo = np.zeros(max(n_layers, 1), np.int64)
+    uo = np.zeros(n_layers + 1, np.int64)
+    width = 2
+    for m in range(n_layers):
+        uo[m + 1] = uo[m] + sizes[m]
+        width = max(width, sizes[m])
+        if m + 1 < n_layers:
+            wo[m + 1] = wo[m] + sizes[m] * sizes[m + 1] + sizes[m + 1]
+    a = np.zeros((n_exc + 2, uo[n_layers] + (sizes[n_layers] if n_layers else 0)))
+    n_in = sizes[0] if n_layers else 0
+    raw = np.zeros((n_exc + 1, max(n_in, 1)))
+    labels = np.zeros((n_exc + 1, 2))
+    grad = np.zeros(params.shape[1])
+    s, s_new = np.zeros(width), np.zeros(width)
+    p = params[i]
+    for k in range(k0, k1):
+        x, y, th = pose[i, 0], pose[i, 1], pose[i, 2]
+        pose_rec[i, k, 0], pose_rec[i, k, 1], pose_rec[i, k, 2] = x, y, th
+        if pf[P_NOISE]:  # what the controller measures (OdometryNoise)
+            x, y, th = x + noise[i, k, 0], y + noise[i, k, 1], th + noise[i, k, 2]
+        vd, wd = v_d[k], om_d[k]
+        v, om = vd, wd
+        if kind != FEEDFORWARD:
+            ex, ey, eth = pose_d[k, 0] - x, pose_d[k, 1] - y, _wrap(pose_d[k, 2] - th)
+            c, sn = math.cos(th), math.sin(th)
+            e0, e1, e2 = c * ex + sn * ey, -sn * ex + c * ey, eth  # eq. (4)
+            # the PID-TV teacher: filtered rate, law, clip, conditional integration
+            i0, i1, i2 = pid[i, 6], pid[i, 7], pid[i, 8]  # the integral before this step
+            filt = dt / (gp[G_TAUD] + dt)
+            for j, e in enumerate((e0, e1, e2)):
+                rate = 0.0 if k == 0 else (e - pid[i, j]) / dt
+                pid[i, j] = e
+                pid[i, 3 + j] += filt * (rate - pid[i, 3 + j])
+            raw0, raw1 = pid_law(
+                gp, vd, wd, e0, e1, e2, pid[i, 3], pid[i, 4], pid[i, 5], i0, i1, i2
+            )
+            um0, um1 = _clip(raw0, gp[G_UMAX]), _clip(raw1, gp[G_UMAX + 1])
+            if gp[G_TI] > 0 and um0 == raw0 and um1 == raw1:
+                for j, e in enumerate((e0, e1, e2)):
+                    pid[i, 6 + j] = _clip(pid[i, 6 + j] + e * dt, gp[G_IMAX])
+            u0, u1 = um0, um1
+            if record:
+                um_rec[i, k, 0], um_rec[i, k, 1] = um0, um1
+            if kind == NN_PID:
+                inputs = ni[N_INPUTS]
+                if inputs == MODEL:
+                    feats = (e0, e1, e2, pid[i, 3], pid[i, 4], pid[i, 5], i0, i1, i2, vd, wd)
+                    for j in range(11):
+                        raw[0, j] = feats[j]
+                        a[0, j] = (feats[j] - in_off[j]) / in_scale[j]
+                        anchor = feats[j] if j >= 9 else 0.0
+                        a[n_exc + 1, j] = (anchor - in_off[j]) / in_scale[j]
+                else:
+                    es = (ex, ey, eth) if inputs == PAPER else (e0, e1, e2)
+                    for j in range(3):
+                        raw[0, j] = es[j] / in_scale[j]
+                    if inputs == ROBOT_FF:
+                        raw[0, 3], raw[0, 4] = vd / nf[F_VS], wd / nf[F_OS]
+                    for j in range(n_in):
+                        a[0, j] = raw[0, j]
+                out = uo[n_layers]
+                _forward(p, sizes, acts, wo, uo, a, 0)
+                o0, o1 = a[0, out], a[0, out + 1]
+                if inputs == MODEL:
+                    _forward(p, sizes, acts, wo, uo, a, n_exc + 1)
+                    o0, o1 = o0 - a[n_exc + 1, out], o1 - a[n_exc + 1, out + 1]
+                un0, un1 = o0 * nf[F_OUT], o1 * nf[F_OUT + 1]
+                if inputs == MODEL:
+                    un0, un1 = _clip(un0, gp[G_UMAX]), _clip(un1, gp[G_UMAX + 1])
+                mode = ni[N_MODE]
+                clipped = False
+                if mode == TEACHER:
+                    u0, u1 = um0, um1
+                elif mode == ONLINE and ni[N_TR]:
+                    d0, d1 = un0 - um0, un1 - um1
+                    ok0, ok1 = math.isfinite(d0), math.isfinite(d1)
+                    clipped = (not ok0 or abs(d0) > nf[F_TR]) or (
+                        not ok1 or abs(d1) > nf[F_TR + 1]
+                    )
+                    u0 = um0 + (_clip(d0, nf[F_TR]) if ok0 else 0.0)
+                    u1 = um1 + (_clip(d1, nf[F_TR + 1]) if ok1 else 0.0)
+                else:
+                    u0, u1 = un0, un1
+                if mode != FROZEN:  # eq. (10) on E = ½‖u_m − u_n‖² (eq. 11), mean over samples
+                    labels[0, 0], labels[0, 1] = um0, um1
+                    for b in range(1, n_exc + 1):
+                        for j in range(11):
+                            raw[b, j] = raw[0, j]
+                        for j in range(9):
+                            kick = exc[k - k0, i, b - 1, j] * nf[F_SPREAD] * in_scale[j]
+                            raw[b, j] += kick
+                        for j in range(6, 9):
+                            raw[b, j] = _clip(raw[b, j], gp[G_IMAX])
+                        l0, l1 = pid_law(gp, vd, wd, raw[b, 0], raw[b, 1], raw[b, 2],
+                                         raw[b, 3], raw[b, 4], raw[b, 5],
+                                         raw[b, 6], raw[b, 7], raw[b, 8])  # fmt: skip
+                        labels[b, 0] = _clip(l0, gp[G_UMAX])
+                        labels[b, 1] = _clip(l1, gp[G_UMAX + 1])
+                        for j in range(11):
+                            a[b, j] = (raw[b, j] - in_off[j]) / in_scale[j]
+                        _forward(p, sizes, acts, wo, uo, a, b)
+                    grad[:] = 0.0
+                    back0, back1 = 0.0, 0.0
+                    for b in range(n_exc + 1):
+                        o0, o1 = a[b, out], a[b, out + 1]
+                        if inputs == MODEL:
+                            o0, o1 = o0 - a[n_exc + 1, out], o1 - a[n_exc + 1, out + 1]
+                        r0 = o0 - labels[b, 0] / nf[F_OUT]
+                        r1 = o1 - labels[b, 1] / nf[F_OUT + 1]
+                        back0, back1 = back0 - r0, back1 - r1
+                        _backward(p, sizes, acts, wo, uo, a, b, r0, r1, grad, s, s_new)
+                    if inputs == MODEL:
+                        _backward(p, sizes, acts, wo, uo, a, n_exc + 1, back0, back1, grad,
+                                  s, s_new)  # fmt: skip
+                    n_k = n_updates + k
+                    tau = nf[F_HALF]
+                    alpha = nf[F_LR] if tau <= 0 else nf[F_LR] * tau / (tau + n_k)
+                    scale = alpha / (n_exc + 1)
+                    for j in range(len(p)):
+                        p[j] -= scale * grad[j]
+                if record:
+                    for j in range(n_in):
+                        x_rec[i, k, j] = raw[0, j]
+                    un_rec[i, k, 0], un_rec[i, k, 1] = un0, un1
+                    u_rec[i, k, 0], u_rec[i, k, 1] = u0, u1
+                    cost_rec[i, k] = 0.5 * ((um0 - un0) ** 2 + (um1 - un1) ** 2)
+                    clip_rec[i, k] = clipped
+                    for j in range(len(p)):
+                        par_rec[i, k, j] = p[j]
+            v, om = vd - u0, wd - u1
+        cmd_rec[i, k, 0], cmd_rec[i, k, 1] = v, om
+        if k == n_steps - 1:
+            break
+        # the plant (plants/disturbances.py, kinematic.py) from the outermost layer inwards
+        lag = pf[P_LATENCY]
+        if lag:
+            v, om = (0.0, 0.0) if k < lag else (cmd_rec[i, k - lag, 0], cmd_rec[i, k - lag, 1])
+        period = periods[k]
+        if pf[P_WD]:  # WheelDynamics: first-order lag of each wheel, sub-steps of period / S
+            h = period / n_sub
+            half = 0.5 * track * om
+            tl = _clip((v - half) / r, pp[P_WSPEED])
+            tr = _clip((v + half) / r, pp[P_WSPEED])
+            gain = -math.expm1(-h / pp[P_TAU])
+            limit = pp[P_WACCEL] * h
+            wl, wr = wd_w[i, 0], wd_w[i, 1]
+            total_l, total_r = 0.0, 0.0
+            for j in range(n_sub):
+                al = wl + min(max((tl - wl) * gain, -limit), limit)
+                ar = wr + min(max((tr - wr) * gain, -limit), limit)
+                ml, mr = 0.5 * (wl + al), 0.5 * (wr + ar)
+                total_l += ml
+                total_r += mr
+                wl, wr = al, ar
+                _wheels_step(i, k * n_sub + j, 0.5 * r * (mr + ml), r * (mr - ml) / track, h,
+                             pf, pp, sr, sl, slip, pose, kin_w)  # fmt: skip
+            wd_w[i, 0], wd_w[i, 1] = wl, wr
+            wheel_rec[i, k, 0], wheel_rec[i, k, 1] = total_l / n_sub, total_r / n_sub
+        else:
+            _wheels_step(i, k, v, om, period, pf, pp, sr, sl, slip, pose, kin_w)
+            wl, wr = kin_w[i, 0], kin_w[i, 1]
+            if pf[P_MISMATCH]:  # the nominal wheel speeds of the true motion
+                vt, omt = 0.5 * r * (wr + wl), r * (wr - wl) / track
+                vn, omn = vt * (1 / sr), (1 / sr) / (1 / sl) * omt
+                wl, wr = (vn - 0.5 * track * omn) / r, (vn + 0.5 * track * omn) / r
+            wheel_rec[i, k, 0], wheel_rec[i, k, 1] = wl, wr
+
+
+@numba.njit(inline="always", **_JIT)
+def _wheels_step(i, row, v, om, h, pf, pp, sr, sl, slip, pose, kin_w):
+    """WheelSlip, ParameterMismatch and the kinematic plant (saturation, eq. 2) for h s."""
+    r, track = pp[P_R], pp[P_L]
+    if pf[P_SLIP]:
+        half = 0.5 * track * om
+        wl = (v - half) / r * (1 - slip[i, row, 0])
+        wr = (v + half) / r * (1 - slip[i, row, 1])
+        v, om = 0.5 * r * (wr + wl), r * (wr - wl) / track
+    if pf[P_MISMATCH]:
+        v, om = sr * v, sr / sl * om
+    half = 0.5 * track * om
+    wl, wr = (v - half) / r, (v + half) / r
+    if pp[P_WMAX] > 0:
+        f = min(1.0, pp[P_WMAX] / max(max(abs(wl), abs(wr)), 1e-300))
+        v, om = v * f, om * f
+        half = 0.5 * track * om
+        wl, wr = (v - half) / r, (v + half) / r
+    kin_w[i, 0], kin_w[i, 1] = wl, wr
+    half = 0.5 * om * h
+    y = math.pi * (half / math.pi)
+    chord = v * h * (1.0 if y == 0 else math.sin(y) / y)
+    mid = pose[i, 2] + half
+    pose[i, 0] += chord * math.cos(mid)
+    pose[i, 1] += chord * math.sin(mid)
+    pose[i, 2] += 2 * half
+
+
+@numba.njit(**_JIT)
+def advance_serial(
+    k0, k1, pose_d, v_d, om_d, dt, periods, kind, pf, pp, scales, noise, slip,
+    gp, ni, nf, sizes, acts, in_off, in_scale, exc, n_updates,
+    pose, kin_w, wd_w, pid, params,
+    pose_rec, cmd_rec, wheel_rec, um_rec, x_rec, un_rec, u_rec, cost_rec, clip_rec, par_rec,
+):  # fmt: skip
+    """Every robot through steps k0 … k1 − 1, one after the other."""
+    for i in range(pose.shape[0]):
+        _robot(
+            i, k0, k1, pose_d, v_d, om_d, dt, periods, kind, pf, pp, scales, noise, slip,
+            gp, ni, nf, sizes, acts, in_off, in_scale, exc, n_updates,
+            pose, kin_w, wd_w, pid, params,
+            pose_rec, cmd_rec, wheel_rec, um_rec, x_rec, un_rec, u_rec, cost_rec, clip_rec, par_rec,
+        )  # fmt: skip
+
+
+@numba.njit(parallel=True, **_JIT)
+def advance_parallel(
+    k0, k1, pose_d, v_d, om_d, dt, periods, kind, pf, pp, scales, noise, slip,
+    gp, ni, nf, sizes, acts, in_off, in_scale, exc, n_updates,
+    pose, kin_w, wd_w, pid, params,
+    pose_rec, cmd_rec, wheel_rec, um_rec, x_rec, un_rec, u_rec, cost_rec, clip_rec, par_rec,
+):  # fmt: skip
+    """:func:`advance_serial` with the robots spread over the cores."""
+    for i in numba.prange(pose.shape[0]):
+        _robot(
+            i, k0, k1, pose_d, v_d, om_d, dt, periods, kind, pf, pp, scales, noise, slip,
+            gp, ni, nf, sizes, acts, in_off, in_scale, exc, n_updates,
+            pose, kin_w, wd_w, pid, params,
+            pose_rec, cmd_rec, wheel_rec, um_rec, x_rec, un_rec, u_rec, cost_rec, clip_rec, par_rec,
+        )  # fmt: skip

@@ -1,0 +1,278 @@
+"""The compiled path of :func:`nnpid.sim.simulate`: what it supports, and how it runs.
+
+:func:`compile_plant` and :func:`compile_controller` read a plant and a controller (already
+reset for the episode) into the kernels' arrays, or return None for anything the kernels do not
+implement; then :func:`run` advances every robot through the reference and returns the signals
+simulate records. Every random number is drawn here, before the kernel runs, from the very
+generators the Python classes hold after their reset (so both paths draw the same numbers), and
+the controller's learned state (weights, update count, teacher states) is written back after.
+
+Supported: the controllers :class:`Feedforward`, :class:`PidTv` and :class:`NnPid` (any
+configuration: every mode, input kind, activation, depth, warm start and excitation), exactly
+those classes; the :class:`KinematicPlant` inside any of the standard disturbances of
+plants/disturbances.py, each at most once and nested in the order of ``COMBINED_ORDER``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nnpid.controllers.feedforward import Feedforward
+from nnpid.controllers.nn_pid import NnPid
+from nnpid.controllers.pid_tv import PidTv, PidTvGains
+from nnpid.engine import kernels as K
+from nnpid.engine.cache import announce
+from nnpid.learning.model import INPUTS
+from nnpid.plants.base import Plant
+from nnpid.plants.disturbances import (
+    COMBINED_ORDER,
+    InitialOffset,
+    Jitter,
+    Latency,
+    OdometryNoise,
+    ParameterMismatch,
+    WheelDynamics,
+    WheelSlip,
+    jittered_periods,
+)
+from nnpid.plants.kinematic import KinematicPlant
+
+_LAYERS: dict[type, str] = {
+    ParameterMismatch: "mismatch", WheelSlip: "slip", WheelDynamics: "wheel_dynamics",
+    Jitter: "jitter", Latency: "latency", InitialOffset: "offset",
+    OdometryNoise: "odometry_noise",
+}  # fmt: skip
+_ACTIVATIONS = {"bipolar": K.BIPOLAR, "logistic": K.LOGISTIC, "linear": K.LINEAR,
+                "tanh": K.TANH}  # fmt: skip
+_INPUTS = {"paper": K.PAPER, "robot": K.ROBOT, "robot_ff": K.ROBOT_FF, "model": K.MODEL}
+_MODES = {"online": K.ONLINE, "teacher": K.TEACHER, "frozen": K.FROZEN}
+PARALLEL_FROM = 256  # robots from which the kernel spreads them over the cores
+_EXCITATION_NUMBERS = 4_000_000  # pre-drawn excitation normals per kernel call, at most
+
+
+@dataclass
+class CompiledPlant:
+    """A reset plant as the kernels' arrays: flags, floats, per-robot scales, the start pose
+    (an offset applied) and the random draws of the whole episode."""
+
+    layers: list
+    flags: np.ndarray
+    floats: np.ndarray
+    scales: np.ndarray
+    start: np.ndarray
+
+
+def _layers(plant: Plant) -> tuple[list, KinematicPlant] | None:
+    """The wrappers from the outermost in and the kinematic plant at the core, or None."""
+    layers = []
+    while type(plant) in _LAYERS:
+        layers.append(plant)
+        plant = plant.inner  # type: ignore[attr-defined]
+    names = [_LAYERS[type(layer)] for layer in reversed(layers)]
+    order = [n for n in COMBINED_ORDER if n in names]
+    if type(plant) is not KinematicPlant or names != order:
+        return None
+    return layers, plant
+
+
+def compile_plant(plant: Plant) -> CompiledPlant | None:
+    """`plant` (already reset) as the kernels' arrays, or None if they do not implement it."""
+    found = _layers(plant)
+    if found is None:
+        return None
+    layers, core = found
+    robot = core.robot
+    start = core._pose.copy()  # where the layers' reset put the robots (InitialOffset)
+    flags = np.zeros(6, np.int64)
+    floats = np.zeros(6)
+    floats[K.P_R], floats[K.P_L] = robot.wheel_radius, robot.track_width
+    floats[K.P_WMAX] = robot.max_wheel_speed or 0.0
+    scales = np.ones((len(start), 2))
+    for layer in layers:
+        if isinstance(layer, OdometryNoise):
+            flags[K.P_NOISE] = 1
+        elif isinstance(layer, WheelSlip):
+            flags[K.P_SLIP] = 1
+        elif isinstance(layer, WheelDynamics):
+            flags[K.P_WD], flags[K.P_SUBSTEPS] = 1, layer.substeps
+            floats[K.P_TAU], floats[K.P_WSPEED] = layer.tau, layer.max_speed
+            floats[K.P_WACCEL] = layer.max_accel
+        elif isinstance(layer, Latency):
+            flags[K.P_LATENCY] = layer.steps
+        elif isinstance(layer, ParameterMismatch):
+            flags[K.P_MISMATCH] = 1
+            scales = np.ascontiguousarray(layer.scales, dtype=float)
+    return CompiledPlant(layers, flags, floats, scales, start)
+
+
+def _draws(plant: CompiledPlant, n_steps: int, dt: float) -> tuple[np.ndarray, ...]:
+    """The episode's random numbers, drawn from the layers' own generators: the measurement
+    noise (M, K, 3), the slip fractions (M, rows, 2) and the control periods (K − 1,)."""
+    m = len(plant.start)
+    noise, slip = np.zeros((m, 0, 3)), np.zeros((m, 0, 2))
+    periods = np.full(max(n_steps - 1, 0), dt)
+    substeps = plant.flags[K.P_SUBSTEPS] if plant.flags[K.P_WD] else 1
+    for layer in plant.layers:
+        if isinstance(layer, OdometryNoise):
+            scale = np.array([layer.sigma_xy, layer.sigma_xy, layer.sigma_theta])
+            rest = scale * layer._streams.take(n_steps - 1)
+            noise = np.concatenate([layer._noise[:, None], rest], axis=1)
+        elif isinstance(layer, WheelSlip):
+            slip = layer.max_slip * layer._streams.take((n_steps - 1) * substeps)
+        elif isinstance(layer, Jitter):
+            periods = jittered_periods(dt, layer.sigma, layer._rng, n_steps - 1)
+    return np.ascontiguousarray(noise), np.ascontiguousarray(slip), periods
+
+
+@dataclass
+class CompiledController:
+    """A reset controller as the kernels' arrays (the NN ones empty for the others)."""
+
+    controller: Feedforward | PidTv | NnPid
+    kind: int
+    gains: np.ndarray
+    ints: np.ndarray
+    floats: np.ndarray
+    sizes: np.ndarray
+    activations: np.ndarray
+    offset: np.ndarray
+    scale: np.ndarray
+    params: np.ndarray
+
+
+def _gains(g: PidTvGains) -> np.ndarray:
+    return np.array([g.zeta, g.g, g.a_min, g.t_i or 0.0, g.t_d, g.tau_d, *g.u_max, g.i_max])
+
+
+def compile_controller(controller: object, n_robots: int) -> CompiledController | None:
+    """`controller` (already reset) as the kernels' arrays, or None if they do not implement
+    it (any other class, a subclass included, runs on simulate's Python path)."""
+    empty, none = np.zeros(1), np.zeros(1, np.int64)
+    if type(controller) is Feedforward:
+        return CompiledController(controller, K.FEEDFORWARD, np.zeros(9), np.zeros(5, np.int64),
+                                  np.zeros(9), none, none, empty, empty,
+                                  np.zeros((n_robots, 0)))  # fmt: skip
+    if type(controller) is PidTv:
+        return CompiledController(controller, K.PID_TV, _gains(controller.gains),
+                                  np.zeros(5, np.int64), np.zeros(9), none, none, empty, empty,
+                                  np.zeros((n_robots, 0)))  # fmt: skip
+    if type(controller) is not NnPid:
+        return None
+    c = controller.config
+    ints = np.array([len(c.hidden) + 1, _MODES[c.mode], _INPUTS[c.inputs],
+                     c.excitation_samples, c.trust_region is not None], np.int64)  # fmt: skip
+    floats = np.array([c.learning_rate, c.learning_rate_halflife or 0.0, *c.output_scale,
+                       *(c.trust_region or (0.0, 0.0)), c.v_scale, c.omega_scale,
+                       c.excitation_spread])  # fmt: skip
+    if c.inputs == "model":
+        offset = np.asarray(controller.input_offset, dtype=float)
+        scale = np.asarray(controller.input_scale, dtype=float)
+    else:
+        offset, scale = np.zeros(len(INPUTS)), np.asarray(c.input_scale, dtype=float)
+    parts = []
+    for w, b in zip(controller.weights_, controller.biases_, strict=True):
+        parts += [w.reshape(n_robots, -1), b]
+    return CompiledController(
+        controller, K.NN_PID, _gains(c.teacher), ints, floats,
+        np.asarray(controller.network.sizes, np.int64),
+        np.array([_ACTIVATIONS[a] for a in c.activations], np.int64),
+        np.ascontiguousarray(offset), np.ascontiguousarray(scale),
+        np.ascontiguousarray(np.concatenate(parts, axis=1)),
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Signals:
+    """What one compiled run records, robots first: pose (M, K, 3), command (M, K, 2), wheel
+    (M, K, 2) for steps 0 … K − 2, and the controller's telemetry (M, K, ...) by name."""
+
+    pose: np.ndarray
+    command: np.ndarray
+    wheel: np.ndarray
+    extra: dict[str, np.ndarray]
+
+
+def run(
+    controller: CompiledController,
+    plant: CompiledPlant,
+    pose_d: np.ndarray,
+    v_d: np.ndarray,
+    omega_d: np.ndarray,
+    dt: float,
+    *,
+    telemetry: bool = True,
+) -> Signals:
+    """Every robot through every sample of the reference, in the compiled kernels.
+
+    telemetry=False records pose, commands and wheels only (a large batch's memory).
+    """
+    m, n = len(plant.start), len(pose_d)
+    pose_d, v_d, omega_d = (np.ascontiguousarray(a, dtype=float) for a in (pose_d, v_d, omega_d))
+    noise, slip, periods = _draws(plant, n, dt)
+    nn = controller.kind == K.NN_PID
+    kt = n if telemetry and controller.kind != K.FEEDFORWARD else 0
+    kn = kt if nn else 0
+    n_in = int(controller.sizes[0]) if nn else 0
+    n_exc = 0
+    ctl = controller.controller
+    if nn and ctl.config.inputs == "model" and ctl.config.mode != "frozen":  # type: ignore[union-attr]
+        n_exc = ctl.config.excitation_samples  # type: ignore[union-attr]
+    pose = np.ascontiguousarray(plant.start, dtype=float)
+    rec = {
+        "pose": np.zeros((m, n, 3)), "cmd": np.zeros((m, n, 2)), "wheel": np.zeros((m, n, 2)),
+        "u_m": np.zeros((m, kt, 2)), "x": np.zeros((m, kn, n_in)), "u_n": np.zeros((m, kn, 2)),
+        "u": np.zeros((m, kn, 2)), "cost": np.zeros((m, kn)),
+        "clipped": np.zeros((m, kn), dtype=np.bool_),
+        "params": np.zeros((m, kn, controller.params.shape[1])),
+    }  # fmt: skip
+    state = (pose, np.zeros((m, 2)), np.zeros((m, 2)), np.zeros((m, 9)), controller.params)
+    n_updates = ctl.n_updates_ if isinstance(ctl, NnPid) else 0
+    chunk = n if n_exc == 0 else max(1, _EXCITATION_NUMBERS // (m * n_exc * 9))
+    advance = K.advance_parallel if m >= PARALLEL_FROM else K.advance_serial
+    announce(advance)
+    for k0 in range(0, n, chunk):
+        k1 = min(n, k0 + chunk)
+        if n_exc:
+            exc = ctl.rng_.normal(size=(k1 - k0, m, n_exc, 9))  # type: ignore[union-attr]
+        else:
+            exc = np.zeros((0, m, 1, 9))
+        advance(
+            k0, k1, pose_d, v_d, omega_d, dt, periods, controller.kind, plant.flags,
+            plant.floats, plant.scales, noise, slip, controller.gains, controller.ints,
+            controller.floats, controller.sizes, controller.activations, controller.offset,
+            controller.scale, exc, n_updates, *state, rec["pose"], rec["cmd"], rec["wheel"],
+            rec["u_m"], rec["x"], rec["u_n"], rec["u"], rec["cost"], rec["clipped"],
+            rec["params"],
+        )  # fmt: skip
+    _write_back(controller, state[3], n)
+    if controller.kind == K.FEEDFORWARD or not telemetry:
+        extra = {}
+    elif controller.kind == K.PID_TV:
+        extra = {"u_m": rec["u_m"]}
+    else:
+        extra = {k: rec[k] for k in ("cost", "x", "u_m", "u_n", "u", "clipped", "params")}
+    return Signals(rec["pose"], rec["cmd"], rec["wheel"], extra)
+
+
+def _write_back(controller: CompiledController, pid: np.ndarray, n_steps: int) -> None:
+    """The learned state after the episode into the Python controller (keep_learned goes on
+    from it): the weights and update count of a network, the teacher's states."""
+    ctl = controller.controller
+    if isinstance(ctl, Feedforward):
+        return
+    teacher = ctl.teacher if isinstance(ctl, NnPid) else ctl
+    teacher.states.integral = pid[:, 6:9].copy()
+    teacher.states.derivative = pid[:, 3:6].copy()
+    teacher.states._previous = pid[:, 0:3].copy()
+    if not isinstance(ctl, NnPid):
+        return
+    column = 0
+    for w, b in zip(ctl.weights_, ctl.biases_, strict=True):
+        w[...] = controller.params[:, column : column + w[0].size].reshape(w.shape)
+        column += w[0].size
+        b[...] = controller.params[:, column : column + b.shape[1]]
+        column += b.shape[1]
+    if ctl.config.mode != "frozen":
+        ctl.n_updates_ += n_steps
