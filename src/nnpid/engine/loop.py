@@ -15,6 +15,7 @@ plants/disturbances.py, each at most once and nested in the order of ``COMBINED_
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +59,7 @@ class CompiledPlant:
     (an offset applied) and the random draws of the whole episode."""
 
     layers: list
+    core: KinematicPlant
     flags: np.ndarray
     floats: np.ndarray
     scales: np.ndarray
@@ -104,7 +106,7 @@ def compile_plant(plant: Plant) -> CompiledPlant | None:
         elif isinstance(layer, ParameterMismatch):
             flags[K.P_MISMATCH] = 1
             scales = np.ascontiguousarray(layer.scales, dtype=float)
-    return CompiledPlant(layers, flags, floats, scales, start)
+    return CompiledPlant(layers, core, flags, floats, scales, start)
 
 
 def _draws(plant: CompiledPlant, n_steps: int, dt: float) -> tuple[np.ndarray, ...]:
@@ -247,6 +249,7 @@ def run(
             rec["params"],
         )  # fmt: skip
     _write_back(controller, state[3], n)
+    _plant_back(plant, state, rec["cmd"], rec["wheel"], noise)
     if controller.kind == K.FEEDFORWARD or not telemetry:
         extra = {}
     elif controller.kind == K.PID_TV:
@@ -254,6 +257,26 @@ def run(
     else:
         extra = {k: rec[k] for k in ("cost", "x", "u_m", "u_n", "u", "clipped", "params")}
     return Signals(rec["pose"], rec["cmd"], rec["wheel"], extra)
+
+
+def _plant_back(plant: CompiledPlant, state: tuple[np.ndarray, ...], cmd: np.ndarray,
+                wheel: np.ndarray, noise: np.ndarray) -> None:  # fmt: skip
+    """The plant's state after the episode into its Python objects, as the Python loop leaves
+    them: the pose and wheels, each layer's wheels, measurement and command queue."""
+    pose, kin_w, wd_w = state[0], state[1], state[2]
+    for layer in plant.layers:
+        if isinstance(layer, WheelDynamics):
+            layer._wheels = wd_w.copy()
+            layer._mean = wheel[:, -2].copy() if wheel.shape[1] > 1 else layer._mean
+        elif isinstance(layer, OdometryNoise):
+            layer._noise = noise[:, -1].copy()
+        elif isinstance(layer, Latency):
+            n, rest = cmd.shape[1], np.zeros(len(cmd))
+            layer._queue = deque(
+                (cmd[:, k, 0].copy(), cmd[:, k, 1].copy()) if k >= 0 else (rest, rest)
+                for k in range(n - 1 - layer.steps, n - 1)
+            )
+    plant.core._pose, plant.core._wheels = pose.copy(), kin_w.copy()
 
 
 def _write_back(controller: CompiledController, pid: np.ndarray, n_steps: int) -> None:
