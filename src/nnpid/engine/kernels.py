@@ -34,33 +34,69 @@ N_LAYERS, N_MODE, N_INPUTS, N_EXC, N_TR = 0, 1, 2, 3, 4
 # omega_scale, excitation spread
 F_LR, F_HALF, F_OUT, F_TR, F_VS, F_OS, F_SPREAD = 0, 1, 2, 4, 6, 7, 8
 
-_JIT = {"cache": True, "error_model": "numpy", "nogil": True}
+# Every kernel is cached on disk (engine/cache.py). No fastmath: reassociated sums changed a
+# runaway network's last bits enough to leave the oracle's 1e-10 (tests/test_engine.py).
+_LOG2E = 1.4426950408889634
+_LN2_HI, _LN2_LO = 6.93145751953125e-1, 1.42860682030941723212e-6
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _wrap(a: float) -> float:
     """errors.wrap_angle: a wrapped to [-π, π)."""
     w = (a + math.pi) % (2 * math.pi) - math.pi
     return w - 2 * math.pi if w >= math.pi else w
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _clip(a: float, limit: float) -> float:
     return min(max(a, -limit), limit)
 
 
-@numba.njit(inline="always", **_JIT)
-def _activate(code: int, n: float) -> float:
-    if code == BIPOLAR:
-        return math.tanh(0.5 * n)
-    if code == LOGISTIC:
-        return 1.0 / (1.0 + math.exp(-n)) if n >= 0 else math.exp(n) / (1.0 + math.exp(n))
-    if code == TANH:
-        return math.tanh(n)
-    return n
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _exp_neg(x: float, bits, scale, c: int) -> float:
+    """exp(−x) for x >= 0 (NaN stays NaN) without a library call, so that a loop of them runs
+    as SIMD: 2^−k · exp(r), |r| <= ln 2 / 2, exp(r) by its Taylor series to r¹³ (relative error
+    < 3e-16), 2^−k written into the exponent bits of bits[c] (an int64 scratch; `scale`: its float64
+    view)."""
+    x = 708.0 if x > 708.0 else x
+    k = math.floor(x * _LOG2E + 0.5)
+    r = (k * _LN2_HI - x) + k * _LN2_LO
+    p = 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    p = p * r + 1.0
+    bits[c] = (1023 - np.int64(k)) << 52
+    return p * scale[c]
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _activate_row(code: int, a, row: int, nb: int, bits, scale) -> None:
+    """a[row, :nb] = f(a[row, :nb]) for the activation `code` (controllers/mlp.py)."""
+    if code == TANH or code == BIPOLAR:
+        half = 1.0 if code == TANH else 0.5
+        for c in range(nb):
+            n = a[row, c] * half
+            e = _exp_neg(2.0 * abs(n), bits, scale, c)
+            t = (1.0 - e) / (1.0 + e)
+            a[row, c] = t if n >= 0 else -t
+    elif code == LOGISTIC:
+        for c in range(nb):
+            n = a[row, c]
+            e = _exp_neg(abs(n), bits, scale, c)
+            a[row, c] = (1.0 if n >= 0 else e) / (1.0 + e)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _slope(code: int, a: float) -> float:
     """f'(n) written in terms of the output a = f(n), as back-propagation uses it."""
     if code == BIPOLAR:
@@ -72,7 +108,7 @@ def _slope(code: int, a: float) -> float:
     return 1.0
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def pid_law(gp, v_d, om_d, e0, e1, e2, d0, d1, d2, i0, i1, i2):
     """The unclipped PID-TV output (u_1, u_2) (controllers/pid_tv.py `pid_law`)."""
     a = max(math.sqrt(om_d**2 + gp[G_G] * v_d**2), gp[G_AMIN])
@@ -84,42 +120,59 @@ def pid_law(gp, v_d, om_d, e0, e1, e2, d0, d1, d2, i0, i1, i2):
     return -(k * b0), -(ky * b1 + k * b2)
 
 
-@numba.njit(**_JIT)
-def _forward(params, sizes, acts, wo, uo, a, row):
-    """Eq. (8) for the network `params` on the input already in a[row, :sizes[0]]."""
+@numba.njit(cache=True, error_model="numpy")
+def _forward(params, sizes, acts, wo, uo, a, nb, bits, scale):
+    """Eq. (8) for the network `params` on the nb inputs in the columns of a[:sizes[0], :nb]
+    (activations: one row per neuron, one column per sample)."""
     for m in range(len(sizes) - 1):
         n_in, n_out, w, b = sizes[m], sizes[m + 1], wo[m], wo[m] + sizes[m] * sizes[m + 1]
+        first = uo[m]
         for i in range(n_out):
-            total = 0.0
-            for j in range(n_in):
-                total += params[w + i * n_in + j] * a[row, uo[m] + j]
-            a[row, uo[m + 1] + i] = _activate(acts[m], total + params[b + i])
+            row = uo[m + 1] + i
+            weights = params[w + i * n_in : w + (i + 1) * n_in]
+            for c in range(nb):  # the sum in a register, not through memory
+                total = params[b + i]
+                for j in range(n_in):
+                    total += weights[j] * a[first + j, c]
+                a[row, c] = total
+            _activate_row(acts[m], a, row, nb, bits, scale)
 
 
-@numba.njit(**_JIT)
-def _backward(params, sizes, acts, wo, uo, a, row, g0, g1, grad, s, s_new):
-    """Adds eq. (10)'s ∂L/∂W, ∂L/∂b of sample `row` with ∂L/∂a_N = (g0, g1) to `grad`."""
+@numba.njit(cache=True, error_model="numpy")
+def _backward(params, sizes, acts, wo, uo, a, nb, g, grad, s, s_new):
+    """Adds eq. (10)'s ∂L/∂W, ∂L/∂b summed over the nb samples (columns of a) with
+    ∂L/∂a_N = g[:, :nb] to `grad`; s, s_new: (width, nb) scratch."""
     last = len(sizes) - 1
-    s[0] = _slope(acts[last - 1], a[row, uo[last]]) * g0
-    s[1] = _slope(acts[last - 1], a[row, uo[last] + 1]) * g1
+    for i in range(2):
+        for c in range(nb):
+            s[i, c] = _slope(acts[last - 1], a[uo[last] + i, c]) * g[i, c]
     for m in range(last - 1, -1, -1):
         n_in, n_out, w = sizes[m], sizes[m + 1], wo[m]
         b = w + n_in * n_out
         for i in range(n_out):
             for j in range(n_in):
-                grad[w + i * n_in + j] += s[i] * a[row, uo[m] + j]
-            grad[b + i] += s[i]
+                total = 0.0
+                for c in range(nb):
+                    total += s[i, c] * a[uo[m] + j, c]
+                grad[w + i * n_in + j] += total
+            total = 0.0
+            for c in range(nb):
+                total += s[i, c]
+            grad[b + i] += total
         if m:
+            slope_code = acts[m - 1]
             for j in range(n_in):
-                back = 0.0
-                for i in range(n_out):
-                    back += s[i] * params[w + i * n_in + j]
-                s_new[j] = _slope(acts[m - 1], a[row, uo[m] + j]) * back
+                for c in range(nb):
+                    back = 0.0
+                    for i in range(n_out):
+                        back += s[i, c] * params[w + i * n_in + j]
+                    s_new[j, c] = back * _slope(slope_code, a[uo[m] + j, c])
             for j in range(n_in):
-                s[j] = s_new[j]
+                for c in range(nb):
+                    s[j, c] = s_new[j, c]
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, error_model="numpy")
 def _robot(
     i, k0, k1, pose_d, v_d, om_d, dt, periods, kind, pf, pp, scales, noise, slip,
     gp, ni, nf, sizes, acts, in_off, in_scale, exc, n_updates,
@@ -129,10 +182,11 @@ def _robot(
     """Steps k0 … k1 − 1 of robot i; its state (pose, wheels, PID states, weights) in place."""
     n_steps = pose_d.shape[0]
     record = um_rec.shape[1] > 0
-    r, track, w_max = pp[P_R], pp[P_L], pp[P_WMAX]
+    r, track = pp[P_R], pp[P_L]
     sr, sl = scales[i, 0], scales[i, 1]
     n_sub = pf[P_SUBSTEPS]
-    # the network's scratch: activations of the samples (rows), the anchor in the last row
+    # the network's scratch: activations (one row per neuron, one column per sample: the
+    # visited state, the excited ones, the anchor of "model" inputs last)
     n_layers = ni[N_LAYERS]
     n_exc = ni[N_EXC] if ni[N_INPUTS] == MODEL and ni[N_MODE] != FROZEN else 0
     wo = np.zeros(max(n_layers, 1), np.int64)
@@ -143,12 +197,17 @@ def _robot(
         width = max(width, sizes[m])
         if m + 1 < n_layers:
             wo[m + 1] = wo[m] + sizes[m] * sizes[m + 1] + sizes[m + 1]
-    a = np.zeros((n_exc + 2, uo[n_layers] + (sizes[n_layers] if n_layers else 0)))
+    anchor = n_exc + 1
+    n_cols = n_exc + 1 + (ni[N_INPUTS] == MODEL)
+    a = np.zeros((uo[n_layers] + (sizes[n_layers] if n_layers else 0), n_cols))
     n_in = sizes[0] if n_layers else 0
-    raw = np.zeros((n_exc + 1, max(n_in, 1)))
+    raw = np.zeros((n_exc + 1, max(n_in, 11)))
     labels = np.zeros((n_exc + 1, 2))
     grad = np.zeros(params.shape[1])
-    s, s_new = np.zeros(width), np.zeros(width)
+    g = np.zeros((2, n_cols))
+    s, s_new = np.zeros((width, n_cols)), np.zeros((width, n_cols))
+    bits = np.zeros(n_cols, np.int64)
+    powers = bits.view(np.float64)
     p = params[i]
     for k in range(k0, k1):
         x, y, th = pose[i, 0], pose[i, 1], pose[i, 2]
@@ -179,76 +238,69 @@ def _robot(
             if record:
                 um_rec[i, k, 0], um_rec[i, k, 1] = um0, um1
             if kind == NN_PID:
-                inputs = ni[N_INPUTS]
+                inputs, mode = ni[N_INPUTS], ni[N_MODE]
                 if inputs == MODEL:
                     feats = (e0, e1, e2, pid[i, 3], pid[i, 4], pid[i, 5], i0, i1, i2, vd, wd)
                     for j in range(11):
                         raw[0, j] = feats[j]
-                        a[0, j] = (feats[j] - in_off[j]) / in_scale[j]
-                        anchor = feats[j] if j >= 9 else 0.0
-                        a[n_exc + 1, j] = (anchor - in_off[j]) / in_scale[j]
                 else:
                     es = (ex, ey, eth) if inputs == PAPER else (e0, e1, e2)
                     for j in range(3):
                         raw[0, j] = es[j] / in_scale[j]
                     if inputs == ROBOT_FF:
                         raw[0, 3], raw[0, 4] = vd / nf[F_VS], wd / nf[F_OS]
+                labels[0, 0], labels[0, 1] = um0, um1
+                for b in range(1, n_exc + 1):  # excited states and the teacher's labels
+                    for j in range(11):
+                        raw[b, j] = raw[0, j]
+                    for j in range(9):
+                        raw[b, j] += exc[k - k0, i, b - 1, j] * nf[F_SPREAD] * in_scale[j]
+                    for j in range(6, 9):
+                        raw[b, j] = _clip(raw[b, j], gp[G_IMAX])
+                    l0, l1 = pid_law(gp, vd, wd, raw[b, 0], raw[b, 1], raw[b, 2],
+                                     raw[b, 3], raw[b, 4], raw[b, 5],
+                                     raw[b, 6], raw[b, 7], raw[b, 8])  # fmt: skip
+                    labels[b, 0] = _clip(l0, gp[G_UMAX])
+                    labels[b, 1] = _clip(l1, gp[G_UMAX + 1])
+                for b in range(n_exc + 1):  # the network's inputs, one column per sample
                     for j in range(n_in):
-                        a[0, j] = raw[0, j]
+                        value = raw[b, j]
+                        a[j, b] = (value - in_off[j]) / in_scale[j] if inputs == MODEL else value
+                if inputs == MODEL:  # the anchor x₀: zero error, rate and integral
+                    for j in range(11):
+                        a[j, anchor] = ((raw[0, j] if j >= 9 else 0.0) - in_off[j]) / in_scale[j]
+                _forward(p, sizes, acts, wo, uo, a, n_cols, bits, powers)
                 out = uo[n_layers]
-                _forward(p, sizes, acts, wo, uo, a, 0)
-                o0, o1 = a[0, out], a[0, out + 1]
+                o0, o1 = a[out, 0], a[out + 1, 0]
                 if inputs == MODEL:
-                    _forward(p, sizes, acts, wo, uo, a, n_exc + 1)
-                    o0, o1 = o0 - a[n_exc + 1, out], o1 - a[n_exc + 1, out + 1]
+                    o0, o1 = o0 - a[out, anchor], o1 - a[out + 1, anchor]
                 un0, un1 = o0 * nf[F_OUT], o1 * nf[F_OUT + 1]
                 if inputs == MODEL:
                     un0, un1 = _clip(un0, gp[G_UMAX]), _clip(un1, gp[G_UMAX + 1])
-                mode = ni[N_MODE]
                 clipped = False
                 if mode == TEACHER:
                     u0, u1 = um0, um1
                 elif mode == ONLINE and ni[N_TR]:
                     d0, d1 = un0 - um0, un1 - um1
                     ok0, ok1 = math.isfinite(d0), math.isfinite(d1)
-                    clipped = (not ok0 or abs(d0) > nf[F_TR]) or (
-                        not ok1 or abs(d1) > nf[F_TR + 1]
-                    )
+                    clipped = (not ok0 or abs(d0) > nf[F_TR]) or (not ok1 or abs(d1) > nf[F_TR + 1])
                     u0 = um0 + (_clip(d0, nf[F_TR]) if ok0 else 0.0)
                     u1 = um1 + (_clip(d1, nf[F_TR + 1]) if ok1 else 0.0)
                 else:
                     u0, u1 = un0, un1
                 if mode != FROZEN:  # eq. (10) on E = ½‖u_m − u_n‖² (eq. 11), mean over samples
-                    labels[0, 0], labels[0, 1] = um0, um1
-                    for b in range(1, n_exc + 1):
-                        for j in range(11):
-                            raw[b, j] = raw[0, j]
-                        for j in range(9):
-                            kick = exc[k - k0, i, b - 1, j] * nf[F_SPREAD] * in_scale[j]
-                            raw[b, j] += kick
-                        for j in range(6, 9):
-                            raw[b, j] = _clip(raw[b, j], gp[G_IMAX])
-                        l0, l1 = pid_law(gp, vd, wd, raw[b, 0], raw[b, 1], raw[b, 2],
-                                         raw[b, 3], raw[b, 4], raw[b, 5],
-                                         raw[b, 6], raw[b, 7], raw[b, 8])  # fmt: skip
-                        labels[b, 0] = _clip(l0, gp[G_UMAX])
-                        labels[b, 1] = _clip(l1, gp[G_UMAX + 1])
-                        for j in range(11):
-                            a[b, j] = (raw[b, j] - in_off[j]) / in_scale[j]
-                        _forward(p, sizes, acts, wo, uo, a, b)
                     grad[:] = 0.0
                     back0, back1 = 0.0, 0.0
                     for b in range(n_exc + 1):
-                        o0, o1 = a[b, out], a[b, out + 1]
+                        o0, o1 = a[out, b], a[out + 1, b]
                         if inputs == MODEL:
-                            o0, o1 = o0 - a[n_exc + 1, out], o1 - a[n_exc + 1, out + 1]
-                        r0 = o0 - labels[b, 0] / nf[F_OUT]
-                        r1 = o1 - labels[b, 1] / nf[F_OUT + 1]
-                        back0, back1 = back0 - r0, back1 - r1
-                        _backward(p, sizes, acts, wo, uo, a, b, r0, r1, grad, s, s_new)
+                            o0, o1 = o0 - a[out, anchor], o1 - a[out + 1, anchor]
+                        g[0, b] = o0 - labels[b, 0] / nf[F_OUT]
+                        g[1, b] = o1 - labels[b, 1] / nf[F_OUT + 1]
+                        back0, back1 = back0 - g[0, b], back1 - g[1, b]
                     if inputs == MODEL:
-                        _backward(p, sizes, acts, wo, uo, a, n_exc + 1, back0, back1, grad,
-                                  s, s_new)  # fmt: skip
+                        g[0, anchor], g[1, anchor] = back0, back1
+                    _backward(p, sizes, acts, wo, uo, a, n_cols, g, grad, s, s_new)
                     n_k = n_updates + k
                     tau = nf[F_HALF]
                     alpha = nf[F_LR] if tau <= 0 else nf[F_LR] * tau / (tau + n_k)
@@ -303,7 +355,7 @@ def _robot(
             wheel_rec[i, k, 0], wheel_rec[i, k, 1] = wl, wr
 
 
-@numba.njit(inline="always", **_JIT)
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _wheels_step(i, row, v, om, h, pf, pp, sr, sl, slip, pose, kin_w):
     """WheelSlip, ParameterMismatch and the kinematic plant (saturation, eq. 2) for h s."""
     r, track = pp[P_R], pp[P_L]
@@ -331,7 +383,7 @@ def _wheels_step(i, row, v, om, h, pf, pp, sr, sl, slip, pose, kin_w):
     pose[i, 2] += 2 * half
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, error_model="numpy")
 def advance_serial(
     k0, k1, pose_d, v_d, om_d, dt, periods, kind, pf, pp, scales, noise, slip,
     gp, ni, nf, sizes, acts, in_off, in_scale, exc, n_updates,
@@ -348,7 +400,7 @@ def advance_serial(
         )  # fmt: skip
 
 
-@numba.njit(parallel=True, **_JIT)
+@numba.njit(cache=True, error_model="numpy", parallel=True)
 def advance_parallel(
     k0, k1, pose_d, v_d, om_d, dt, periods, kind, pf, pp, scales, noise, slip,
     gp, ni, nf, sizes, acts, in_off, in_scale, exc, n_updates,

@@ -1,0 +1,146 @@
+"""How fast the compiled engine is (issue 9 §2), side by side with the numpy oracle.
+
+    nice -n 10 python benchmarks/bench_engine.py [--sizes 1 10 100 1000 10000] [--budget 60]
+
+On the paper path (two laps, 1 167 samples) and the ideal kinematic plant, prints
+1. NN-PID closed-loop robot-steps/s at each M (engine, telemetry off: what a batch costs),
+   for the default `nn_pid` and for `nn_pid_paper` (3-4-4-2); a size whose estimated time
+   exceeds --budget seconds is skipped (said so);
+2. µs per robot-step through the public `simulate` (M = 1, everything recorded), engine and
+   numpy oracle (the Python loop, forced by a subclass the engine does not compile), per
+   controller;
+3. one robot's two paper laps in the engine (ms);
+4. the machine's peak FLOP/s estimate and the share of it each NN-PID figure reaches.
+Wall-clock figures, best of a few repeats; the load average is printed with them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import subprocess
+import time
+from collections.abc import Callable
+
+from nnpid.config import Config
+from nnpid.controllers.feedforward import Feedforward
+from nnpid.controllers.nn_pid import NnPid, NnPidConfig
+from nnpid.controllers.pid_tv import PidTv
+from nnpid.engine import loop
+from nnpid.plants.kinematic import KinematicPlant
+from nnpid.sim import simulate
+
+
+class _OracleNn(NnPid):
+    """The numpy oracle: a subclass runs simulate's Python path."""
+
+
+class _OraclePid(PidTv):
+    pass
+
+
+class _OracleFf(Feedforward):
+    pass
+
+
+def best(repeats: int, job: Callable[[], object]) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        job()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def flops_per_step(config: NnPidConfig) -> int:
+    """Floating-point operations of one NN-PID robot-step, counted from the loop's arithmetic:
+    per sample a forward pass (2 per weight), a backward pass (2 per weight for ∂W, 2 per
+    weight of the layers above the first for the sensitivities), the update (2 per parameter),
+    plus ~100 for the teacher, error, plant and the excited labels (activations not counted)."""
+    sizes = config.network.sizes
+    weights = sum(i * o for i, o in zip(sizes[:-1], sizes[1:], strict=True))
+    first = sizes[0] * sizes[1]
+    params = config.network.n_parameters()
+    samples = 1 + (config.excitation_samples if config.inputs == "model" else 0)
+    passes = samples + (config.inputs == "model")  # the anchor N(x₀)
+    return passes * (2 * weights + 2 * weights + 2 * (weights - first)) + 2 * params + 100
+
+
+def peak_flops() -> tuple[float, str]:
+    """cores × clock × double-precision FLOPs per cycle (SIMD width × 2 for FMA × 2 FMA ports)."""
+    info = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+    flags = re.search(r"Flags:\s*(.*)", info)
+    names = set(flags.group(1).split()) if flags else set()
+    lanes = 8 if "avx512f" in names else 4 if "avx2" in names else 2
+    fma = 2 if "fma" in names else 1
+    mhz = re.search(r"CPU max MHz:\s*([\d.]+)", info) or re.search(r"@\s*([\d.]+)GHz", info)
+    ghz = float(mhz.group(1)) / (1000 if "MHz" in mhz.re.pattern else 1) if mhz else 2.0
+    cores = os.cpu_count() or 1
+    peak = cores * ghz * 1e9 * lanes * fma * 2
+    how = f"{cores} cores × {ghz:.2f} GHz × {lanes} lanes × {fma} (FMA) × 2 ports"
+    return peak, how
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 10, 100, 1000, 10000])
+    parser.add_argument("--budget", type=float, default=60.0)
+    args = parser.parse_args()
+    config = Config()
+    ref = config.reference(config.curve()).laps(2)
+    n = ref.n_samples
+    print(f"load average before: {os.getloadavg()}")
+    peak, how = peak_flops()
+    print(f"peak estimate: {peak:.3g} FLOP/s ({how})")
+    for name, nn_config in (("nn_pid", config.nn_pid), ("nn_pid_paper", config.nn_pid_paper)):
+        flops = flops_per_step(nn_config)
+        print(f"\n{name}: ~{flops} FLOP per robot-step, so at most {peak / flops:.3g} "
+              "robot-steps/s at peak")  # fmt: skip
+        per_step = None
+        for m in args.sizes:
+            if per_step is not None and per_step * m * n > args.budget:
+                print(f"  M = {m:>6}: skipped (about {per_step * m * n:.0f} s > --budget)")
+                continue
+
+            def job(m: int = m, nn_config: NnPidConfig = nn_config) -> None:
+                controller = NnPid(nn_config)
+                controller.reset(m, seed=0)
+                plant = KinematicPlant(config.robot)
+                plant.reset(ref.pose[[0] * m], seed=0)
+                compiled = loop.compile_controller(controller, m)
+                found = loop.compile_plant(plant)
+                assert compiled is not None and found is not None
+                loop.run(compiled, found, ref.pose, ref.v, ref.omega, ref.dt, telemetry=False)
+
+            job()  # compile or load
+            seconds = best(3 if m * n < 2e6 else 1, job)
+            per_step = seconds / (m * n)
+            rate = m * n / seconds
+            print(f"  M = {m:>6}: {rate:.3g} robot-steps/s ({100 * rate * flops / peak:.1f} % "
+                  f"of peak), {seconds * 1e3:.2f} ms")  # fmt: skip
+            if m == 1:
+                print(f"  M = 1, two paper laps: {seconds * 1e3:.3f} ms")
+    print("\nµs per robot-step through simulate, M = 1 (engine | numpy oracle)")
+    cases = [
+        ("feedforward", Feedforward, _OracleFf),
+        ("pid_tv", lambda: PidTv(config.pid_tv), lambda: _OraclePid(config.pid_tv)),
+        ("nn_pid_paper", lambda: NnPid(config.nn_pid_paper),
+         lambda: _OracleNn(config.nn_pid_paper)),
+        ("nn_pid", lambda: NnPid(config.nn_pid), lambda: _OracleNn(config.nn_pid)),
+    ]  # fmt: skip
+    for name, fast, slow in cases:
+        times = []
+        for make, repeats in ((fast, 5), (slow, 1)):
+            simulate(make(), KinematicPlant(config.robot), ref, robot=config.robot, seed=0)
+            seconds = best(repeats, lambda make=make: simulate(
+                make(), KinematicPlant(config.robot), ref, robot=config.robot, seed=0))  # fmt: skip
+            times.append(seconds / n * 1e6)
+        print(
+            f"  {name:>13}: {times[0]:8.2f} µs | {times[1]:8.2f} µs  ({times[1] / times[0]:.0f}×)"
+        )
+    print(f"\nload average after: {os.getloadavg()}")
+
+
+if __name__ == "__main__":
+    main()

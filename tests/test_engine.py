@@ -1,0 +1,225 @@
+"""The compiled engine (nnpid.engine) equals the numpy oracle, the Python loop, to 1e-10.
+
+The oracle is simulate's Python path: the controllers' own `command` and the plants' own `step`
+(numpy). A subclass of a built-in controller is not compiled, so `Oracle(...)` forces that path
+with the very same law.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import circle_reference
+
+from nnpid.config import Config
+from nnpid.controllers.feedforward import Feedforward
+from nnpid.controllers.nn_pid import NnPid, NnPidConfig, online_variant, paper_variant
+from nnpid.controllers.pid_tv import PidTv, PidTvGains
+from nnpid.engine import cache, loop
+from nnpid.plants.disturbances import (
+    DISTURBANCES,
+    InitialOffset,
+    Latency,
+    OdometryNoise,
+    ParameterMismatch,
+    make_plant,
+)
+from nnpid.plants.kinematic import KinematicPlant
+from nnpid.robot import Robot
+from nnpid.sim import Run, simulate
+
+REF = circle_reference(radius=0.8, laps=0.4)  # 168 samples: a short, turning reference
+ROBOT = Robot(max_wheel_speed=6.5)  # the limit binds: saturation is exercised too
+
+
+class OracleFf(Feedforward):
+    pass
+
+
+class OraclePid(PidTv):
+    pass
+
+
+class OracleNn(NnPid):
+    pass
+
+
+NN_CONFIGS = {
+    "nn_pid": online_variant(),
+    "nn_pid_paper": paper_variant(),
+    "robot": NnPidConfig(),
+    "robot_ff": NnPidConfig(inputs="robot_ff"),
+    "decaying_rate_zero_output": NnPidConfig(
+        learning_rate=1.0, learning_rate_halflife=50.0, init="zero_output"
+    ),
+    "teacher": NnPidConfig(mode="teacher"),
+    "frozen_model": online_variant(mode="frozen"),
+    "model_no_excitation": online_variant(excitation_samples=0, trust_region=None),
+    "no_integral": replace(NnPidConfig(trust_region=None), teacher=PidTvGains(t_i=None)),
+}
+
+
+def _pair(name: str) -> tuple[object, object]:
+    if name == "feedforward":
+        return Feedforward(), OracleFf()
+    if name == "pid_tv":
+        return PidTv(), OraclePid()
+    return NnPid(NN_CONFIGS[name]), OracleNn(NN_CONFIGS[name])
+
+
+def _assert_equal(fast: Run, slow: Run) -> None:
+    """Equal to 1e-10, absolute or relative (a network whose training runs away reaches
+    weights of 10³ and costs of 10⁷, where the last bits are 1e-12 of that)."""
+    assert set(fast.extra) == set(slow.extra)
+    for field in ("pose", "e", "e_r", "v", "omega", "wheel"):
+        np.testing.assert_allclose(
+            getattr(fast, field), getattr(slow, field), rtol=1e-10, atol=1e-10
+        )
+    for key, value in slow.extra.items():
+        assert fast.extra[key].shape == value.shape and fast.extra[key].dtype == value.dtype
+        np.testing.assert_allclose(fast.extra[key], value, rtol=1e-10, atol=1e-10)
+
+
+def _both(name: str, disturbance: str, n_robots: int, seed: int = 7) -> tuple[Run, Run]:
+    fast, slow = _pair(name)
+    runs = [
+        simulate(
+            c,
+            make_plant(disturbance, ROBOT),
+            REF,
+            robot=ROBOT,
+            n_robots=n_robots,  # type: ignore[arg-type]
+            seed=seed,
+        )  # fmt: skip
+        for c in (fast, slow)
+    ]
+    return runs[0], runs[1]
+
+
+@pytest.mark.parametrize("disturbance", DISTURBANCES)
+@pytest.mark.parametrize("name", ["feedforward", "pid_tv", "nn_pid", "nn_pid_paper"])
+def test_engine_equals_the_oracle_for_every_disturbance(name: str, disturbance: str) -> None:
+    _assert_equal(*_both(name, disturbance, 3))
+
+
+@pytest.mark.parametrize("name", sorted(set(NN_CONFIGS) - {"nn_pid", "nn_pid_paper"}))
+def test_engine_equals_the_oracle_for_every_network_configuration(name: str) -> None:
+    """On the ideal plant: NnPidConfig()'s unbounded "robot" networks, displaced, learn weights
+    of 10³ whose gradients of saturated neurons turn the last bits into 1e-8 (either path)."""
+    _assert_equal(*_both(name, "nominal", 2))
+
+
+@pytest.mark.parametrize("n_robots", [1, 63, 64, 65])
+@pytest.mark.parametrize("name", ["pid_tv", "nn_pid_paper"])
+def test_engine_equals_the_oracle_at_every_batch_size(name: str, n_robots: int) -> None:
+    _assert_equal(*_both(name, "combined", n_robots))
+
+
+@pytest.mark.parametrize("n_robots", [1, 63, 64, 65])
+def test_the_default_network_equals_the_oracle_at_every_batch_size(n_robots: int) -> None:
+    ref = circle_reference(radius=0.8, laps=0.1)
+    runs = [simulate(c, make_plant("combined"), ref, n_robots=n_robots, seed=3)  # type: ignore[arg-type]
+            for c in (NnPid(online_variant()), OracleNn(online_variant()))]  # fmt: skip
+    _assert_equal(*runs)
+
+
+def test_the_parallel_driver_equals_the_serial_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    serial = _both("nn_pid_paper", "combined", 5)[0]
+    monkeypatch.setattr(loop, "PARALLEL_FROM", 2)
+    parallel = simulate(NnPid(paper_variant()), make_plant("combined", ROBOT), REF, robot=ROBOT,
+                        n_robots=5, seed=7)  # fmt: skip
+    for field in ("pose", "v", "omega", "wheel"):
+        np.testing.assert_array_equal(getattr(parallel, field), getattr(serial, field))
+
+
+def test_learned_state_and_plant_state_are_the_oracles_after_a_run() -> None:
+    """keep_learned goes on from the compiled episode's weights, update count and generator;
+    the plant is left where the Python loop leaves it."""
+    (fast, slow), plants = [NnPid(online_variant()), OracleNn(online_variant())], []
+    for controller in (fast, slow):
+        plant = make_plant("combined")
+        simulate(controller, plant, REF, n_robots=2, seed=1)
+        plants.append(plant)
+        simulate(controller, make_plant("combined"), REF, n_robots=2, seed=2, keep_learned=True)
+    assert fast.n_updates_ == slow.n_updates_ == 2 * REF.n_samples
+    for a, b in zip(fast.weights_, slow.weights_, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
+    assert fast.rng_.bit_generator.state == slow.rng_.bit_generator.state
+    np.testing.assert_allclose(plants[0].true_pose(), plants[1].true_pose(), atol=1e-10)
+    np.testing.assert_allclose(plants[0].pose(), plants[1].pose(), atol=1e-10)
+    np.testing.assert_allclose(plants[0].wheel_speeds(), plants[1].wheel_speeds(), atol=1e-10)
+
+
+def test_the_same_seed_gives_the_same_run_bit_for_bit() -> None:
+    first, again = (_both("nn_pid", "combined", 2, seed=11)[0] for _ in range(2))
+    for field in ("pose", "v", "omega", "wheel"):
+        np.testing.assert_array_equal(getattr(first, field), getattr(again, field))
+
+
+class Heading:
+    """A pure-Python user controller (not compiled): feedforward plus heading feedback."""
+
+    name = "heading"
+
+    def reset(self, n_robots: int = 1, *, seed: int | None = None,
+              keep_learned: bool = False) -> None:  # fmt: skip
+        """Stateless."""
+
+    def command(self, k: int, pose: np.ndarray, ref) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+        return np.full(len(pose), ref.v[k]), ref.omega[k] + 0.0 * pose[:, 2]
+
+    def telemetry(self) -> dict[str, np.ndarray]:
+        return {}
+
+
+def test_a_pure_python_controller_runs_on_the_python_path_with_the_same_results() -> None:
+    assert loop.compile_controller(Heading(), 1) is None
+    user = simulate(Heading(), make_plant("combined"), REF, n_robots=2, seed=4)  # type: ignore[arg-type]
+    built_in = simulate(Feedforward(), make_plant("combined"), REF, n_robots=2, seed=4)
+    for field in ("pose", "e", "e_r", "v", "omega", "wheel", "t", "lap"):
+        np.testing.assert_allclose(getattr(user, field), getattr(built_in, field), atol=1e-12)
+
+
+def test_plants_the_kernels_do_not_implement_run_on_the_python_path() -> None:
+    inner_first = Latency(OdometryNoise(KinematicPlant()))  # not in COMBINED_ORDER's nesting
+    assert loop.compile_plant(inner_first) is None
+    twice = InitialOffset(InitialOffset(KinematicPlant()))
+    assert loop.compile_plant(twice) is None
+    mismatch = ParameterMismatch(KinematicPlant())
+    mismatch.reset(REF.pose[:1], seed=0)
+    assert loop.compile_plant(mismatch) is not None
+    run = simulate(PidTv(), inner_first, REF, seed=0)
+    assert np.all(np.isfinite(run.pose))
+
+
+def test_a_cold_cache_is_announced_once_on_stderr(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def fresh_kernel() -> None: ...
+
+    class Fresh:
+        signatures: list[object] = []
+        py_func = staticmethod(fresh_kernel)
+
+    fresh = Fresh()
+    monkeypatch.setattr(cache, "_index", lambda d: (cache.Path("/somewhere"), False))
+    monkeypatch.setattr(cache, "_announced", set())
+    cache.announce(fresh)
+    cache.announce(fresh)
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "compiling" in err and "/somewhere" in err
+
+
+def test_cache_status_names_the_folder_and_each_entry_point() -> None:
+    status = cache.cache_status()
+    assert set(status.warm) == {"advance_serial", "advance_parallel"}
+    assert status.path.name == "__pycache__" or status.path.exists()
+
+
+def test_config_default_controllers_are_compiled() -> None:
+    config = Config()
+    for controller in (NnPid(config.nn_pid), NnPid(config.nn_pid_paper), PidTv(config.pid_tv)):
+        controller.reset(1, seed=0)
+        assert loop.compile_controller(controller, 1) is not None
