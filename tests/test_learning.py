@@ -11,14 +11,14 @@ import pytest
 from conftest import assert_gradients_match_central_differences
 
 from nnpid.cli import main
-from nnpid.config import Config
+from nnpid.config import Config, load_config
 from nnpid.controllers.mlp import Mlp
 from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.nn_pid import NnPid, NnPidConfig, warm_config
 from nnpid.learning.dataset import rollouts
 from nnpid.learning.model import INPUTS, Model, load_model
 from nnpid.learning.settings import TrainSettings
-from nnpid.learning.train import loss_and_gradients
+from nnpid.learning.train import loss_and_gradients, train
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.sim import simulate
 from nnpid.trajectory.paths import circle as circle_points
@@ -128,6 +128,23 @@ def test_same_seed_gives_a_byte_identical_model(trained: Path, tmp_path: Path) -
     assert main(["train", "--out", str(other), "--config", str(tmp_path / "tiny.toml"),
                  "--seed", "4", "--quiet"]) == 0  # fmt: skip
     assert (other / "model.json").read_bytes() != (trained / "model.json").read_bytes()
+
+
+def test_training_reports_every_rollout_and_epoch_without_changing_the_model(
+    trained: Path, tmp_path: Path
+) -> None:
+    (tmp_path / "tiny.toml").write_text(TINY)
+    calls: list[tuple[str, float, int]] = []
+    model = train(load_config(tmp_path / "tiny.toml"), None, None,
+                  lambda *call: calls.append(call))  # fmt: skip
+    rounds = [call for call in calls if call[0].startswith("rollouts")]
+    assert rounds == [("rollouts 0", 1, 2), ("rollouts 0", 2, 2),
+                      ("rollouts 1", 1, 2), ("rollouts 1", 2, 2)]  # fmt: skip
+    fits = [call for call in calls if call[0].startswith("fit")]
+    assert [c[0] for c in fits] == ["fit 0"] * 3 + ["fit 1"] * 3  # epochs = 3, no stop
+    assert [c[1:] for c in fits] == [(e, 3) for e in (1, 2, 3)] * 2
+    model[0].save(tmp_path / "model.json")
+    assert (tmp_path / "model.json").read_bytes() == (trained / "model.json").read_bytes()
 
 
 def _edit(doc: dict, change: str) -> None:

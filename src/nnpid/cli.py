@@ -531,8 +531,10 @@ def _train(args: argparse.Namespace) -> int:
         recorded = recorded_pairs([read_recording(f, topics) for f in args.recordings],
                                   config.pid_tv)  # fmt: skip
     out = check_out_dir(args.out, args.overwrite)
+    progress = _Progress(not args.quiet)
     with staged(out, args.overwrite, "train") as tmp:  # an unwritable --out fails now
-        model, history, valid = train(config, args.seed, recorded)
+        model, history, valid = train(config, args.seed, recorded, progress)
+        progress.close()
         model.save(tmp / "model.json")
         write_training_report(model, history, valid, tmp / "report.html")
     if not args.quiet:

@@ -9,6 +9,7 @@ visits (Ross et al., 2011), so the data covers the states the network itself get
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,13 +107,16 @@ def start_poses(ref: Reference, settings: TrainSettings, rng: np.random.Generato
 
 
 def rollouts(
-    config: Config, settings: TrainSettings, seed: int, driver: Model | None = None
-) -> DataSet:
-    """One round of the data set: every (path, disturbance) rollout, labelled by the teacher."""
+    config: Config, settings: TrainSettings, seed: int, driver: Model | None = None,
+    progress: Callable[[str, float, int], None] | None = None, round_: int = 0,
+) -> DataSet:  # fmt: skip
+    """One round of the data set: every (path, disturbance) rollout, labelled by the teacher.
+    progress: called after each rollout with (f"rollouts {round_}", done, total)."""
     seq = np.random.SeedSequence(seed)
     xs, us, groups = [], [], []
     n_groups = 0
     extra = [random_closed(TRAIN_PATH_SEED + i) for i in range(settings.random_paths)]
+    total = (len(settings.paths) + len(extra)) * len(settings.disturbances)
     for points in [path_points(p) for p in settings.paths] + extra:
         curve = interpolate(points, config.path.degree, config.path.parametrization)
         lap = config.reference(curve)
@@ -138,4 +142,6 @@ def rollouts(
             us.append(u[keep])
             groups.append(group[keep])
             n_groups += settings.robots
+            if progress is not None:
+                progress(f"rollouts {round_}", n_groups // settings.robots, total)
     return DataSet(np.vstack(xs), np.vstack(us), np.concatenate(groups))

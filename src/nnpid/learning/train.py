@@ -9,6 +9,7 @@ both terms of the anchored output N(x) - N(x₀) (learning/model.py).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -19,6 +20,8 @@ from nnpid.controllers.mlp import Mlp
 from nnpid.learning.dataset import DataSet, rollouts
 from nnpid.learning.model import INPUTS, Model
 from nnpid.learning.settings import TrainSettings
+
+Progress = Callable[[str, float, int], None]  # (what, done, total), as experiment.Progress
 
 
 @dataclass
@@ -90,9 +93,10 @@ def split(data: DataSet, fraction: float, rng: np.random.Generator) -> tuple[Dat
 
 def fit(
     model: Model, train: DataSet, valid: DataSet, settings: TrainSettings,
-    rng: np.random.Generator, history: History, round_: int,
+    rng: np.random.Generator, history: History, round_: int, progress: Progress | None = None,
 ) -> Model:  # fmt: skip
-    """Mini-batch Adam from `model`'s weights with early stopping; returns the best model."""
+    """Mini-batch Adam from `model`'s weights with early stopping; returns the best model.
+    progress: called after every epoch with (f"fit {round_}", epoch, settings.epochs)."""
     params = [w.copy() for w in model.weights] + [b.copy() for b in model.biases]
     n_layers = len(model.weights)
     current = replace(model, weights=tuple(params[:n_layers]), biases=tuple(params[n_layers:]))
@@ -103,7 +107,7 @@ def fit(
     best = loss_and_gradients(current, valid.x, valid.u_m, w_valid)[0]
     best_params = [p.copy() for p in params]
     stale = 0
-    for _ in range(settings.epochs):
+    for epoch in range(settings.epochs):
         order = rng.permutation(len(train))
         total = 0.0
         for start in range(0, len(order), settings.batch_size):
@@ -116,6 +120,8 @@ def fit(
         history.round.append(round_)
         history.train_loss.append(total / len(train))
         history.validation_loss.append(val)
+        if progress is not None:
+            progress(f"fit {round_}", epoch + 1, settings.epochs)
         if val < best:
             best = val
             best_params = [p.copy() for p in params]
@@ -145,13 +151,15 @@ def initial_model(config: Config, settings: TrainSettings, data: DataSet, seed: 
 
 
 def train(
-    config: Config, seed: int | None = None, recorded: DataSet | None = None
-) -> tuple[Model, History, DataSet]:
+    config: Config, seed: int | None = None, recorded: DataSet | None = None,
+    progress: Progress | None = None,
+) -> tuple[Model, History, DataSet]:  # fmt: skip
     """`nnpid train`: the data set, DAgger rounds and fits; returns (model, history, validation).
 
     recorded: a data set from recordings (recording/pairs.py) used instead of the simulated
     rollouts; then there are no DAgger rounds (a recording has no teacher to ask), and the fit
-    runs recorded_epochs with recorded_patience.
+    runs recorded_epochs with recorded_patience. progress: called as each round's rollouts and
+    each epoch end ("rollouts 0", rollout, rollouts; "fit 0", epoch, epochs; …).
     Deterministic: the same config and seed give the same model to the bit.
     """
     settings = config.train
@@ -161,7 +169,7 @@ def train(
     start = time.perf_counter()
     history = History()
     if recorded is None:
-        data = rollouts(config, settings, int(seeds[0].generate_state(1)[0]))
+        data = rollouts(config, settings, int(seeds[0].generate_state(1)[0]), None, progress)
     else:
         data = recorded
         settings = replace(
@@ -170,13 +178,15 @@ def train(
     train_set, valid = split(data, settings.validation_fraction, rng)
     history.samples.append(len(data))
     model = initial_model(config, settings, train_set, int(seeds[0].generate_state(2)[1]))
-    model = fit(model, train_set, valid, settings, rng, history, 0)
+    model = fit(model, train_set, valid, settings, rng, history, 0, progress)
     for round_ in range(1, (settings.dagger_rounds if recorded is None else 0) + 1):
-        more = rollouts(config, settings, int(seeds[round_].generate_state(1)[0]), model)
+        more = rollouts(
+            config, settings, int(seeds[round_].generate_state(1)[0]), model, progress, round_
+        )
         more_train, more_valid = split(more, settings.validation_fraction, rng)
         train_set, valid = train_set.join(more_train), valid.join(more_valid)
         history.samples.append(len(more))
-        model = fit(model, train_set, valid, settings, rng, history, round_)
+        model = fit(model, train_set, valid, settings, rng, history, round_, progress)
     history.seconds = time.perf_counter() - start
     info = summary(model, settings, seed, history, train_set, valid)
     info["dataset"]["source"] = "simulated rollouts" if recorded is None else "recordings"
