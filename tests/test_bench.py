@@ -276,10 +276,10 @@ def test_a_user_csv_path_is_benched(tmp_path: Path) -> None:
 
 
 def test_throughput_document_has_every_field() -> None:
-    doc = measure(Config(), sizes=(1, 10), loop_robots=1)
+    doc = measure(Config(), sizes=(1, 10))
     assert set(doc["nn_pid_robot_steps_per_s"]) == {"1", "10"}  # type: ignore[arg-type]
     assert doc["steps_per_run"] == Config().reference(Config().curve()).laps(2).n_samples
-    assert doc["per_robot_loop_robot_steps_per_s"] > 0  # type: ignore[operator]
+    assert doc["simulate_one_robot_us_per_step"] > 0  # type: ignore[operator]
     assert doc["paper_two_laps_one_robot_s"] > 0  # type: ignore[operator]
 
 

@@ -14,7 +14,7 @@ from nnpid import cli
 from nnpid.plants.disturbances import DISTURBANCES
 from nnpid.plants.mujoco import PHYSICS_SCENARIOS
 
-SUBCOMMANDS = ("reproduce", "track", "bench", "train", "recording", "export")
+SUBCOMMANDS = ("reproduce", "track", "bench", "train", "recording", "export", "doctor")
 
 
 def _help(capsys: pytest.CaptureFixture[str], *args: str) -> str:

@@ -223,3 +223,13 @@ def test_config_default_controllers_are_compiled() -> None:
     for controller in (NnPid(config.nn_pid), NnPid(config.nn_pid_paper), PidTv(config.pid_tv)):
         controller.reset(1, seed=0)
         assert loop.compile_controller(controller, 1) is not None
+
+
+def test_nnpid_doctor_prints_the_cache_folder_and_each_entry_point(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from nnpid.cli import main
+
+    assert main(["doctor"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("engine cache: ") and "advance_serial: " in out

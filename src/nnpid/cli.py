@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from nnpid.batch import supported
 from nnpid.bench.runner import Bench, first_run, run_bench
 from nnpid.bench.store import StoreError, unfinished
 from nnpid.bench.suite import SUITES
@@ -75,6 +74,7 @@ EXAMPLES = {
     "  nnpid train --from rec0.mcap --from rec1.mcap --out model_rec/",
     "recording": "example:\n  nnpid recording run.mcap\n"
     "  nnpid recording robot.db3 --topic odom=/robot/odom --topic cmd_vel=/robot/cmd_vel",
+    "doctor": "example:\n  nnpid doctor\n  nnpid doctor --warm",
     "export": "example:\n  nnpid export --model model/model.json --format c --out c/\n"
     "  nnpid export --model model/model.json --format onnx --precision single --out onnx/",
 }
@@ -239,8 +239,12 @@ def _parser() -> argparse.ArgumentParser:
         )  # fmt: skip
     bench.add_argument("--jobs", type=int, help="worker processes (default: 1)")
     bench.add_argument(
-        "--no-throughput", action="store_true", help="skip the engine throughput measurement"
-    )
+        "--throughput", action="store_true",
+        help="also measure the engine's throughput into bench.json (about 10 s more)",
+    )  # fmt: skip
+    bench.add_argument("--no-throughput", action="store_true", help=argparse.SUPPRESS)  # default
+    doctor = command("doctor", "where the compiled engine is cached and whether it is warm", [])
+    doctor.add_argument("--warm", action="store_true", help="compile the engine now, once")
     return parser
 
 
@@ -303,6 +307,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             return exit_status(exc)
 
 
+def _doctor(warm: bool) -> int:
+    """Where the compiled engine is cached and whether it is warm (--warm: compile it now)."""
+    from nnpid.engine import cache_status
+    from nnpid.engine import warm as compile_engine
+
+    status = compile_engine() if warm else cache_status()
+    print(f"engine cache: {status.path}")
+    for name, ready in status.warm.items():
+        print(
+            f"  {name}: {'warm' if ready else 'cold: compiles on first use (nnpid doctor --warm)'}"
+        )
+    return 0
+
+
 def _run(args: argparse.Namespace) -> int:
     """The subcommand's exit status; a known failure is one line on stderr."""
     try:
@@ -312,6 +330,8 @@ def _run(args: argparse.Namespace) -> int:
             return _train(args)
         if args.command == "export":
             return _export(args)
+        if args.command == "doctor":
+            return _doctor(args.warm)
         if args.command == "recording":
             rec = read_recording(args.file, Topics.parse(args.topic))
             print(f"{args.file}: {describe(rec)}")
@@ -490,11 +510,6 @@ def _bench(args: argparse.Namespace) -> int:
         ),
         config=config,
     )
-    if not args.no_throughput and not supported(config.nn_pid_paper):
-        raise ValueError(
-            "[nn_pid_paper]: the throughput measurement needs the batch engine's network (2 hidden "
-            "layers, bipolar/logistic/linear); pass --no-throughput"
-        )
     # A bench killed after its outputs were moved into place finishes on the same command.
     overwrite = args.overwrite or unfinished(resolve_out(args.out), bench.manifest())
     if args.record is not None:
@@ -509,7 +524,7 @@ def _bench(args: argparse.Namespace) -> int:
         )
     with tqdm(total=total, unit="robot-step", unit_scale=True, desc="bench",
               disable=True if args.quiet else None) as bar, _past_validation():  # fmt: skip
-        rows = run_bench(bench, out, overwrite, args.jobs or 1, not args.no_throughput, bar.update)
+        rows = run_bench(bench, out, overwrite, args.jobs or 1, args.throughput, bar.update)
     if args.record is not None:
         with np.errstate(all="ignore"):
             record_run(args.record, first_run(bench), config.robot)

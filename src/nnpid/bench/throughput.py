@@ -1,9 +1,10 @@
-"""How fast the engines are: robot-steps per second of NN-PID, batched and per robot.
+"""How fast the engine is: NN-PID robot-steps per second, batched and through `simulate`.
 
-The closed loop measured is the whole one of `nn_pid_paper`, the 3-4-4-2 network the compiled engine
-implements (reference, PID-TV teacher, network forward pass and
-online update, plant step) on the paper scenario's two laps. Wall-clock numbers, so they go to
-bench.json and docs, never into a test.
+The closed loop measured is the whole one of `nn_pid_paper` (3-4-4-2; reference, PID-TV teacher,
+network forward pass and online update, plant step) on the paper scenario's two laps, in the
+compiled engine (nnpid.engine) with telemetry off at each M, and one robot through the public
+`simulate` (every signal recorded). Wall-clock numbers, so they go to bench.json and docs, never
+into a test; measured only with `nnpid bench --throughput`.
 """
 
 from __future__ import annotations
@@ -12,11 +13,13 @@ import time
 from collections.abc import Callable
 from functools import partial
 
-from nnpid.batch import simulate_nn_pid
 from nnpid.config import Config
-from nnpid.controllers.nn_pid import NnPid
+from nnpid.controllers.nn_pid import NnPid, NnPidConfig
+from nnpid.engine import loop
 from nnpid.plants.kinematic import KinematicPlant
+from nnpid.robot import Robot
 from nnpid.sim import simulate
+from nnpid.trajectory.reference import Reference
 
 BATCH_SIZES = (1, 100, 10_000)
 
@@ -30,38 +33,45 @@ def _best(repeats: int, job: Callable[[], object]) -> float:
     return best
 
 
-def measure(config: Config, sizes: tuple[int, ...] = BATCH_SIZES, loop_robots: int = 5,
-            seed: int = 0) -> dict[str, object]:  # fmt: skip
-    """Throughput of the compiled batch engine at each M, and of a per-robot Python loop.
+def engine_run(config: NnPidConfig, ref: Reference, robot: Robot, n_robots: int,
+               seed: int = 0) -> None:  # fmt: skip
+    """One batch of NN-PID on the kinematic plant in the engine, recording no telemetry."""
+    controller = NnPid(config)
+    controller.reset(n_robots, seed=seed)
+    plant = KinematicPlant(robot)
+    plant.reset(ref.pose[[0] * n_robots], seed=seed)
+    compiled, found = loop.compile_controller(controller, n_robots), loop.compile_plant(plant)
+    assert compiled is not None and found is not None  # NnPid on KinematicPlant always is
+    loop.run(compiled, found, ref.pose, ref.v, ref.omega, ref.dt, telemetry=False)
 
-    The loop is the straightforward way: one numpy ``simulate`` per robot, robot after robot.
+
+def measure(config: Config, sizes: tuple[int, ...] = BATCH_SIZES, seed: int = 0
+            ) -> dict[str, object]:  # fmt: skip
+    """Throughput of the engine at each M, and µs per robot-step of one robot through simulate.
+
     Each figure is the best of a few repeats (the least disturbed by other work on the machine).
     """
     ref = config.reference(config.curve()).laps(config.laps)
     n = ref.n_samples
-    simulate_nn_pid(config.nn_pid_paper, ref, robot=config.robot, n_robots=1, seed=seed)  # compile
+    engine_run(config.nn_pid_paper, ref, config.robot, 1, seed)  # compile or load
     batch: dict[str, float] = {}
     two_laps = 0.0
     for m in sizes:
-        repeats = 5 if m * n < 1_000_000 else 2
-        job = partial(
-            simulate_nn_pid, config.nn_pid_paper, ref, robot=config.robot, n_robots=m, seed=seed
+        seconds = _best(
+            5 if m * n < 1_000_000 else 2,
+            partial(engine_run, config.nn_pid_paper, ref, config.robot, m, seed),
         )
-        seconds = _best(repeats, job)
         batch[str(m)] = m * n / seconds
         if m == 1:
             two_laps = seconds
 
-    def loop() -> None:
-        for i in range(loop_robots):
-            simulate(NnPid(config.nn_pid_paper), KinematicPlant(config.robot), ref,
-                     robot=config.robot, seed=seed + i)  # fmt: skip
+    def one() -> None:
+        simulate(NnPid(config.nn_pid_paper), KinematicPlant(config.robot), ref,
+                 robot=config.robot, seed=seed)  # fmt: skip
 
-    per_robot = loop_robots * n / _best(1, loop)
     return {
         "nn_pid_robot_steps_per_s": batch,
-        "per_robot_loop_robot_steps_per_s": per_robot,
-        "speedup_at_largest_batch": batch[str(max(sizes))] / per_robot,
+        "simulate_one_robot_us_per_step": _best(3, one) / n * 1e6,
         "paper_two_laps_one_robot_s": two_laps,
         "steps_per_run": n,
     }
