@@ -136,7 +136,7 @@ def test_training_reports_every_rollout_and_epoch_without_changing_the_model(
     (tmp_path / "tiny.toml").write_text(TINY)
     calls: list[tuple[str, float, int]] = []
     model = train(load_config(tmp_path / "tiny.toml"), None, None,
-                  lambda *call: calls.append(call))  # fmt: skip
+                  lambda *call: calls.append(call), jobs=1)  # fmt: skip
     rounds = [call for call in calls if call[0].startswith("rollouts")]
     assert rounds == [("rollouts 0", 1, 2), ("rollouts 0", 2, 2),
                       ("rollouts 1", 1, 2), ("rollouts 1", 2, 2)]  # fmt: skip
@@ -145,6 +145,16 @@ def test_training_reports_every_rollout_and_epoch_without_changing_the_model(
     assert [c[1:] for c in fits] == [(e, 3) for e in (1, 2, 3)] * 2
     model[0].save(tmp_path / "model.json")
     assert (tmp_path / "model.json").read_bytes() == (trained / "model.json").read_bytes()
+
+
+def test_the_data_set_does_not_depend_on_the_worker_processes() -> None:
+    config = Config(seed=3)
+    settings = replace(config.train, paths=("circle", "s_curve"), disturbances=("nominal",
+                       "combined"), robots=3, stride=4)  # fmt: skip
+    one, two = (rollouts(config, settings, 5, jobs=jobs) for jobs in (1, 2))
+    for field in ("x", "u_m", "group"):
+        np.testing.assert_array_equal(getattr(one, field), getattr(two, field))
+    assert sorted(set(one.group.tolist())) == list(range(4 * 3))  # a group per robot and rollout
 
 
 def _edit(doc: dict, change: str) -> None:

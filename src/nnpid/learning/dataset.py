@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -20,6 +21,7 @@ from nnpid.controllers.pid_tv import PidTv
 from nnpid.errors import robot_frame_error
 from nnpid.learning.model import Model, features
 from nnpid.learning.settings import TRAIN_PATH_SEED, TrainSettings
+from nnpid.parallel import Tick, run_tasks
 from nnpid.plants.disturbances import make_plant
 from nnpid.sim import simulate
 from nnpid.trajectory.nurbs import interpolate
@@ -108,40 +110,53 @@ def start_poses(ref: Reference, settings: TrainSettings, rng: np.random.Generato
 
 def rollouts(
     config: Config, settings: TrainSettings, seed: int, driver: Model | None = None,
-    progress: Callable[[str, float, int], None] | None = None, round_: int = 0,
+    progress: Callable[[str, float, int], None] | None = None, round_: int = 0, jobs: int = 1,
 ) -> DataSet:  # fmt: skip
     """One round of the data set: every (path, disturbance) rollout, labelled by the teacher.
-    progress: called after each rollout with (f"rollouts {round_}", done, total)."""
-    seq = np.random.SeedSequence(seed)
-    xs, us, groups = [], [], []
-    n_groups = 0
+
+    The rollouts run over `jobs` worker processes (parallel.py); each is seeded by its own
+    child of `seed`, so the data set does not depend on `jobs`. progress: called as rollouts
+    finish with (f"rollouts {round_}", done, total).
+    """
     extra = [random_closed(TRAIN_PATH_SEED + i) for i in range(settings.random_paths)]
-    total = (len(settings.paths) + len(extra)) * len(settings.disturbances)
-    for points in [path_points(p) for p in settings.paths] + extra:
-        curve = interpolate(points, config.path.degree, config.path.parametrization)
-        lap = config.reference(curve)
-        ref = lap.laps(settings.laps) if lap.closed and settings.laps > 1 else lap
-        for disturbance in settings.disturbances:
-            child = seq.spawn(1)[0]
-            rng = np.random.default_rng(child)
-            run_seed = int(rng.integers(2**62))
-            with np.errstate(all="ignore"):
-                run = simulate(
-                    Labelled(config, driver, settings.command_noise),
-                    make_plant(disturbance, config.robot), ref, robot=config.robot,
-                    initial_pose=start_poses(ref, settings, rng), n_robots=settings.robots,
-                    seed=run_seed,
-                )  # fmt: skip
-            x = run.extra["x"][:, :: settings.stride]
-            u = run.extra["u_m"][:, :: settings.stride]
-            delta = np.hypot(x[..., 0], x[..., 1])
-            keep = np.isfinite(x).all(axis=2) & np.isfinite(u).all(axis=2)
-            keep &= delta < MAX_LABELLED_ERROR
-            group = np.broadcast_to(n_groups + np.arange(settings.robots)[:, None], keep.shape)
-            xs.append(x[keep])
-            us.append(u[keep])
-            groups.append(group[keep])
-            n_groups += settings.robots
-            if progress is not None:
-                progress(f"rollouts {round_}", n_groups // settings.robots, total)
+    paths = [path_points(p) for p in settings.paths] + extra
+    pairs = [(p, d) for p in range(len(paths)) for d in settings.disturbances]
+    children = np.random.SeedSequence(seed).spawn(len(pairs))
+    tasks = [partial(_rollout, path=p, disturbance=d, seed=child)
+             for (p, d), child in zip(pairs, children, strict=True)]  # fmt: skip
+    report = None if progress is None else partial(progress, f"rollouts {round_}")
+    results = run_tasks(tasks, jobs, report, (config, settings, driver, paths))
+    xs, us, groups = [], [], []
+    for i, (x, u, robot) in enumerate(results):
+        xs.append(x)
+        us.append(u)
+        groups.append(i * settings.robots + robot)
     return DataSet(np.vstack(xs), np.vstack(us), np.concatenate(groups))
+
+
+def _rollout(
+    shared: tuple[Config, TrainSettings, Model | None, list[np.ndarray]], tick: Tick, *,
+    path: int, disturbance: str, seed: np.random.SeedSequence,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """One (path, disturbance) rollout of `robots` robots: the kept inputs, labels and the robot
+    (0 … robots - 1) of each sample."""
+    config, settings, driver, paths = shared
+    curve = interpolate(paths[path], config.path.degree, config.path.parametrization)
+    lap = config.reference(curve)
+    ref = lap.laps(settings.laps) if lap.closed and settings.laps > 1 else lap
+    rng = np.random.default_rng(seed)
+    run_seed = int(rng.integers(2**62))
+    with np.errstate(all="ignore"):
+        run = simulate(
+            Labelled(config, driver, settings.command_noise),
+            make_plant(disturbance, config.robot), ref, robot=config.robot,
+            initial_pose=start_poses(ref, settings, rng), n_robots=settings.robots,
+            seed=run_seed,
+        )  # fmt: skip
+    x = run.extra["x"][:, :: settings.stride]
+    u = run.extra["u_m"][:, :: settings.stride]
+    delta = np.hypot(x[..., 0], x[..., 1])
+    keep = np.isfinite(x).all(axis=2) & np.isfinite(u).all(axis=2)
+    keep &= delta < MAX_LABELLED_ERROR
+    robot = np.broadcast_to(np.arange(settings.robots)[:, None], keep.shape)
+    return x[keep], u[keep], robot[keep]

@@ -20,6 +20,7 @@ from nnpid.controllers.mlp import Mlp
 from nnpid.learning.dataset import DataSet, rollouts
 from nnpid.learning.model import INPUTS, Model
 from nnpid.learning.settings import TrainSettings
+from nnpid.parallel import available_cores
 
 Progress = Callable[[str, float, int], None]  # (what, done, total), as experiment.Progress
 
@@ -152,24 +153,27 @@ def initial_model(config: Config, settings: TrainSettings, data: DataSet, seed: 
 
 def train(
     config: Config, seed: int | None = None, recorded: DataSet | None = None,
-    progress: Progress | None = None,
+    progress: Progress | None = None, jobs: int | None = None,
 ) -> tuple[Model, History, DataSet]:  # fmt: skip
     """`nnpid train`: the data set, DAgger rounds and fits; returns (model, history, validation).
 
     recorded: a data set from recordings (recording/pairs.py) used instead of the simulated
     rollouts; then there are no DAgger rounds (a recording has no teacher to ask), and the fit
     runs recorded_epochs with recorded_patience. progress: called as each round's rollouts and
-    each epoch end ("rollouts 0", rollout, rollouts; "fit 0", epoch, epochs; …).
+    each epoch end ("rollouts 0", rollout, rollouts; "fit 0", epoch, epochs; …). jobs: worker
+    processes of the rollouts (default: every core); the model does not depend on it.
     Deterministic: the same config and seed give the same model to the bit.
     """
     settings = config.train
     seed = config.seed if seed is None else seed
+    jobs = available_cores() if jobs is None else jobs
     seeds = np.random.SeedSequence(seed).spawn(settings.dagger_rounds + 2)
     rng = np.random.default_rng(seeds[-1])
     start = time.perf_counter()
     history = History()
     if recorded is None:
-        data = rollouts(config, settings, int(seeds[0].generate_state(1)[0]), None, progress)
+        data = rollouts(config, settings, int(seeds[0].generate_state(1)[0]), None, progress,
+                        jobs=jobs)  # fmt: skip
     else:
         data = recorded
         settings = replace(
@@ -180,9 +184,8 @@ def train(
     model = initial_model(config, settings, train_set, int(seeds[0].generate_state(2)[1]))
     model = fit(model, train_set, valid, settings, rng, history, 0, progress)
     for round_ in range(1, (settings.dagger_rounds if recorded is None else 0) + 1):
-        more = rollouts(
-            config, settings, int(seeds[round_].generate_state(1)[0]), model, progress, round_
-        )
+        more = rollouts(config, settings, int(seeds[round_].generate_state(1)[0]), model,
+                        progress, round_, jobs)  # fmt: skip
         more_train, more_valid = split(more, settings.validation_fraction, rng)
         train_set, valid = train_set.join(more_train), valid.join(more_valid)
         history.samples.append(len(more))
