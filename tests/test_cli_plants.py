@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from nnpid.cli import ANIMATION_STRIDE, main
+from nnpid.cli import main
 from nnpid.config import load_config
 from nnpid.report.animation import frame_count
+from nnpid.report.outputs import ANIMATION_STRIDE
 
 LOOP = np.array([[0, 0], [1, 0], [1.5, 0.8], [1, 1.6], [0, 1.6], [-0.5, 0.8], [0, 0]])
 

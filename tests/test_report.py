@@ -13,10 +13,11 @@ import pytest
 from matplotlib.figure import Figure
 from matplotlib.image import imread
 
+from nnpid import paper
 from nnpid.controllers.mlp import parameter_names
 from nnpid.errors import global_error, to_robot_frame, wrap_angle
-from nnpid.experiment import PAPER_TABLE3, Reproduction, evaluate, nn_stats
-from nnpid.report import figures, html, tables
+from nnpid.experiment import Reproduction, evaluate, nn_stats
+from nnpid.report import comparison, document, figures, html, tables
 from nnpid.robot import Robot
 from nnpid.sim import Run
 from nnpid.trajectory.reference import Reference, from_samples
@@ -132,12 +133,14 @@ def _png_size(path: Path) -> tuple[int, int]:
 # --- Table 3 and metrics -------------------------------------------------------------------------
 
 
-def test_table3_markdown_puts_the_known_error_beside_the_papers(repro: Reproduction) -> None:
-    text = tables.table3_markdown(repro)
+def test_table3_beside_the_papers_puts_the_known_error_beside_the_papers(
+    repro: Reproduction,
+) -> None:
+    text = comparison.table3_beside_paper(repro)
     assert "21.705" in text  # the paper's largest δ, point 3
     rows = [line for line in text.splitlines() if re.match(r"\| \d+ \|", line)]
-    ours = repro.evaluations["nn_pid"].table3
-    assert len(rows) == max(len(ours), len(PAPER_TABLE3))
+    ours = repro.evaluations["nn_pid_paper"].table3
+    assert len(rows) == max(len(ours), len(paper.TABLE3))
     # every Table 3 point of the reported (second) lap has δ = 5 mm, none the first lap's 10 mm
     for i, row in enumerate(rows[: len(ours)]):
         cells = [c.strip() for c in row.strip("|").split("|")]
@@ -145,6 +148,14 @@ def test_table3_markdown_puts_the_known_error_beside_the_papers(repro: Reproduct
     assert "10.000" not in text
     assert "(sic)" in text  # the paper's point 4: δ = 13.963 but √(1.330² + 4.247²) = 4.450
     assert "Point counts may differ" in text
+
+
+def test_table3_markdown_is_ours_alone(repro: Reproduction) -> None:
+    text = tables.table3_markdown(repro)
+    rows = [line for line in text.splitlines() if re.match(r"\| \d+ \|", line)]
+    assert len(rows) == len(repro.evaluations["nn_pid_paper"].table3)
+    assert all(row.rstrip().endswith("| 3.000 | -4.000 | 5.000 |") for row in rows)
+    assert "paper e_x" not in text and "21.7" not in text
 
 
 def test_table3_rows_and_csv(repro: Reproduction, tmp_path: Path) -> None:
@@ -162,16 +173,33 @@ def test_table3_rows_and_csv(repro: Reproduction, tmp_path: Path) -> None:
     assert [int(r[2]) for r in mine] == ev.table3[:, 0].astype(int).tolist()
 
 
-def test_metrics_markdown_has_every_evaluation_and_the_paper(repro: Reproduction) -> None:
+def test_metrics_markdown_has_every_evaluation_in_fixed_point(repro: Reproduction) -> None:
     text = tables.metrics_markdown(repro.evaluations)
     lines = {line.split("|")[1].strip(): line for line in text.splitlines()[2:]}
-    assert set(lines) == set(repro.evaluations) | {"paper"}
+    assert set(lines) == set(repro.evaluations)  # no paper row: the report is generic
     assert "| 5.000 | 5.000 |" in lines["nn_pid"]  # max and RMS δ in mm
     assert "| 10.000 | 10.000 |" in lines["nn_pid_first_lap"]
-    assert lines["paper"].startswith("| paper | 21.7 | — | 0.021 | 0.004 | 0.0007 | 0.07 |")
+    # |e_θ| = 10 mrad; |V − V_d| <= 1 mm/s and |Ω − Ω_d| <= 0.2 mrad/s: fixed point, no e-notation
+    assert "| 10.000 | 1.000 | 0.200 |" in lines["nn_pid"]
+    assert not re.search(r"\de-\d", text) and "-0.000" not in text
     clipped = 100 * np.mean(repro.evaluations["nn_pid"].run.extra["clipped"])
-    assert lines["nn_pid"].rstrip().endswith(f"| {clipped:.1f} % |")
+    assert lines["nn_pid"].rstrip().endswith(f"| {clipped:.1f} |")
     assert lines["pid_tv"].rstrip().endswith("| — | — | — |")
+
+
+@pytest.mark.parametrize(
+    ("value", "decimals", "text"),
+    [(-1e-5, 3, "0.000"), (-0.0004, 3, "0.000"), (-0.0006, 3, "-0.001"), (12.3456, 1, "12.3"),
+     (float("nan"), 3, "—"), (None, 3, "—"), (float("inf"), 3, "∞"), (0.0, 2, "0.00")],
+)  # fmt: skip
+def test_fixed_never_prints_a_negative_zero(value: float | None, decimals: int, text: str) -> None:
+    assert tables.fixed(value, decimals) == text
+
+
+def test_headline_compares_with_the_papers_published_numbers(repro: Reproduction) -> None:
+    text = comparison.headline(repro)
+    assert "| max position error δ (mm) | 21.700 | 5.000 |" in text
+    assert f"| reference points (one lap) | {paper.N_POINTS} | 161 |" in text
 
 
 # --- CSV exports ---------------------------------------------------------------------------------
@@ -284,52 +312,73 @@ NOTES = """## Where and why we differ
 | --- | ---: |
 | 1 \\| 2 | 3 |
 """
+PAPER_TEXTS = ("21.7", "21.700", "892", "Table 2", "A1–A14", "within paper", "paper's")
 
 
-def test_report_is_self_contained_and_escaped(
-    repro: Reproduction, figure_dirs: list[Path], tmp_path: Path
-) -> None:
-    figs = {p.stem: p for p in sorted(figure_dirs[0].iterdir())}
-    md_path, html_path = html.write_report(repro, figs, figure_dirs[0], NOTES)
-    text = html_path.read_text(encoding="utf-8")
+def _report(
+    repro: Reproduction, figure_dir: Path, paper_section: bool
+) -> tuple[Path, Path, str, str]:
+    figs = {p.stem: p for p in sorted(figure_dir.glob("*.png"))}
+    md_path, html_path = document.write_report(repro, figs, figure_dir, NOTES, paper_section)
+    return md_path, html_path, md_path.read_text("utf-8"), html_path.read_text("utf-8")
+
+
+def test_report_is_self_contained_and_escaped(repro: Reproduction, figure_dirs: list[Path]) -> None:
+    md_path, html_path, md, text = _report(repro, figure_dirs[0], True)
     uris = re.findall(r'<img src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
     assert len(uris) == 11
     stripped = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", text)
     assert "http" not in stripped.lower() and "src=" not in stripped.replace('src=""', "")
-    assert "<link" not in stripped and "<script" not in stripped
+    assert "<link" not in stripped and '<meta name="viewport"' in text
     assert "pid&lt;tv&gt;&amp;co" in text and ODD_NAME not in text
     assert "<code>x&lt;y</code>" in text
     assert "<td>1 | 2</td>" in text and "<h2>Where and why we differ</h2>" in text
-    assert "<li><strong>Sample count.</strong> ours differs on purpose.</li>" in text
-    md = md_path.read_text(encoding="utf-8")
+    assert "<strong>Sample count.</strong> ours differs\non purpose." in text
+    assert text.count('<div class="table-wrap"><table class="sortable">') == md.count("| :---")
     assert all(f"]({stem}.png)" in md for stem in figures.FIGURES)
-    assert "21.705" in md and "| paper | 21.7 |" in md
-    assert re.search(r"\| reference points \(one lap\) \| 892 \| 161 \|", md)
+    assert "21.705" in md and "| max position error δ (mm) | 21.700 |" in md
     first = (md_path.read_bytes(), html_path.read_bytes())
-    html.write_report(repro, figs, figure_dirs[0], NOTES)
+    _report(repro, figure_dirs[0], True)
     assert (md_path.read_bytes(), html_path.read_bytes()) == first
 
 
-def test_markdown_to_html_subset() -> None:
+def test_a_report_without_the_paper_names_none_of_it(
+    repro: Reproduction, figure_dirs: list[Path], tmp_path: Path
+) -> None:
+    """A report of your own path: captions and texts from the run, nothing of the paper's."""
+    for png in figure_dirs[0].glob("*.png"):
+        (tmp_path / png.name).write_bytes(png.read_bytes())
+    _, _, md, _ = _report(repro, tmp_path, False)
+    body = md.replace(NOTES.strip(), "")
+    found = [t for t in PAPER_TEXTS if re.search(rf"(?<![\w.]){re.escape(t)}(?![\w])", body)]
+    assert found == []
+    n = len(repro.points)
+    assert f"through the {n} way-points A1–A{n}" in body
+    assert f"{repro.reference.n_samples} samples at Δt = 0.1 s" in body
+    with_paper = _report(repro, tmp_path, True)[2]
+    assert "## The paper's experiment: nnpid beside the paper" in with_paper
+
+
+def test_markdown_to_html_embeds_known_media_only() -> None:
     text = "\n".join(
         [
             "# Title <1>",
             "",
-            "first line",
-            "second *line* with `a|b` and ` an odd backtick",
-            "1. one",
-            "2. two",
+            "first *line* with `a|b` and ` an odd backtick",
             "",
-            "![missing](elsewhere.png)",
+            "![missing](elsewhere.png) ![a gif](run.gif) ![a film](run.mp4)",
+            "",
             "| h1 | h2 |",
             "| :--- | ---: |",
             "| x | **y** |",
         ]
     )
-    out = html.markdown_to_html(text)
+    media = {"run.gif": "data:image/gif;base64,R0lG", "run.mp4": "data:video/mp4;base64,AAAA"}
+    out = html.markdown_to_html(text, media)
     assert "<h1>Title &lt;1&gt;</h1>" in out
-    assert "<p>first line second <em>line</em> with <code>a|b</code> and ` an odd" in out
-    assert "<ol>\n<li>one</li>\n<li>two</li>\n</ol>" in out
-    assert "<em>[image: missing]</em>" in out and "elsewhere.png" not in out
+    assert "<em>line</em> with <code>a|b</code> and ` an odd" in out
+    assert "<em>[missing]</em>" in out and "elsewhere.png" not in out
+    assert '<img src="data:image/gif;base64,R0lG" alt="a gif">' in out
+    assert '<video src="data:video/mp4;base64,AAAA" title="a film" controls loop muted>' in out
     assert '<th style="text-align:right">h2</th>' in out
     assert '<td style="text-align:right"><strong>y</strong></td>' in out

@@ -36,7 +36,6 @@ from nnpid.provenance import config_toml, provenance
 from nnpid.recording import Topics, check_target, read_path, read_recording, record_run
 from nnpid.recording.pairs import recorded_pairs
 from nnpid.recording.recording import describe
-from nnpid.report.animation import animate, preferred_suffix
 from nnpid.report.outputs import write_outputs
 from nnpid.sim import Diverged
 from nnpid.trajectory.paths import path_points
@@ -447,31 +446,18 @@ def _reproduce(args: argparse.Namespace) -> int:
         progress.close()
         with _past_validation():
             write_outputs(repro, tmp, baseline, args.jobs, partial(progress, "writing"),
-                          provenance(config, args.argv), config_toml(config))  # fmt: skip
+                          provenance(config, args.argv), config_toml(config),
+                          paper=True if args.command == "reproduce" else None,
+                          animate_robot=config.robot if args.animate else None)  # fmt: skip
         progress.close()
         if args.record is not None:
             record_run(args.record, repro.runs[controllers[0]], config.robot)
-        if args.animate:
-            _animate(repro, config, tmp, args.quiet)
     if not args.quiet:
         print(_summary(repro))
         print(f"wrote {args.out}/ (report.html, metrics.json, figures, CSVs)")
         if args.record is not None:
             print(f"wrote {args.record} (the run of {controllers[0]}, docs/recording.md)")
     return 0
-
-
-ANIMATION_STRIDE = 4  # samples per frame: 0.4 s of a Δt = 0.1 s run per frame
-ANIMATION_FPS = 25  # so the animation plays at 10× real time
-
-
-def _animate(repro: Reproduction, config: Config, out: Path, quiet: bool) -> None:
-    """animation_NAME.mp4 (with ffmpeg) or .gif of every controller's run, from its poses."""
-    suffix = preferred_suffix()
-    for name, run in tqdm(repro.runs.items(), desc="animations", disable=True if quiet else None):
-        animate(run, out / f"animation_{name}{suffix}", robot=config.robot,
-                path_xy=repro.reference.pose[:, :2], fps=ANIMATION_FPS,
-                stride=ANIMATION_STRIDE)  # fmt: skip
 
 
 def _bench(args: argparse.Namespace) -> int:

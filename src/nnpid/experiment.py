@@ -33,29 +33,6 @@ from nnpid.plants.disturbances import make_plant
 from nnpid.sim import Run, check_finite, concat_runs, simulate
 from nnpid.trajectory.reference import Reference
 
-# The paper's published figures (abstract, §5, Table 3), shown beside ours in every report.
-PAPER = {
-    "n_points": 892,
-    "max_position_error_m": 0.0217,
-    "max_heading_error_rad": 0.021,
-    "max_linear_velocity_error_mps": 0.004,
-    "max_angular_velocity_error_radps": 0.0007,
-    "wheel_speed_error_radps": 0.07,
-}
-# Table 3 of the paper: point, e_x, e_y, δ in millimetres.
-PAPER_TABLE3 = np.array(
-    [
-        [1, 0.000, 0.000, 0.000],
-        [2, 12.737, 1.657, 12.844],
-        [3, 8.318, 20.048, 21.705],
-        [4, 1.330, 4.247, 13.963],
-        [5, 1.855, 16.706, 16.809],
-        [6, 11.184, 4.347, 11.999],
-        [7, 6.616, 17.117, 18.351],
-        [8, 11.337, 7.216, 13.439],
-        [9, 0.203, 19.624, 19.626],
-    ]
-)
 # The discriminating start: (lateral m, heading rad) off the path's first pose.
 DISCRIMINATING_OFFSET = (0.1, 0.2)
 DISCRIMINATING_DISTURBANCE = "combined"

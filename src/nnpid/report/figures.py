@@ -11,6 +11,7 @@ metadata, so the same data gives byte-identical files.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any, Literal
 
@@ -19,7 +20,8 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from nnpid.experiment import PAPER, Evaluation, Reproduction
+from nnpid import paper as published
+from nnpid.experiment import Evaluation, Reproduction
 from nnpid.report.tables import primary_name
 from nnpid.sim import Run
 from nnpid.trajectory.points import RECORDING_POINTS
@@ -136,8 +138,9 @@ def _label_groups(ax: Axes, xy: np.ndarray, names: Sequence[str], **style: Any) 
         ax.annotate(text, tuple(position), textcoords="offset points", **style)
 
 
-def fig03(repro: Reproduction) -> Figure:
-    """Figure 3: the desired trajectory ξ with the Table 2 points A_i and the Table 3 points."""
+def fig03(repro: Reproduction, source: str = "way-points") -> Figure:
+    """Figure 3: the desired trajectory ξ with its way-points A_i (`source`: what they are, e.g.
+    "Table 2") and the Table 3 points."""
     ref = repro.reference
     fig = _new(size=(8.0, 5.0))
     ax = _axes(fig)[0]
@@ -146,7 +149,7 @@ def fig03(repro: Reproduction) -> Figure:
     if len(points) > RECORDING_POINTS:  # a recording: its points, unlabelled
         ax.plot(points[:, 0], points[:, 1], "k.", ms=1, label=f"recorded points ({len(points)})")
     else:
-        ax.plot(points[:, 0], points[:, 1], "ks", ms=5, label="interpolation points (Table 2)")
+        ax.plot(points[:, 0], points[:, 1], "ks", ms=5, label=f"interpolation points ({source})")
         _label_groups(ax, points, [f"A{i + 1}" for i in range(len(points))], xytext=(5, 5))
     idx = np.unique(np.concatenate([[0], ref.direction_changes(), [ref.n_samples - 1]]))
     marks = ref.pose[idx, :2]
@@ -159,7 +162,9 @@ def fig03(repro: Reproduction) -> Figure:
     _finish(ax, "x (m)", "y (m)", legend_loc=None)
     handles, labels = ax.get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=SMALL)
-    fig.suptitle("Figure 3 — desired trajectory of the DDMR (3rd-order NURBS through A1–A14)")
+    n = len(points)
+    what = f"{n} recorded points" if n > RECORDING_POINTS else f"A1–A{n}"
+    fig.suptitle(f"Figure 3 — desired trajectory of the DDMR (NURBS through {what})")
     return fig
 
 
@@ -409,8 +414,9 @@ def fig10(repro: Reproduction) -> Figure:
     return _tracking_figure(repro, "Figure 10 — linear and angular velocities of the DDMR", panels)
 
 
-def fig11(repro: Reproduction) -> Figure:
-    """Figure 11: velocity errors V − V_d (m/s) and Ω − Ω_d (rad/s), with the paper's bounds."""
+def fig11(repro: Reproduction, bounds: Sequence[float] = ()) -> Figure:
+    """Figure 11: velocity errors V − V_d (m/s) and Ω − Ω_d (rad/s), with ± bounds[i] on panel
+    i (the paper's, in its comparison)."""
     panels = [
         ("$V - V_d$ (m/s)", lambda r: [("$V - V_d$", r.v - r.v_d, ACTUAL)]),
         (
@@ -418,7 +424,6 @@ def fig11(repro: Reproduction) -> Figure:
             lambda r: [(r"$\Omega - \Omega_d$", r.omega - r.omega_d, ACTUAL)],
         ),
     ]
-    bounds = [PAPER["max_linear_velocity_error_mps"], PAPER["max_angular_velocity_error_radps"]]
     title = "Figure 11 — errors in linear and angular velocity"
     return _tracking_figure(repro, title, panels, bounds=bounds)
 
@@ -455,17 +460,27 @@ FIGURES: dict[str, Maker] = {
 }
 
 
-def write_figure(repro: Reproduction, stem: str, path: Path) -> None:
-    """Draw figure `stem` of FIGURES and save it as a PNG at `path` (no metadata)."""
-    FIGURES[stem](repro).savefig(path, dpi=DPI, metadata={"Software": None})
+# The same figures in the paper comparison: its Table 2 named, its bounds drawn.
+PAPER_BOUNDS = (published.MAX_LINEAR_VELOCITY_ERROR_MPS, published.MAX_ANGULAR_VELOCITY_ERROR_RADPS)
+PAPER_FIGURES: dict[str, Maker] = {
+    "fig03_desired_trajectory": partial(fig03, source="Table 2"),
+    "fig11_velocity_errors": partial(fig11, bounds=PAPER_BOUNDS),
+}
 
 
-def write_figures(repro: Reproduction, out_dir: Path) -> dict[str, Path]:
+def write_figure(repro: Reproduction, stem: str, path: Path, paper: bool = False) -> None:
+    """Draw figure `stem` of FIGURES (of PAPER_FIGURES with `paper`) and save it as a PNG at
+    `path` (no metadata)."""
+    maker = PAPER_FIGURES.get(stem, FIGURES[stem]) if paper else FIGURES[stem]
+    maker(repro).savefig(path, dpi=DPI, metadata={"Software": None})
+
+
+def write_figures(repro: Reproduction, out_dir: Path, paper: bool = False) -> dict[str, Path]:
     """Write Figures 3-12 as ``<stem>.png`` into `out_dir`; returns {stem: path} in paper order."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written: dict[str, Path] = {}
     for stem in FIGURES:
-        write_figure(repro, stem, out_dir / f"{stem}.png")
+        write_figure(repro, stem, out_dir / f"{stem}.png", paper)
         written[stem] = out_dir / f"{stem}.png"
     return written

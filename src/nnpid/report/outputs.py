@@ -12,35 +12,46 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+from nnpid import paper as published
 from nnpid.experiment import (
     DISCRIMINATING_DISTURBANCE,
     DISCRIMINATING_OFFSET,
-    PAPER,
     SEEDS,
     Evaluation,
     Reproduction,
 )
 from nnpid.parallel import Task, Tick, run_tasks
+from nnpid.report.animation import animate, preferred_suffix
+from nnpid.report.comparison import table3_beside_paper
+from nnpid.report.document import write_report
 from nnpid.report.figures import FIGURES, write_figure
-from nnpid.report.html import write_report
 from nnpid.report.tables import (
+    fixed,
+    md_table,
+    md_text,
     table3_markdown,
     write_table3_csv,
     write_timeseries_csv,
     write_trajectory_csv,
 )
+from nnpid.robot import Robot
+
+ANIMATION_STRIDE = 4  # samples per frame: 0.4 s of a Δt = 0.1 s run per frame
+ANIMATION_FPS = 25  # so the animation plays at 10× real time
 
 
 def metrics_document(
     repro: Reproduction,
     baseline: Reproduction | None = None,
     provenance: dict[str, Any] | None = None,
+    paper: bool = False,
 ) -> dict[str, Any]:
     """The content of metrics.json (plain floats, insertion-ordered: deterministic).
 
     baseline: the same experiment on the ideal kinematic plant (when `repro` ran on another, e.g.
-    MuJoCo); its metrics are added as "baseline_runs" beside "runs". provenance: how the
-    result was made (provenance.py), added last.
+    MuJoCo); its metrics are added as "baseline_runs" beside "runs". paper: add the paper's
+    published numbers as "paper" (nnpid.paper). provenance: how the result was made
+    (provenance.py), added last.
     """
     ref = repro.reference
     document = {
@@ -75,8 +86,9 @@ def metrics_document(
             for scenario, spreads in repro.spreads.items()
         },
         "seeds": list(SEEDS),
-        "paper": PAPER,
     }
+    if paper:
+        document["paper"] = published.NUMBERS
     if baseline is not None:
         document["baseline_plant"] = baseline.plant.label
         document["baseline_runs"] = {
@@ -111,31 +123,41 @@ def write_outputs(
     progress: Callable[[float, int], None] | None = None,
     provenance: dict[str, Any] | None = None,
     config_text: str | None = None,
+    paper: bool | None = None,
+    animate_robot: Robot | None = None,
 ) -> None:
     """Write metrics.json, CSVs, Table 3, figures and the reports into the folder `out`.
 
     baseline: the same experiment on another plant, put side by side in metrics.json and the
-    report (see :func:`metrics_document`). The figures and run CSVs are drawn and written `jobs`
-    at a time in worker processes (the files do not depend on `jobs`); progress(done, total)
-    counts them. provenance and config_text (the effective configuration as TOML, written as
-    config.toml) say how the result was made (provenance.py).
+    report (see :func:`metrics_document`). The figures, run CSVs and animations are drawn and
+    written `jobs` at a time in worker processes (the files do not depend on `jobs`);
+    progress(done, total) counts them. provenance and config_text (the effective configuration
+    as TOML, written as config.toml) say how the result was made (provenance.py). paper: add
+    the comparison with the paper (default: when the way-points are Table 2's). animate_robot:
+    also write a top-view animation of every run with this robot's footprint, embedded in the
+    report.
     """
-    document = metrics_document(repro, baseline, provenance)
+    paper = published.is_paper_path(repro.points) if paper is None else paper
+    document = metrics_document(repro, baseline, provenance, paper)
     text = json.dumps(_no_value_as_null(document), indent=2, allow_nan=False)
     (out / "metrics.json").write_text(text + "\n")
     write_trajectory_csv(repro.reference, out / "trajectory.csv")
     write_table3_csv(repro, out / "table3.csv")
-    (out / "table3.md").write_text(table3_markdown(repro) + "\n")
-    run_tasks(file_tasks(repro, out), jobs, progress, shared=repro)
+    table3 = table3_beside_paper(repro) if paper else table3_markdown(repro)
+    (out / "table3.md").write_text(table3 + "\n")
+    tasks = file_tasks(repro, out, paper)
+    animations: dict[str, Path] = {}
+    if animate_robot is not None:
+        animations = {name: out / f"animation_{name}{preferred_suffix()}" for name in repro.runs}
+        tasks += [partial(_animation, p, n, animate_robot) for n, p in animations.items()]
+    run_tasks(tasks, jobs, progress, shared=repro)
     figures = {stem: out / f"{stem}.png" for stem in FIGURES}
-    notes = differences(repro)
-    if baseline is not None:
-        notes += "\n\n" + plant_comparison(repro, baseline)
+    notes = plant_comparison(repro, baseline) if baseline is not None else ""
     if config_text is not None:
         (out / "config.toml").write_text(config_text)
     if provenance is not None:
         notes += "\n\n" + provenance_markdown(provenance)
-    write_report(repro, figures, out, notes)
+    write_report(repro, figures, out, notes, paper, animations)
 
 
 def provenance_markdown(block: dict[str, Any]) -> str:
@@ -148,15 +170,15 @@ def provenance_markdown(block: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def file_tasks(repro: Reproduction, out: Path) -> list[Task[None]]:
+def file_tasks(repro: Reproduction, out: Path, paper: bool = False) -> list[Task[None]]:
     """One task per figure and per run CSV, the costliest (the figures) first."""
-    tasks: list[Task[None]] = [partial(_figure, stem, out) for stem in FIGURES]
+    tasks: list[Task[None]] = [partial(_figure, stem, out, paper) for stem in FIGURES]
     names = [*repro.runs, *(n for n in repro.evaluations if n.endswith("_online_frozen"))]
     return tasks + [partial(_run_csv, name, out) for name in names]
 
 
-def _figure(stem: str, out: Path, repro: Reproduction, _: Tick) -> None:
-    write_figure(repro, stem, out / f"{stem}.png")
+def _figure(stem: str, out: Path, paper: bool, repro: Reproduction, _: Tick) -> None:
+    write_figure(repro, stem, out / f"{stem}.png", paper)
 
 
 def _run_csv(name: str, out: Path, repro: Reproduction, _: Tick) -> None:
@@ -164,116 +186,24 @@ def _run_csv(name: str, out: Path, repro: Reproduction, _: Tick) -> None:
     write_timeseries_csv(run, out / f"run_{name}.csv")
 
 
-def _mm(value: float) -> str:
-    return f"{value * 1e3:.3f} mm"
-
-
-def _ratio(a: Evaluation, b: Evaluation) -> str:
-    return f"{a.metrics.max_position_error_m / b.metrics.max_position_error_m:.2f}"
-
-
-def differences(repro: Reproduction) -> str:
-    """The report's 'where and why we differ from the paper' section, from the measured numbers."""
-    ev, ref = repro.evaluations, repro.reference
-    lines = [
-        "## Where and why nnpid differs from the paper",
-        "",
-        f"- **Sample count.** One lap has {ref.n_samples} samples ({ref.duration:.1f} s, "
-        f"{ref.length:.3f} m) against the paper's {PAPER['n_points']}. We sample the NURBS at "
-        "equal parameter steps, one per Δt = 0.1 s, and take the fewest steps for which eq. (13) "
-        "keeps V_d <= 0.3 m/s; the paper does not say how its 892 points were placed. 892 points "
-        "on this path would mean a mean speed of "
-        f"{ref.length / (PAPER['n_points'] * ref.dt):.3f} m/s.",
-    ]
-    if "feedforward" in ev:
-        ff = ev["feedforward"].metrics
-        lines.append(
-            "- **Feedforward.** By default our (V_d, Ω_d) are consistent with the exact "
-            "zero-order-hold step of eq. (2) (docs/reference.md): feedforward alone, no "
-            f"feedback, stays within {_mm(ff.max_position_error_m)} of the path on the ideal "
-            "plant, so the ideal scenario cannot tell controllers apart."
-        )
-    if "feedforward_paper" in ev:
-        ffp = ev["feedforward_paper"].metrics
-        lines.append(
-            "- **The paper's literal feedforward** (V_d = chord/Δt, eq. 13; Ω_d = V_d κ, "
-            "eqs. 14–15) is not what the exact step needs: alone it drifts to "
-            f"{_mm(ffp.max_position_error_m)}, and a robot that tracks the path exactly needs "
-            "Ω − Ω_d of up to "
-            f"{ffp.max_angular_velocity_error_radps:.2g} rad/s against it. `nn_pid_paper` is "
-            "run on it."
-        )
-    if "pid_tv" in ev:
-        lines.append(
-            f"- **Sample controller.** Our PID-TV tracks with max δ = "
-            f"{_mm(ev['pid_tv'].metrics.max_position_error_m)} on the last lap; [7]'s gains are "
-            "not published, so ours are the scheduled law of docs/pid_tv.md."
-        )
-    for name in ("nn_pid", "nn_pid_paper"):
-        if name not in ev:
-            continue
-        first, trained, frozen = ev[f"{name}_first_lap"], ev[name], ev[f"{name}_online_frozen"]
-        line = (
-            f"- **{name}.** First lap from fresh weights: max δ = "
-            f"{_mm(first.metrics.max_position_error_m)}; last lap: "
-            f"{_mm(trained.metrics.max_position_error_m)} (paper: 21.7 mm). With the weights "
-            "frozen and no teacher, one more lap gives "
-            f"{_mm(frozen.metrics.max_position_error_m)}."
-        )
-        if "pid_tv" in ev and name == "nn_pid":
-            line += (
-                " Same-window ratios to `pid_tv`: first lap "
-                f"{_ratio(first, ev['pid_tv_first_lap'])}, "
-                f"last lap {_ratio(trained, ev['pid_tv'])}."
-            )
-        if trained.nn is not None:
-            line += (
-                " The applied command is the network's prediction made before the step's "
-                "update; it differs from the teacher's by a median "
-                f"{trained.nn.teacher_share_median:.3g} of the teacher's norm on the last lap"
-            )
-            clipped = trained.nn.clipped_fraction
-            line += (
-                "."
-                if clipped is None
-                else f", the supervisor clipping {100 * clipped:.1f} % of its steps."
-            )
-        lines.append(line)
-    spread = repro.spreads.get("ideal", {}).get("nn_pid_paper")
-    if spread is not None:
-        hi = spread.stats("max_position_error_m")[2]
-        lo, mid, top = repro.spreads["ideal"]["nn_pid_paper_first_lap"].stats(
-            "max_position_error_m"
-        )
-        lines.append(
-            f"- **The paper's numbers.** Over seeds {SEEDS[0]}–{SEEDS[-1]} the trained lap of "
-            f"`nn_pid_paper` reaches max δ ≤ {_mm(hi)} (paper: 21.7 mm); its first lap, from "
-            f"fresh weights, {_mm(lo)} to {_mm(top)} (median {_mm(mid)}): "
-            "an untrained 3-4-4-2 network fed the unscaled global error drives the robot until "
-            "it has learned, and the paper does not say how its network was initialised."
-        )
-    return "\n".join(lines)
+def _animation(path: Path, name: str, robot: Robot, repro: Reproduction, _: Tick) -> None:
+    animate(repro.runs[name], path, robot=robot, path_xy=repro.reference.pose[:, :2],
+            fps=ANIMATION_FPS, stride=ANIMATION_STRIDE)  # fmt: skip
 
 
 def plant_comparison(repro: Reproduction, baseline: Reproduction) -> str:
     """A section with every evaluation's metrics on both plants, side by side."""
     a, b = baseline.plant.label, repro.plant.label
-    lines = [
-        f"## On both plants: {a} and {b}",
-        "",
-        f"| evaluation | max δ (mm), {a} | max δ (mm), {b} | RMS δ (mm), {a} | RMS δ (mm), {b} "
-        f"| max \\|e_θ\\| (rad), {a} | max \\|e_θ\\| (rad), {b} |",
-        "| :--- | ---: | ---: | ---: | ---: | ---: | ---: |",
-    ]
+    columns = (("max δ (mm)", "max_position_error_m"), ("RMS δ (mm)", "rms_position_error_m"),
+               (r"max \|e_θ\| (mrad)", "max_heading_error_rad"))  # fmt: skip
+    header = ["evaluation", *(f"{label}, {plant}" for label, _ in columns for plant in (a, b))]
+    rows = []
     for name, ev in repro.evaluations.items():
-        if name not in baseline.evaluations:
-            continue
-        m, k = ev.metrics, baseline.evaluations[name].metrics
-        lines.append(
-            f"| {name} | {k.max_position_error_m * 1e3:.3f} | {m.max_position_error_m * 1e3:.3f} "
-            f"| {k.rms_position_error_m * 1e3:.3f} | {m.rms_position_error_m * 1e3:.3f} "
-            f"| {k.max_heading_error_rad:.4g} | {m.max_heading_error_rad:.4g} |"
-        )
+        if name in baseline.evaluations:
+            ours, ideal = ev.metrics.as_dict(), baseline.evaluations[name].metrics.as_dict()
+            rows.append([md_text(name), *(fixed(1e3 * m[key]) for _, key in columns
+                                          for m in (ideal, ours))])  # fmt: skip
+    lines = [f"## On both plants: {a} and {b}", "", md_table(header, "l" + "r" * 6, rows)]
     if repro.plant.kind == "mujoco":
         lines += [
             "",

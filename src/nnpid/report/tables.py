@@ -1,33 +1,29 @@
-"""Table 3 and the metrics beside the paper's numbers (markdown), and CSV exports.
+"""Tables of a run (markdown) and its CSV exports.
 
-Every float written to a CSV uses ``repr`` (the shortest string that reads back to the same
-float), so the files are exact and byte-for-byte deterministic.
+Markdown tables show every number in fixed point, one format per column (SI milli-units where the
+values are small: mm, mrad, mm/s, mrad/s), never "-0.000". Every float written to a CSV uses
+``repr`` (the shortest string that reads back to the same float), so the files are exact and
+byte-for-byte deterministic.
 """
 
 from __future__ import annotations
 
 import csv
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from nnpid.errors import wrap_angle
-from nnpid.experiment import (
-    NOT_DISCRIMINATING,
-    PAPER,
-    PAPER_TABLE3,
-    Evaluation,
-    Reproduction,
-    Spread,
-)
+from nnpid.experiment import NOT_DISCRIMINATING, Evaluation, Reproduction, Spread
 from nnpid.sim import Run
 from nnpid.trajectory.reference import Reference
 
-# The evaluation the paper's headline numbers, Table 3 and Figures 8-12 are compared with, in
-# order of preference: the trained lap of the paper as written, else our NN-PID.
+# The evaluation Table 3 and Figures 8-12 show, in order of preference: the trained lap of the
+# paper as written, else our NN-PID, else the first controller's last lap.
 PRIMARY = ("nn_pid_paper", "nn_pid")
-# Evaluations exported to the Table 3 CSV (those present).
+# Evaluations exported to the Table 3 CSV (those present; else the primary one).
 TABLE3_RUNS = ("nn_pid", "nn_pid_paper", "pid_tv")
 TABLE3_COLUMNS = ("run", "point", "sample", "t_s", "e_x_mm", "e_y_mm", "delta_mm")
 # Controller telemetry written to the time-series CSV: key of Run.extra -> column names.
@@ -39,19 +35,30 @@ EXTRA_COLUMNS = {
     "clipped": ("clipped",),
 }
 TIME_DECIMALS = 9  # t = k Δt is written rounded to 1 ns: 58.3, not 58.300000000000004
-# A paper Table 3 row whose δ differs from sqrt(e_x² + e_y²) by more than this (mm) is flagged.
-PAPER_DELTA_TOLERANCE_MM = 0.01
 MISSING = "—"
+PARTS = ("_first_lap", "_online_frozen")  # suffixes of the evaluations that are not a last lap
 
 Cell = str | int | float
 
 
 def primary_name(repro: Reproduction) -> str | None:
-    """The evaluation compared with the paper: nn_pid_paper, else nn_pid, else the first one."""
+    """The evaluation reported in detail: nn_pid_paper, else nn_pid, else the first last lap."""
     for name in PRIMARY:
         if name in repro.evaluations:
             return name
-    return next(iter(repro.evaluations), None)
+    last = [n for n in repro.evaluations if not n.endswith(PARTS)]
+    return next(iter(last or repro.evaluations), None)
+
+
+def fixed(value: float | None, decimals: int = 3) -> str:
+    """`value` in fixed point with `decimals` places: "—" for None or NaN, "∞" for infinity and
+    never a negative zero ("-0.000" is "0.000")."""
+    if value is None or math.isnan(value):
+        return MISSING
+    if math.isinf(value):
+        return "∞" if value > 0 else "−∞"
+    text = f"{value:.{decimals}f}"
+    return f"{0.0:.{decimals}f}" if float(text) == 0 else text
 
 
 def format_cell(value: object) -> str:
@@ -107,11 +114,15 @@ def table3_rows(ev: Evaluation, name: str | None = None) -> list[dict[str, Cell]
 
 
 def write_table3_csv(repro: Reproduction, path: Path) -> Path:
-    """Table 3 (paper §5.2) as CSV, one block of rows per evaluation in :data:`TABLE3_RUNS`."""
+    """Table 3 (paper §5.2: the error at the direction changes) as CSV, one block of rows per
+    evaluation of :data:`TABLE3_RUNS` present, else of the primary one."""
+    names = [n for n in TABLE3_RUNS if n in repro.evaluations]
+    primary = primary_name(repro)
+    if not names and primary is not None:
+        names = [primary]
     rows = [
         [row[c] for c in TABLE3_COLUMNS]
-        for name in TABLE3_RUNS
-        if name in repro.evaluations
+        for name in names
         for row in table3_rows(repro.evaluations[name], name)
     ]
     return _write_csv(path, TABLE3_COLUMNS, rows)
@@ -122,10 +133,6 @@ def md_text(text: str) -> str:
     return text.replace("|", r"\|").replace("\n", " ")
 
 
-def _fmt(value: float | None, spec: str) -> str:
-    return MISSING if value is None else format(value, spec)
-
-
 def md_table(header: Sequence[str], align: str, rows: Iterable[Sequence[str]]) -> str:
     """A pipe table; `align` has one letter per column: l(eft) or r(ight)."""
     rule = ["---:" if a == "r" else ":---" for a in align]
@@ -133,177 +140,119 @@ def md_table(header: Sequence[str], align: str, rows: Iterable[Sequence[str]]) -
     return "\n".join("| " + " | ".join(cells) + " |" for cells in lines)
 
 
-def _paper_table3_cells(row: np.ndarray) -> list[str]:
-    point, ex, ey, delta = row
-    flag = " (sic)" if abs(np.hypot(ex, ey) - delta) > PAPER_DELTA_TOLERANCE_MM else ""
-    return [f"{ex:.3f}", f"{ey:.3f}", f"{delta:.3f}{flag}"]
-
-
-def _our_table3_cells(row: np.ndarray) -> list[str]:
+def table3_cells(row: np.ndarray) -> list[str]:
+    """t (s), e_x, e_y, δ (mm) of one row of an evaluation's Table 3."""
     _, t, ex, ey, delta = row
-    return [f"{t:.1f}", f"{ex:.3f}", f"{ey:.3f}", f"{delta:.3f}"]
-
-
-def _table3_notes(name: str | None, ev: Evaluation | None) -> list[str]:
-    ours = "no evaluation" if ev is None else f"{len(ev.table3)} points for `{name}`"
-    notes = [
-        f"Point counts may differ: the paper lists {len(PAPER_TABLE3)} points, ours has {ours} "
-        "(first sample, every sign change of the path curvature κ, last sample).",
-        "The paper's e_x, e_y are magnitudes; ours are signed, e = q_d − q_f (eq. 3).",
-    ]
-    sic = [
-        f"{int(r[0])} (√({r[1]:.3f}² + {r[2]:.3f}²) = {np.hypot(r[1], r[2]):.3f})"
-        for r in PAPER_TABLE3
-        if abs(np.hypot(r[1], r[2]) - r[3]) > PAPER_DELTA_TOLERANCE_MM
-    ]
-    if sic:
-        notes.append(
-            "(sic): the paper's δ disagrees with its own e_x, e_y at point " + "; ".join(sic)
-        )
-    return notes
+    return [fixed(t, 1), fixed(ex), fixed(ey), fixed(delta)]
 
 
 def table3_markdown(repro: Reproduction) -> str:
-    """Table 3 (paper §5.2): ours for the primary evaluation beside the paper's, row by row."""
+    """The position error at the path's direction changes (Table 3 of the paper's §5.2) of the
+    primary evaluation: the first sample, every sign change of the curvature κ, the last."""
     name = primary_name(repro)
-    ev = None if name is None else repro.evaluations[name]
-    ours = [] if ev is None else [_our_table3_cells(r) for r in ev.table3]
-    paper = [_paper_table3_cells(r) for r in PAPER_TABLE3]
-    n = max(len(ours), len(paper))
-    rows = [
-        [str(i + 1)]
-        + (paper[i] if i < len(paper) else [MISSING] * 3)
-        + (ours[i] if i < len(ours) else [MISSING] * 4)
-        for i in range(n)
-    ]
-    header = [
-        "point",
-        "paper e_x (mm)",
-        "paper e_y (mm)",
-        "paper δ (mm)",
-        "ours t (s)",
-        "ours e_x (mm)",
-        "ours e_y (mm)",
-        "ours δ (mm)",
-    ]
-    table = md_table(header, "l" + "r" * 7, rows)
-    return table + "\n\n" + "\n".join(f"- {note}" for note in _table3_notes(name, ev))
+    if name is None:
+        return "No evaluation."
+    ev = repro.evaluations[name]
+    rows = [[str(i + 1), *table3_cells(r)] for i, r in enumerate(ev.table3)]
+    header = ["point", "t (s)", "e_x (mm)", "e_y (mm)", "δ (mm)"]
+    note = (
+        f"{len(ev.table3)} points of `{name}`: the first sample, every sign change of the path "
+        "curvature κ, the last sample; e = q_d − q_f (eq. 3), signed."
+    )
+    return md_table(header, "lrrrr", rows) + "\n\n" + note
 
 
 # --- metrics -------------------------------------------------------------------------------------
 
-METRICS_HEADER = (
-    "run",
-    "max δ (mm)",
-    "RMS δ (mm)",
-    r"max \|e_θ\| (rad)",
-    r"max \|V − V_d\| (m/s)",
-    r"max \|Ω − Ω_d\| (rad/s)",
-    "max wheel error (rad/s)",
-    "teacher share median / max",
-    "prediction error median / max",
-    "supervisor clipped",
+# (header, Metrics field, scale, decimals): every column in fixed point, in SI milli-units.
+METRICS_COLUMNS = (
+    ("max δ (mm)", "max_position_error_m", 1e3, 3),
+    ("RMS δ (mm)", "rms_position_error_m", 1e3, 3),
+    (r"max \|e_θ\| (mrad)", "max_heading_error_rad", 1e3, 3),
+    (r"max \|V − V_d\| (mm/s)", "max_linear_velocity_error_mps", 1e3, 3),
+    (r"max \|Ω − Ω_d\| (mrad/s)", "max_angular_velocity_error_radps", 1e3, 3),
+    ("max wheel error (mrad/s)", "max_wheel_speed_error_radps", 1e3, 1),
 )
+NN_HEADER = (
+    "teacher share median / max",
+    "prediction error ×10³ median / max",
+    "supervisor clipped (%)",
+)
+METRICS_HEADER = ("run", *(label for label, *_ in METRICS_COLUMNS), *NN_HEADER)
 
 
 def _metrics_cells(name: str, ev: Evaluation) -> list[str]:
-    m, nn = ev.metrics, ev.nn
-    cells = [
-        md_text(name),
-        f"{m.max_position_error_m * 1e3:.3f}",
-        f"{m.rms_position_error_m * 1e3:.3f}",
-        f"{m.max_heading_error_rad:.4g}",
-        f"{m.max_linear_velocity_error_mps:.4g}",
-        f"{m.max_angular_velocity_error_radps:.4g}",
-        f"{m.max_wheel_speed_error_radps:.4g}",
-    ]
+    values = ev.metrics.as_dict()
+    cells = [md_text(name)]
+    cells += [fixed(values[key] * scale, d) for _, key, scale, d in METRICS_COLUMNS]
+    nn = ev.nn
     if nn is None:
-        return cells + [MISSING] * 3
+        return cells + [MISSING] * len(NN_HEADER)
     clipped = nn.clipped_fraction
     return cells + [
-        f"{nn.teacher_share_median:.3g} / {nn.teacher_share_max:.3g}",
-        f"{nn.prediction_error_median:.3g} / {nn.prediction_error_max:.3g}",
-        MISSING if clipped is None else f"{100 * clipped:.1f} %",
+        f"{fixed(nn.teacher_share_median)} / {fixed(nn.teacher_share_max)}",
+        f"{fixed(1e3 * nn.prediction_error_median)} / {fixed(1e3 * nn.prediction_error_max)}",
+        MISSING if clipped is None else fixed(100 * clipped, 1),
     ]
 
 
-def _paper_metrics_cells() -> list[str]:
-    return [
-        "paper",
-        f"{PAPER['max_position_error_m'] * 1e3:.1f}",
-        MISSING,
-        f"{PAPER['max_heading_error_rad']:.4g}",
-        f"{PAPER['max_linear_velocity_error_mps']:.4g}",
-        f"{PAPER['max_angular_velocity_error_radps']:.4g}",
-        f"{PAPER['wheel_speed_error_radps']:.4g}",
-        MISSING,
-        MISSING,
-        MISSING,
-    ]
-
-
-def metrics_markdown(evaluations: Mapping[str, Evaluation], paper: bool = True) -> str:
+def metrics_markdown(
+    evaluations: Mapping[str, Evaluation], extra_rows: Sequence[Sequence[str]] = ()
+) -> str:
     """One row per evaluation (§5: δ, e_θ, Figure 11's δV, δΩ, Figure 12's wheel error, and what
-    drove a network's robot), then the paper's row."""
+    drove a network's robot), then `extra_rows` (e.g. the paper's, report/comparison.py)."""
     rows = [_metrics_cells(name, ev) for name, ev in evaluations.items()]
-    if paper:
-        rows.append(_paper_metrics_cells())
-    return md_table(METRICS_HEADER, "l" + "r" * (len(METRICS_HEADER) - 1), rows)
+    return md_table(METRICS_HEADER, "l" + "r" * (len(METRICS_HEADER) - 1), [*rows, *extra_rows])
+
+
+def last_laps(evaluations: Mapping[str, Evaluation]) -> dict[str, float]:
+    """Max δ (m) of every controller's last lap but feedforward's."""
+    return {
+        n: ev.metrics.max_position_error_m
+        for n, ev in evaluations.items()
+        if not n.endswith(PARTS) and not n.startswith("feedforward")
+    }
 
 
 def discrimination(evaluations: Mapping[str, Evaluation]) -> str:
     """Plain sentences on whether the scenario tells controllers apart (last laps compared):
-    when every controller's max δ is within NOT_DISCRIMINATING× of feedforward alone, and when
-    feedforward alone already meets the paper's 21.7 mm."""
+    when every controller's max δ is within NOT_DISCRIMINATING× of feedforward alone."""
     if "feedforward" not in evaluations:
         return ""
     ff = evaluations["feedforward"].metrics.max_position_error_m
-    last = {
-        n: ev.metrics.max_position_error_m
-        for n, ev in evaluations.items()
-        if not n.endswith(("_first_lap", "_online_frozen")) and not n.startswith("feedforward")
-    }
+    last = last_laps(evaluations)
     ratios = ", ".join(f"`{n}` {v / ff:.2g}×" for n, v in last.items())
-    out = []
     k = NOT_DISCRIMINATING
     if last and all(ff / k <= v <= ff * k for v in last.values()):
-        out.append(
+        return (
             "**This scenario does not discriminate between controllers.** Every controller's "
             f"max δ on the last lap is within {k:g}× of feedforward alone (no feedback, "
-            f"{ff * 1e3:.3f} mm): {ratios}."
+            f"{fixed(ff * 1e3)} mm): {ratios}."
         )
-    else:
-        out.append(f"Last-lap max δ against feedforward alone ({ff * 1e3:.3f} mm): {ratios}.")
-    if ff <= PAPER["max_position_error_m"]:
-        out.append(
-            f"Feedforward alone stays within the paper's {PAPER['max_position_error_m'] * 1e3:.1f} "
-            "mm here, so meeting the paper's bound in this scenario shows nothing about feedback."
-        )
-    return " ".join(out)
+    return f"Last-lap max δ against feedforward alone ({fixed(ff * 1e3)} mm): {ratios}."
+
+
+SPREAD_COLUMNS = (
+    *METRICS_COLUMNS[:1],
+    *METRICS_COLUMNS[2:5],
+    ("teacher share (median)", "teacher_share_median", 1.0, 3),
+    ("supervisor clipped (%)", "clipped_fraction", 100.0, 1),
+)
 
 
 def spread_markdown(spreads: Mapping[str, Spread]) -> str:
     """min / median / max over the seeds of each evaluation's main metrics."""
-    keys = [
-        ("max δ (mm)", "max_position_error_m", 1e3, ".3f"),
-        (r"max \|e_θ\| (rad)", "max_heading_error_rad", 1.0, ".4g"),
-        (r"max \|V − V_d\| (m/s)", "max_linear_velocity_error_mps", 1.0, ".4g"),
-        (r"max \|Ω − Ω_d\| (rad/s)", "max_angular_velocity_error_radps", 1.0, ".4g"),
-        ("teacher share (median)", "teacher_share_median", 1.0, ".3g"),
-        ("supervisor clipped", "clipped_fraction", 100.0, ".1f"),
-    ]
     rows = []
     for name, spread in spreads.items():
         cells = [md_text(name)]
-        for _, key, scale, spec in keys:
+        for _, key, scale, decimals in SPREAD_COLUMNS:
             if key not in spread.values or not np.isfinite(spread.values[key]).all():
                 cells.append(MISSING)
                 continue
-            lo, mid, hi = (scale * v for v in spread.stats(key))
-            cells.append(f"{lo:{spec}} / {mid:{spec}} / {hi:{spec}}")
+            cells.append(" / ".join(fixed(scale * v, decimals) for v in spread.stats(key)))
         rows.append(cells)
-    header = ["run (min / median / max)", *(label for label, *_ in keys)]
-    return md_table(header, "l" + "r" * len(keys), rows)
+    header = ["run (min / median / max)", *(label for label, *_ in SPREAD_COLUMNS)]
+    return md_table(header, "l" + "r" * len(SPREAD_COLUMNS), rows)
 
 
 # --- time series ---------------------------------------------------------------------------------
