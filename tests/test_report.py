@@ -382,3 +382,22 @@ def test_markdown_to_html_embeds_known_media_only() -> None:
     assert '<video src="data:video/mp4;base64,AAAA" title="a film" controls loop muted>' in out
     assert '<th style="text-align:right">h2</th>' in out
     assert '<td style="text-align:right"><strong>y</strong></td>' in out
+
+
+def test_figures_tell_desired_from_actual_and_runs_apart(repro: Reproduction) -> None:
+    """Issue 10: Figs 10/12 desired (wide pale band) vs actual (thin line); Fig. 8 one colour
+    per controller; Fig. 11 without an offset text above the axes; the zoom in mm from x₀."""
+    for fig in (figures.fig10(repro), figures.fig12(repro)):
+        lines = {line.get_label(): line for line in fig.axes[0].lines}
+        desired = [lines[k] for k in lines if k in ("desired", "$V_d$")]
+        actual = [lines[k] for k in lines if k in ("actual", "$V$")]
+        assert desired[0].get_linewidth() >= 4 * actual[0].get_linewidth()
+        assert desired[0].get_alpha() < 1 and actual[0].get_zorder() > desired[0].get_zorder()
+    assert len(figures.fig12(repro).axes) == 3  # with realised − desired below
+    fig8 = figures.fig08(repro)
+    colours = [line.get_color() for line in fig8.axes[0].lines[1:]]
+    assert len(set(colours)) == len(colours) >= 3
+    assert fig8.axes[1].get_xlabel() == "x − x₀ (mm)"
+    fig11 = figures.fig11(repro)
+    fig11.canvas.draw()
+    assert all(ax.yaxis.get_offset_text().get_text() == "" for ax in fig11.axes)

@@ -195,19 +195,21 @@ def captions(repro: Reproduction, paper: bool) -> dict[str, str]:
         "points of the direction-change table (start, direction changes, end) numbered",
         "fig04_cost": "E = ½‖u_m − u_n‖² (eq. 11) of every network's run over "
         f"{_laps(repro)}, log scale, laps marked",
-        "fig05_biases": f"the biases b1, b2, b3 {params}",
-        "fig06_weights_layer3": f"every entry of W3 (output layer) {params}",
-        "fig07a_weights_layer1": f"every entry of W1 {params}",
-        "fig07b_weights_layer2": f"every entry of W2 {params}",
-        "fig08_tracking": f"the desired path against every evaluation, `{primary}` in bold, "
+        "fig05_biases": f"the change of the biases b1, b2, b3 since the first step {params}",
+        "fig06_weights_layer3": f"the change of every entry of W3 (output layer) since the first "
+        f"step {params}",
+        "fig07a_weights_layer1": f"the change of every entry of W1 since the first step {params}",
+        "fig07b_weights_layer2": f"the change of every entry of W2 since the first step {params}",
+        "fig08_tracking": f"the desired path against every controller's last lap, `{primary}` in "
+        "bold, "
         f"with a zoom on its largest position error ({delta})",
         "fig09_errors": f"e_x, e_y (mm) and e_θ (rad) of `{primary}` over the reported lap"
         + (f", {', '.join(f'`{n}`' for n in others[:3])} faint" if others else "")
         + ", direction-change points dashed",
         "fig10_velocities": f"the commanded V, Ω of `{primary}` (dark line) against the "
         "feedforward V_d, Ω_d (wide pale band) over the reported lap",
-        "fig11_velocity_errors": f"V − V_d and Ω − Ω_d of `{primary}` over the reported lap"
-        + bounds,
+        "fig11_velocity_errors": f"V − V_d (mm/s) and Ω − Ω_d (mrad/s) of `{primary}` over the "
+        "reported lap" + bounds,
         "fig12_wheel_speeds": f"the realised wheel speeds of `{primary}` (dark line) against the "
         "desired ones (wide pale band), with their difference below",
     }

@@ -19,14 +19,15 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
+from matplotlib.ticker import ScalarFormatter
 
 from nnpid import paper as published
 from nnpid.experiment import Evaluation, Reproduction
-from nnpid.report.tables import primary_name
+from nnpid.report.plotting import new_figure, save_png
+from nnpid.report.tables import PARTS, primary_name
 from nnpid.sim import Run
 from nnpid.trajectory.points import RECORDING_POINTS
 
-DPI = 110
 # NN simulations (all laps) used for the training figures, in order of preference.
 NN_RUNS = ("nn_pid", "nn_pid_paper")
 # Evaluations drawn faintly behind the primary one in Figure 9.
@@ -36,7 +37,11 @@ COINCIDENT_M = 1e-6  # points closer than this share one label (A1 = A14 of a cl
 BOUND_SCALE = 10  # Figure 11: a paper bound this many times beyond the data is off scale
 ZOOM_FACTOR = 6  # Figure 8's zoom shows ± this many times the largest error ...
 ZOOM_MIN_HALF_WIDTH_M = 1e-3  # ... but at least ± 1 mm
-OTHER_COLORS = [f"C{i}" for i in range(2, 10)]  # C0 (blue) and C1 (orange) are taken
+# Distinct colours for the other controllers (blue: the primary one, orange: the desired path).
+OTHER_COLORS = ("tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray",
+                "tab:olive", "tab:cyan", "black", "gold", "lime", "navy")  # fmt: skip
+MERGE_LABELS = 0.02  # direction-change numbers closer than this share of the time axis: one label
+BAND = {"lw": 5.0, "alpha": 0.35, "solid_capstyle": "butt"}  # a desired signal: wide pale band
 DESIRED, ACTUAL = "tab:red", "tab:blue"  # Figures 10-12: desired red, actual blue (paper §5.2)
 SMALL = 7  # legend font size for many-line figures
 
@@ -49,7 +54,7 @@ Signal = tuple[str, np.ndarray, str]  # (label, values, colour)
 
 
 def _new(size: tuple[float, float] = (8.0, 4.5)) -> Figure:
-    return Figure(figsize=size, layout="constrained")
+    return new_figure(size)
 
 
 def _axes(fig: Figure, nrows: int = 1, ncols: int = 1, sharex: bool = False) -> list[Axes]:
@@ -113,14 +118,32 @@ def _lap_time(run: Run) -> np.ndarray:
 
 
 def _mark_points(axes: Sequence[Axes], ev: Evaluation) -> None:
-    """Vertical lines at the Table 3 points of `ev`, numbered on the first axes."""
+    """Vertical lines at the direction-change points of `ev`, numbered above the first axes
+    (points closer than MERGE_LABELS of the time axis share one label, "1,2")."""
     times = ev.table3[:, 1] - ev.run.t[0]
     for ax in axes:
         for t in times:
             ax.axvline(t, color="0.5", ls="--", lw=0.7)
     top = axes[0]
+    span = max(float(np.ptp(_lap_time(ev.run))), 1e-9)
+    groups: list[list[int]] = []
     for i, t in enumerate(times):
-        top.text(t, 1.01, str(i + 1), transform=top.get_xaxis_transform(), ha="center", fontsize=8)
+        if groups and t - times[groups[-1][0]] <= MERGE_LABELS * span:
+            groups[-1].append(i)
+        else:
+            groups.append([i])
+    for group in groups:
+        text = ",".join(str(i + 1) for i in group)
+        at = float(np.mean(times[group]))
+        top.text(at, 1.01, text, transform=top.get_xaxis_transform(), ha="center", fontsize=8)
+
+
+def _plain_numbers(ax: Axes) -> None:
+    """Tick labels without an offset or a ×10ⁿ text above the axes (it would collide with the
+    point numbers there): the signals are drawn in units that keep the numbers short."""
+    formatter = ScalarFormatter(useOffset=False)
+    formatter.set_powerlimits((-9, 9))
+    ax.yaxis.set_major_formatter(formatter)
 
 
 def _nn_run_name(repro: Reproduction) -> str | None:
@@ -153,7 +176,7 @@ def fig03(repro: Reproduction, source: str = "way-points") -> Figure:
         _label_groups(ax, points, [f"A{i + 1}" for i in range(len(points))], xytext=(5, 5))
     idx = np.unique(np.concatenate([[0], ref.direction_changes(), [ref.n_samples - 1]]))
     marks = ref.pose[idx, :2]
-    ax.plot(marks[:, 0], marks[:, 1], "o", color=ACTUAL, ms=6, label="direction changes (Table 3)")
+    ax.plot(marks[:, 0], marks[:, 1], "o", color=ACTUAL, ms=6, label="direction changes")
     box = {"boxstyle": "circle,pad=0.2", "fc": "white", "ec": ACTUAL}
     names = [str(i + 1) for i in range(len(idx))]
     if len(marks) <= RECORDING_POINTS:
@@ -194,7 +217,9 @@ MAX_LEGEND = 16  # a larger network's parameters (e.g. a warm start's 11-32-32-2
 
 
 def _parameter_figure(repro: Reproduction, title: str, panels: Sequence[tuple[str, str]]) -> Figure:
-    """Parameters whose names start with each prefix (e.g. 'b1['), one panel per prefix."""
+    """Parameters whose names start with each prefix (e.g. 'b1['), one panel per prefix, as
+    their change since the first step's update (the values differ by far more than they change
+    later)."""
     run_name = _nn_run_name(repro)
     names = repro.parameter_names
     if run_name is None or repro.runs[run_name].extra["params"].shape[1] != len(names):
@@ -205,13 +230,14 @@ def _parameter_figure(repro: Reproduction, title: str, panels: Sequence[tuple[st
     axes = _axes(fig, len(panels), sharex=True)
     for ax, (prefix, panel_title) in zip(axes, panels, strict=True):
         cols = [i for i, n in enumerate(names) if n.startswith(prefix + "[")]
-        for col in cols:
-            ax.plot(run.t, params[:, col], lw=0.9, label=names[col])
+        for col in cols:  # the change since the first step: small later changes stay visible
+            ax.plot(run.t, params[:, col] - params[0, col], lw=0.9, label=names[col])
         _mark_laps(ax, run)
         ax.set_title(panel_title if len(cols) <= MAX_LEGEND else f"{panel_title} ({len(cols)})",
                      fontsize=10)  # fmt: skip
         legend: LegendLoc | None = "outside" if len(cols) <= MAX_LEGEND else None
-        _finish(ax, "t (s)" if ax is axes[-1] else "", "value (–)", legend_loc=legend)
+        _plain_numbers(ax)
+        _finish(ax, "t (s)" if ax is axes[-1] else "", "change since step 1 (–)", legend)
     fig.suptitle(f"{title} ({_text(run_name)})")
     return fig
 
@@ -254,7 +280,8 @@ def _draw_paths(
     origin: np.ndarray | None = None,
     scale: float = 1.0,
 ) -> None:
-    """The desired path (orange, as the paper) and every evaluation, `primary` in bold blue.
+    """The desired path (orange, as the paper) and every controller's last lap, each in its own
+    colour, `primary` in bold blue.
 
     Positions are drawn as (xy - origin) * scale (the zoom panel uses millimetres).
     """
@@ -265,7 +292,7 @@ def _draw_paths(
         ax.plot(xy[:, 0], xy[:, 1], **style)
 
     draw(repro.reference.pose, color="tab:orange", lw=3 if origin is None else 2, label="desired")
-    others = [name for name in repro.evaluations if name != primary]
+    others = [n for n in repro.evaluations if n != primary and not n.endswith(PARTS)]
     for i, name in enumerate(others):
         color = OTHER_COLORS[i % len(OTHER_COLORS)]
         draw(repro.evaluations[name].run.pose, color=color, lw=0.8, label=_text(name))
@@ -277,12 +304,6 @@ def _draw_paths(
             zorder=3,
             label=_text(primary),
         )
-
-
-def _relative_label(axis: str, origin: float) -> str:
-    """Axis label of a zoom drawn in millimetres relative to `origin` (m)."""
-    sign = "−" if origin >= 0 else "+"
-    return f"{axis} {sign} {abs(origin):.3f} m (mm)"
 
 
 def _zoom(ax: Axes, full: Axes, repro: Reproduction, name: str) -> None:
@@ -301,8 +322,12 @@ def _zoom(ax: Axes, full: Axes, repro: Reproduction, name: str) -> None:
     ax.set_xlim(-half * 1e3, half * 1e3)
     ax.set_ylim(-half * 1e3, half * 1e3)
     ax.set_aspect("equal", adjustable="box")
-    ax.set_title(f"zoom on the largest error of {_text(name)}", fontsize=10)
-    _finish(ax, _relative_label("x", desired[0]), _relative_label("y", desired[1]), None)
+    ax.set_title(
+        f"zoom on the largest error of {_text(name)}\nat (x₀, y₀) = ({desired[0]:.3f} m, "
+        f"{desired[1]:.3f} m)",
+        fontsize=10,
+    )
+    _finish(ax, "x − x₀ (mm)", "y − y₀ (mm)", None)
     corner = (desired[0] - half, desired[1] - half)
     full.add_patch(Rectangle(corner, 2 * half, 2 * half, fill=False, ec="k", lw=1, zorder=5))
 
@@ -381,10 +406,11 @@ def _tracking_figure(
                 line = f"{_text(other)}: {label}"
                 ax.plot(_lap_time(run), values, color=color, lw=0.6, alpha=0.6, label=line)
         for label, values, color in signals(primary.run):
-            lw = 2.2 if color == DESIRED else 1.0
-            ax.plot(_lap_time(primary.run), values, color=color, lw=lw, label=label)
+            style = BAND if color == DESIRED else {"lw": 1.0, "zorder": 3}
+            ax.plot(_lap_time(primary.run), values, color=color, label=label, **style)
         if i < len(bounds):
             _draw_bound(ax, bounds[i])
+        _plain_numbers(ax)
         _finish(ax, "time into the reported lap (s)" if ax is axes[-1] else "", ylabel)
     _mark_points(axes, primary)
     fig.suptitle(f"{title} ({_text(name)})")
@@ -415,21 +441,22 @@ def fig10(repro: Reproduction) -> Figure:
 
 
 def fig11(repro: Reproduction, bounds: Sequence[float] = ()) -> Figure:
-    """Figure 11: velocity errors V − V_d (m/s) and Ω − Ω_d (rad/s), with ± bounds[i] on panel
-    i (the paper's, in its comparison)."""
+    """Figure 11: velocity errors V − V_d (mm/s) and Ω − Ω_d (mrad/s), with ± bounds[i] (SI:
+    m/s, rad/s) on panel i (the paper's, in its comparison)."""
     panels = [
-        ("$V - V_d$ (m/s)", lambda r: [("$V - V_d$", r.v - r.v_d, ACTUAL)]),
+        ("$V - V_d$ (mm/s)", lambda r: [("$V - V_d$", 1e3 * (r.v - r.v_d), ACTUAL)]),
         (
-            r"$\Omega - \Omega_d$ (rad/s)",
-            lambda r: [(r"$\Omega - \Omega_d$", r.omega - r.omega_d, ACTUAL)],
+            r"$\Omega - \Omega_d$ (mrad/s)",
+            lambda r: [(r"$\Omega - \Omega_d$", 1e3 * (r.omega - r.omega_d), ACTUAL)],
         ),
     ]
     title = "Figure 11 — errors in linear and angular velocity"
-    return _tracking_figure(repro, title, panels, bounds=bounds)
+    return _tracking_figure(repro, title, panels, bounds=[1e3 * b for b in bounds])
 
 
 def fig12(repro: Reproduction) -> Figure:
-    """Figure 12: desired (red) and realised (blue) angular speeds of the left and right wheels."""
+    """Figure 12: desired (pale band) and realised (line) angular speeds of the left and right
+    wheels, and realised − desired of both."""
     panels = [
         (
             r"$\omega_{left}$ (rad/s)",
@@ -438,6 +465,13 @@ def fig12(repro: Reproduction) -> Figure:
         (
             r"$\omega_{right}$ (rad/s)",
             lambda r: [("desired", r.wheel_d[:, 1], DESIRED), ("actual", r.wheel[:, 1], ACTUAL)],
+        ),
+        (
+            "actual − desired (rad/s)",
+            lambda r: [
+                ("left", r.wheel[:, 0] - r.wheel_d[:, 0], "tab:green"),
+                ("right", r.wheel[:, 1] - r.wheel_d[:, 1], "tab:purple"),
+            ],
         ),
     ]
     return _tracking_figure(repro, "Figure 12 — angular velocities of the two wheels", panels)
@@ -472,7 +506,7 @@ def write_figure(repro: Reproduction, stem: str, path: Path, paper: bool = False
     """Draw figure `stem` of FIGURES (of PAPER_FIGURES with `paper`) and save it as a PNG at
     `path` (no metadata)."""
     maker = PAPER_FIGURES.get(stem, FIGURES[stem]) if paper else FIGURES[stem]
-    maker(repro).savefig(path, dpi=DPI, metadata={"Software": None})
+    save_png(maker(repro), path)
 
 
 def write_figures(repro: Reproduction, out_dir: Path, paper: bool = False) -> dict[str, Path]:

@@ -1,0 +1,33 @@
+"""The one plotting style of nnpid: matplotlib's object API on the Agg canvas, no pyplot state.
+
+Every figure of a report is made by :func:`new_figure` (a ``Figure`` with its Agg canvas: the
+backend is chosen here, once) and written by :func:`save_png`, which lays the figure out once
+and draws it once (``savefig`` on a figure with a layout engine draws it twice: once to lay it
+out, once to render), with no metadata, so the same data gives byte-identical files.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+DPI = 110
+
+
+def new_figure(size: tuple[float, float], dpi: float = DPI, constrained: bool = True) -> Figure:
+    """A figure of `size` inches at `dpi` on its own Agg canvas (constrained layout)."""
+    fig = Figure(figsize=size, dpi=dpi, layout="constrained" if constrained else None)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_png(fig: Figure, path: Path) -> Path:
+    """Lay `fig` out once, then draw it once into the PNG `path` at its own dpi."""
+    engine = fig.get_layout_engine()
+    if engine is not None:
+        engine.execute(fig)
+        fig.set_layout_engine("none")
+    fig.savefig(path, dpi=fig.dpi, metadata={"Software": None})
+    return Path(path)
