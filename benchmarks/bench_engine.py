@@ -11,7 +11,8 @@ On the paper path (two laps, 1 167 samples) and the ideal kinematic plant, print
    controller;
 3. one robot's two paper laps in the engine (ms);
 4. the machine's peak FLOP/s estimate and the share of it each NN-PID figure reaches.
-Wall-clock figures, best of a few repeats; the load average is printed with them.
+CPU-time figures by default (--clock cpu: the machine is shared, so wall time mostly measures
+the others' load), best of a few repeats; the load average is printed with them.
 """
 
 from __future__ import annotations
@@ -44,12 +45,15 @@ class _OracleFf(Feedforward):
     pass
 
 
+CLOCK = time.process_time  # CPU seconds of this process (all its threads): --clock wall changes
+
+
 def best(repeats: int, job: Callable[[], object]) -> float:
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = CLOCK()
         job()
-        times.append(time.perf_counter() - start)
+        times.append(CLOCK() - start)
     return min(times)
 
 
@@ -86,7 +90,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 10, 100, 1000, 10000])
     parser.add_argument("--budget", type=float, default=60.0)
+    parser.add_argument(
+        "--clock",
+        choices=("cpu", "wall"),
+        default="cpu",
+        help="cpu: process CPU time (a shared machine's load does not count; "
+        "for M >= 256 it is the sum over both cores), wall: elapsed time",
+    )
     args = parser.parse_args()
+    global CLOCK
+    CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
+    print(f"clock: {args.clock}")
     config = Config()
     ref = config.reference(config.curve()).laps(2)
     n = ref.n_samples
@@ -114,7 +128,7 @@ def main() -> None:
                 loop.run(compiled, found, ref.pose, ref.v, ref.omega, ref.dt, telemetry=False)
 
             job()  # compile or load
-            seconds = best(3 if m * n < 2e6 else 1, job)
+            seconds = best(2 if m * n < 2e6 else 1, job)
             per_step = seconds / (m * n)
             rate = m * n / seconds
             print(f"  M = {m:>6}: {rate:.3g} robot-steps/s ({100 * rate * flops / peak:.1f} % "
