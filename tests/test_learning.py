@@ -29,6 +29,7 @@ seed = 3
 [train]
 paths = ["circle"]
 disturbances = ["nominal", "offset"]
+random_paths = 0
 robots = 2
 stride = 4
 dagger_rounds = 1
@@ -150,7 +151,7 @@ def test_training_reports_every_rollout_and_epoch_without_changing_the_model(
 def test_the_data_set_does_not_depend_on_the_worker_processes() -> None:
     config = Config(seed=3)
     settings = replace(config.train, paths=("circle", "s_curve"), disturbances=("nominal",
-                       "combined"), robots=3, stride=4)  # fmt: skip
+                       "combined"), random_paths=0, robots=3, stride=4)  # fmt: skip
     one, two = (rollouts(config, settings, 5, jobs=jobs) for jobs in (1, 2))
     for field in ("x", "u_m", "group"):
         np.testing.assert_array_equal(getattr(one, field), getattr(two, field))

@@ -39,9 +39,11 @@ class TrainSettings:
     paths: tuple[str, ...] = (
         "paper", "circle", "lemniscate", "s_curve", "random_0", "random_1", "random_2",
     )  # fmt: skip
-    disturbances: tuple[str, ...] = ("nominal", "mismatch", "latency", "slip", "combined")
-    random_paths: int = 0
-    robots: int = 16
+    disturbances: tuple[str, ...] = (
+        "nominal", "mismatch", "latency", "slip", "combined", "offset",
+    )  # fmt: skip
+    random_paths: int = 2
+    robots: int = 12
     laps: int = 1
     offset_fraction: float = 0.5
     max_offset: tuple[float, float, float] = (0.25, 0.1, 0.4)
