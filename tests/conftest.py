@@ -27,6 +27,16 @@ settings.register_profile("dev", deadline=None, print_blob=True)
 settings.register_profile("ci", parent=settings.get_profile("dev"), derandomize=True)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "dev"))
 
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Compile (or load) the simulation engine once, in the main process, before pytest-xdist
+    starts its workers: otherwise each worker compiles it at once on a fresh install."""
+    if not hasattr(config, "workerinput"):
+        from nnpid.engine import warm
+
+        warm()
+
+
 FINITE = {"allow_nan": False, "allow_infinity": False, "allow_subnormal": False}
 
 

@@ -11,7 +11,7 @@ doctor``), :func:`warm` compiles everything ahead (``nnpid doctor --warm``).
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -78,7 +78,11 @@ def warm() -> CacheStatus:
     from nnpid.sim import simulate
 
     config = Config()
-    ref = config.reference(config.curve())
+    lap = config.reference(config.curve())
+    first = slice(0, 3)  # a few steps compile (or load) each entry point as well as a lap
+    ref = replace(lap, t=lap.t[first], pose=lap.pose[first], v=lap.v[first],
+                  omega=lap.omega[first], kappa=lap.kappa[first], s=lap.s[first],
+                  lap=lap.lap[first])  # fmt: skip
     for n_robots in (1, loop.PARALLEL_FROM):
         simulate(NnPid(), make_plant("combined"), ref, n_robots=n_robots, seed=0)
     return cache_status()
