@@ -257,7 +257,7 @@ def test_no_json_nnpid_writes_can_hold_a_bare_nan(tmp_path: Path) -> None:
 
 
 def test_a_bug_during_the_work_is_raised_with_its_traceback(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """A ValueError past validation is no bad input (exit 2) but a bug: it propagates."""
 
@@ -265,7 +265,9 @@ def test_a_bug_during_the_work_is_raised_with_its_traceback(
         raise ValueError("a bug")
 
     monkeypatch.setattr(runner, "simulate", broken)
-    with pytest.raises(RuntimeError, match="a bug: please report it") as raised:
-        main(["bench", "--out", str(tmp_path / "out"), *BENCH])
-    assert isinstance(raised.value.__cause__, ValueError)
+    assert main(["bench", "--out", str(tmp_path / "out"), *BENCH]) == 70
+    err = capsys.readouterr().err
+    assert "Traceback (most recent call last)" in err and "ValueError: a bug\n" in err
+    assert err.endswith("this is a bug, not a problem with your input; please report it with "
+                        "the command line and the traceback above\n")  # fmt: skip
     assert not (tmp_path / "out").exists()

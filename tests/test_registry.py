@@ -53,10 +53,15 @@ class HeadingP:
         return {}
 
 
+def build_heading_p(config: Config) -> HeadingP:
+    """The example's factory: its registry line names it by "module:attribute"."""
+    return HeadingP(config.section("heading_p"))
+
+
 @pytest.fixture
 def with_heading_p(monkeypatch: pytest.MonkeyPatch) -> None:
     """The one registry line of the example."""
-    spec = ControllerSpec(lambda c: HeadingP(c.section("heading_p")), "heading_p", HeadingPParams)
+    spec = ControllerSpec(f"{__name__}:build_heading_p", "heading_p", f"{__name__}:HeadingPParams")
     monkeypatch.setitem(REGISTRY, "heading_p", spec)
 
 

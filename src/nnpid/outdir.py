@@ -35,6 +35,7 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
+from nnpid.failures import BadInput, RunFailed
 from nnpid.interrupts import raise_if_interrupted
 
 MARKER = ".nnpid.json"
@@ -44,7 +45,7 @@ _STAGING_EXTRA = len(".") + len(".XXXXXXXX") + len(_PARTIAL)  # bytes a staging 
 _OWNER = ".nnpid-owner"  # in a staging folder: "PID START" of the process that writes it
 
 
-class OutputError(Exception):
+class OutputError(RunFailed):
     """Writing the outputs failed for an operating-system reason (disk full, permissions, ...).
 
     The message names the path and the OS error; nothing half-written is left behind.
@@ -62,11 +63,11 @@ class OutputError(Exception):
 def resolve_out(out: Path) -> Path:
     """The folder `out` names: symlinks followed; a dangling symlink is refused (ValueError)."""
     if out.is_symlink() and not out.exists():
-        raise ValueError(f"{out}: is a symbolic link to {os.readlink(out)}, which does not exist")
+        raise BadInput(f"{out}: is a symbolic link to {os.readlink(out)}, which does not exist")
     try:
         return out.resolve()
     except (OSError, RuntimeError) as exc:  # a symlink loop
-        raise ValueError(f"{out}: cannot be resolved ({exc})") from None
+        raise BadInput(f"{out}: cannot be resolved ({exc})") from None
 
 
 def check_out_dir(out: Path, overwrite: bool) -> Path:
@@ -79,26 +80,26 @@ def check_out_dir(out: Path, overwrite: bool) -> Path:
     label = str(out) if target == out.absolute() else f"{out} (-> {target})"
     here = Path.cwd().resolve()
     if target == here or target in here.parents:
-        raise ValueError(f"{label}: is the current folder or contains it; choose another --out")
+        raise BadInput(f"{label}: is the current folder or contains it; choose another --out")
     if target.exists() and not target.is_dir():
-        raise ValueError(f"{label}: exists and is not a folder")
+        raise BadInput(f"{label}: exists and is not a folder")
     if target.is_dir():
         if target.parent == target or os.path.ismount(target):
-            raise ValueError(f"{label}: is a mount point; choose a new folder inside it")
+            raise BadInput(f"{label}: is a mount point; choose a new folder inside it")
         problem = replace_refusal(target, overwrite)
         if problem is not None:
-            raise ValueError(f"{label}: {problem}")
+            raise BadInput(f"{label}: {problem}")
     parent = next(p for p in target.parents if p.exists())
     if not parent.is_dir():
-        raise ValueError(f"{parent}: exists and is not a folder")
+        raise BadInput(f"{parent}: exists and is not a folder")
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(f"{parent}: not writable, so {label} cannot be created there")
+        raise BadInput(f"{parent}: not writable, so {label} cannot be created there")
     name_max = os.pathconf(parent, "PC_NAME_MAX")
     created = [p for p in (target, *target.parents) if not p.exists()]
     if any(len(p.name.encode()) > name_max for p in created) or (
         len(target.name.encode()) + _STAGING_EXTRA > name_max
     ):
-        raise ValueError(
+        raise BadInput(
             f"{label}: a folder name is too long for the file system here "
             f"(at most {name_max - _STAGING_EXTRA} bytes)"
         )

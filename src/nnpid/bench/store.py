@@ -27,6 +27,7 @@ from typing import Any
 
 import nnpid
 from nnpid.bench.scoring import METRICS
+from nnpid.failures import BadInput
 from nnpid.outdir import OutputError
 
 LIBRARIES = ("numpy", "scipy", "numba", "osqp", "mujoco")  # their versions change results
@@ -53,7 +54,7 @@ def _close_held_locks() -> None:
 os.register_at_fork(after_in_child=_close_held_locks)
 
 
-class StoreError(Exception):
+class StoreError(BadInput):
     """The store cannot be used as it is (busy, other manifest, damaged); the message says why
     and what to do."""
 

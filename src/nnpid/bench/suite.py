@@ -13,14 +13,16 @@ from __future__ import annotations
 import re
 import zlib
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from nnpid.config import Config
 from nnpid.controllers.registry import controller_names
-from nnpid.plants.disturbances import DISTURBANCES
-from nnpid.trajectory.paths import PATHS
-from nnpid.trajectory.reference import Reference
+from nnpid.names import DISTURBANCES, PATH_NAMES
+
+if TYPE_CHECKING:  # the suites are importable without numpy (the command line's help)
+    import numpy as np
+
+    from nnpid.config import Config
+    from nnpid.trajectory.reference import Reference
 
 
 @dataclass(frozen=True)
@@ -50,7 +52,7 @@ class Suite:
 STANDARD = Suite(
     name="standard",
     version=2,
-    paths=tuple(PATHS),
+    paths=PATH_NAMES,
     disturbances=DISTURBANCES,
     controllers=controller_names(),
 )
@@ -93,6 +95,8 @@ def units(suite: Suite, runs: int, paths: tuple[str, ...], disturbances: tuple[s
 
 def batch_seed(seed: int, path: str, disturbance: str, chunk: int) -> int:
     """The seed of one chunk's batch: the same for every controller (paired runs)."""
+    import numpy as np
+
     key = [seed, zlib.crc32(path.encode()), zlib.crc32(disturbance.encode()), chunk]
     return int(np.random.SeedSequence(key).generate_state(1, np.uint64)[0] >> 1)
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from nnpid.learning.model import Model
+from nnpid.names import EXPORT_FORMATS as FORMATS
 from nnpid.robot import Robot
 
-FORMATS = ("json", "onnx", "c")
 PRECISIONS = {"double": ("float64", "double"), "single": ("float32", "float")}
 
 

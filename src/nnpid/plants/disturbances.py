@@ -30,21 +30,10 @@ from typing import Protocol
 
 import numpy as np
 
+from nnpid.names import DISTURBANCES
 from nnpid.plants.base import Plant, true_pose_source
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.robot import Robot
-
-DISTURBANCES: tuple[str, ...] = (
-    "nominal",
-    "offset",
-    "odometry_noise",
-    "mismatch",
-    "wheel_dynamics",
-    "latency",
-    "slip",
-    "jitter",
-    "combined",
-)
 
 _BLOCK = 256  # rows drawn at once from each robot's generator
 

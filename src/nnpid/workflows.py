@@ -1,0 +1,453 @@
+"""The command line's subcommands as library calls: one function each, the arguments checked
+before any work, then the work, the outputs and a summary on stdout (unless quiet).
+
+``nnpid track --points p.csv --controller pid_tv --out out/`` is
+``workflows.track(Path("out"), points=Path("p.csv"), controller="pid_tv")``. Bad input raises
+:class:`~nnpid.failures.BadInput` before anything is written; a failed run or output raises
+:class:`~nnpid.failures.RunFailed`, leaving nothing half-written (failures.py).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from dataclasses import replace
+from functools import partial, wraps
+from pathlib import Path
+from typing import Literal, ParamSpec, TypeVar
+
+import numpy as np
+from tqdm import tqdm
+
+from nnpid.batch import supported
+from nnpid.bench.runner import Bench, first_run, run_bench
+from nnpid.bench.store import unfinished
+from nnpid.bench.suite import SUITES
+from nnpid.budget import over_budget
+from nnpid.config import Config, PlantConfig, load_config
+from nnpid.controllers.registry import controller_names, model_controllers
+from nnpid.experiment import Reproduction, robot_laps, run_experiment
+from nnpid.export.files import write_export
+from nnpid.failures import BadInput, RunFailed
+from nnpid.learning.model import load_model
+from nnpid.learning.report import write_report as write_training_report
+from nnpid.learning.train import train as train_model
+from nnpid.outdir import check_out_dir, resolve_out, staged
+from nnpid.plants.base import PlantFailure
+from nnpid.provenance import config_toml, provenance
+from nnpid.recording import Topics, check_target, read_path, read_recording, record_run
+from nnpid.recording.pairs import recorded_pairs
+from nnpid.recording.recording import describe
+from nnpid.report.animation import animate, preferred_suffix
+from nnpid.report.outputs import write_outputs
+from nnpid.sim import Diverged
+from nnpid.trajectory.paths import path_points
+from nnpid.trajectory.points import Waypoints, drop_stops
+
+SUMMARY_KEYS = (
+    ("max δ [mm]", "max_position_error_m", 1e3),
+    ("RMS δ [mm]", "rms_position_error_m", 1e3),
+    ("max|eθ| [rad]", "max_heading_error_rad", 1.0),
+    ("max|δV| [m/s]", "max_linear_velocity_error_mps", 1.0),
+    ("max|δΩ| [rad/s]", "max_angular_velocity_error_radps", 1.0),
+)
+ANIMATION_STRIDE = 4  # samples per frame: 0.4 s of a Δt = 0.1 s run per frame
+ANIMATION_FPS = 25  # so the animation plays at 10× real time
+
+P = ParamSpec("P")
+R = TypeVar("R")
+
+
+@contextmanager
+def _input(where: str | None = None) -> Iterator[None]:
+    """Input is validated here: a ValueError is bad input (its message prefixed by `where`)."""
+    try:
+        yield
+    except BadInput:
+        raise
+    except ValueError as exc:
+        raise BadInput(f"{where}: {exc}" if where else str(exc)) from None
+
+
+def _failures(work: Callable[P, R]) -> Callable[P, R]:
+    """A failed run or a dead worker process as RunFailed (nothing was written)."""
+
+    @wraps(work)
+    def reported(*args: P.args, **kwargs: P.kwargs) -> R:
+        try:
+            return work(*args, **kwargs)
+        except (PlantFailure, Diverged) as exc:
+            raise RunFailed(f"the run failed: {exc}") from exc
+        except BrokenProcessPool:  # the OS killed a worker (out of memory?)
+            raise RunFailed("a worker process died (killed by the system?); run the same command "
+                            "again (a bench resumes)") from None  # fmt: skip
+
+    return reported
+
+
+class _Progress:
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.bar: tqdm | None = None
+        self.name = ""
+
+    def __call__(self, name: str, done: float, total: int) -> None:
+        """`done` of `total` pieces of work called `name` (a float: parts count by fraction)."""
+        if not self.enabled:
+            return
+        if name != self.name:
+            self.close()
+            self.name = name
+            self.bar = tqdm(
+                total=total, desc=f"{name:<13}", leave=False, disable=None,
+                bar_format="{desc} {percentage:3.0f}%|{bar}| {elapsed}<{remaining}",
+            )  # fmt: skip
+        if self.bar is not None:
+            self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def summary(repro: Reproduction) -> str:
+    """The table of the runs' errors, the path and the plant, as `reproduce` prints it."""
+    head = f"{'run':<24}" + "".join(f"{label:>17}" for label, _, _ in SUMMARY_KEYS)
+    rows = [head, "-" * len(head)]
+    for name, ev in repro.evaluations.items():
+        values = ev.metrics.as_dict()
+        rows.append(
+            f"{name:<24}" + "".join(f"{values[key] * f:>17.4g}" for _, key, f in SUMMARY_KEYS)
+        )
+    ref = repro.reference
+    rows.append(
+        f"path: {ref.n_samples} samples per lap (paper: 892), {ref.length:.3f} m, "
+        f"{ref.duration:.1f} s"
+    )
+    speed = ", ".join(f"{n} {repro.real_time_factor(n):.0f}×" for n in repro.wall_s)
+    rows.append(f"plant: {repro.plant.label}; simulated/wall-clock time: {speed}")
+    return "\n".join(rows)
+
+
+def configure(
+    config: Path | None = None,
+    seed: int | None = None,
+    plant: Literal["kinematic", "mujoco"] | None = None,
+    scenario: str | None = None,
+    odometry: bool = False,
+    model: Path | None = None,
+) -> Config:
+    """The `config` file with the command line's overrides (seed, plant, scenario, odometry,
+    model), checked: a bad model file or plant fails here, before any work (BadInput)."""
+    with _input():
+        cfg = load_config(config)
+    if seed is not None:
+        cfg = replace(cfg, seed=seed)
+    kind = cfg.plant
+    if plant is not None:
+        same = kind.scenario if plant == kind.kind else "nominal"
+        kind = replace(kind, kind=plant, scenario=same)
+    if scenario is not None:
+        kind = replace(kind, scenario=scenario)
+    if odometry:
+        kind = replace(kind, odometry=True)
+    if model is not None:
+        with _input():
+            load_model(model)  # a bad model file fails here, before any work
+        cfg = replace(cfg, model=str(model.resolve()))
+    where = f"{config} or --plant/--scenario" if config else "--plant/--scenario"
+    with _input(where):
+        cfg = replace(cfg, plant=kind)
+        cfg.make_plant()  # an unknown scenario or bad [physics] fails here, before any work
+    return cfg
+
+
+def _names(option: str, text: str | None, valid: Sequence[str]) -> tuple[str, ...]:
+    """A comma list of names checked against `valid` (None: all of them)."""
+    if text is None:
+        return tuple(valid)
+    names = tuple(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
+    unknown = [n for n in names if n not in valid]
+    if unknown or not names:
+        raise BadInput(
+            f"{option}: unknown {', '.join(unknown) or 'empty list'} (one of {', '.join(valid)})"
+        )
+    return names
+
+
+def reproduce(
+    out: Path,
+    *,
+    config: Path | None = None,
+    seed: int | None = None,
+    overwrite: bool = False,
+    quiet: bool = False,
+    plant: Literal["kinematic", "mujoco"] | None = None,
+    odometry: bool = False,
+    model: Path | None = None,
+    scenario: str | None = None,
+    animate: bool = False,
+    record: Path | None = None,
+    jobs: int = 1,
+    argv: Sequence[str] = (),
+) -> Reproduction:
+    """`nnpid reproduce`: the paper's experiment with every registered controller into `out`."""
+    cfg = configure(config, seed, plant, scenario, odometry, model)
+    controllers = controller_names(with_model=bool(cfg.model))
+    return _experiment("reproduce", out, cfg, controllers, None, config or "path",
+                       overwrite, quiet, animate, record, jobs, argv)  # fmt: skip
+
+
+def track(
+    out: Path,
+    *,
+    points: Path,
+    controller: str,
+    path_topic: str | None = None,
+    config: Path | None = None,
+    seed: int | None = None,
+    overwrite: bool = False,
+    quiet: bool = False,
+    plant: Literal["kinematic", "mujoco"] | None = None,
+    odometry: bool = False,
+    model: Path | None = None,
+    scenario: str | None = None,
+    animate: bool = False,
+    record: Path | None = None,
+    jobs: int = 1,
+    argv: Sequence[str] = (),
+) -> Reproduction:
+    """`nnpid track`: the path of the file `points` with the controllers of the comma list
+    `controller` into `out`."""
+    cfg = configure(config, seed, plant, scenario, odometry, model)
+    with _input():
+        cfg, waypoints = cfg.with_waypoints(read_path(points, path_topic), str(points))
+    names = _names("--controller", controller, controller_names(with_model=True))
+    return _experiment("track", out, cfg, names, waypoints, points, overwrite, quiet, animate,
+                       record, jobs, argv)  # fmt: skip
+
+
+@_failures
+def _experiment(
+    command: str,
+    out: Path,
+    config: Config,
+    controllers: tuple[str, ...],
+    points: np.ndarray | None,
+    source: object,
+    overwrite: bool,
+    quiet: bool,
+    animate: bool,
+    record: Path | None,
+    jobs: int,
+    argv: Sequence[str],
+) -> Reproduction:
+    with _input():
+        if record is not None:
+            check_target(record)
+        resolved = check_out_dir(out, overwrite)
+        curve = config.curve(points if points is not None else config.points(), warn=True)
+    work = robot_laps(config, controllers)
+    if config.plant != PlantConfig():  # the same experiment on the ideal plant too
+        work += robot_laps(replace(config, plant=PlantConfig()), controllers, False)
+    # timing errors and the work budget surface here, before any simulation
+    with _input(str(source)):
+        config.reference(curve, work, f"laps = {config.laps}, {len(controllers)} controllers")
+    progress = _Progress(not quiet)
+    # An unwritable --out fails now, when the staging folder is made.
+    with staged(resolved, overwrite, command) as tmp:
+        # A diverging controller is reported by Diverged in one line, not by numpy's warnings.
+        with np.errstate(over="ignore", invalid="ignore"):
+            repro = run_experiment(config, controllers, points, progress, jobs=jobs)
+            baseline = None
+            if config.plant != PlantConfig():
+                ideal = replace(config, plant=PlantConfig())
+                baseline = run_experiment(
+                    ideal, controllers, points, discriminating=False, jobs=jobs
+                )
+        progress.close()
+        write_outputs(repro, tmp, baseline, jobs, partial(progress, "writing"),
+                      provenance(config, list(argv)), config_toml(config))  # fmt: skip
+        progress.close()
+        if record is not None:
+            record_run(record, repro.runs[controllers[0]], config.robot)
+        if animate:
+            _animate(repro, config, tmp, quiet)
+    if not quiet:
+        print(summary(repro))
+        print(f"wrote {out}/ (report.html, metrics.json, figures, CSVs)")
+        if record is not None:
+            print(f"wrote {record} (the run of {controllers[0]}, docs/recording.md)")
+    return repro
+
+
+def _animate(repro: Reproduction, config: Config, out: Path, quiet: bool) -> None:
+    """animation_NAME.mp4 (with ffmpeg) or .gif of every controller's run, from its poses."""
+    suffix = preferred_suffix()
+    for name, run in tqdm(repro.runs.items(), desc="animations", disable=True if quiet else None):
+        animate(run, out / f"animation_{name}{suffix}", robot=config.robot,
+                path_xy=repro.reference.pose[:, :2], fps=ANIMATION_FPS,
+                stride=ANIMATION_STRIDE)  # fmt: skip
+
+
+@_failures
+def bench(
+    out: Path,
+    *,
+    config: Path | None = None,
+    seed: int | None = None,
+    overwrite: bool = False,
+    quiet: bool = False,
+    plant: Literal["kinematic", "mujoco"] | None = None,
+    odometry: bool = False,
+    model: Path | None = None,
+    suite: str = "standard",
+    runs: int | None = None,
+    controllers: str | None = None,
+    paths: str | None = None,
+    disturbances: str | None = None,
+    points: Sequence[Path] | None = None,
+    record: Path | None = None,
+    path_topic: str | None = None,
+    jobs: int | None = None,
+    no_throughput: bool = False,
+) -> list[dict[str, object]]:
+    """`nnpid bench`: the comma lists of `controllers`, `paths` and `disturbances` of `suite`
+    (default: all), `runs` seeded runs per cell, into `out`; returns the rows of results.csv."""
+    cfg = configure(config, seed, plant, None, odometry, model)
+    chosen = SUITES[suite]
+    for option, value in (("--runs", runs), ("--jobs", jobs)):
+        if value is not None and value < 1:
+            raise BadInput(f"{option} must be >= 1, got {value}")
+    named = {n: tuple(map(tuple, path_points(n))) for n in _names("--paths", paths, chosen.paths)}
+    for file in points or ():
+        if file.stem in named or file.stem in chosen.paths:
+            raise BadInput(f"{file}: path name {file.stem!r} is taken; rename the file")
+        with _input():
+            waypoints = read_path(file, path_topic)
+        if waypoints.times is not None:
+            logging.getLogger("nnpid").warning(
+                "note: %s: bench times every path by [timing]; the recorded times are not used",
+                file,
+            )
+            waypoints = Waypoints(drop_stops(waypoints.points))
+        with _input():
+            _, xy = cfg.with_waypoints(waypoints, str(file))
+        named[file.stem] = tuple(map(tuple, xy))
+    # The disturbance axis: the suite's kinematic disturbances, or MuJoCo's physics scenarios.
+    scenarios = chosen.disturbances if cfg.plant.kind == "kinematic" else cfg.scenarios()
+    work = Bench(
+        suite=chosen,
+        runs=runs or chosen.runs,
+        seed=cfg.seed,
+        paths=named,
+        disturbances=_names("--disturbances", disturbances, scenarios),
+        controllers=_names(
+            "--controllers",
+            controllers,
+            chosen.controllers + (model_controllers() if cfg.model else ()),
+        ),
+        config=cfg,
+    )
+    if not no_throughput and not supported(cfg.nn_pid_paper):
+        raise BadInput(
+            "[nn_pid_paper]: the throughput measurement needs the batch engine's network (2 hidden "
+            "layers, bipolar/logistic/linear); pass --no-throughput"
+        )
+    with _input():
+        # A bench killed after its outputs were moved into place finishes on the same command.
+        overwrite = overwrite or unfinished(resolve_out(out), work.manifest())
+        if record is not None:
+            check_target(record)
+        resolved = check_out_dir(out, overwrite)
+        refs = work.references()  # timing errors surface here, before any simulation
+    total = sum(u.count * refs[u.path].n_samples for u in work.units())
+    if total > cfg.budget:
+        cells = len(work.paths) * len(work.disturbances) * len(work.controllers)
+        raise over_budget(
+            total, cfg.budget, f"bench --runs {work.runs} × {cells} cells", kept=False
+        )
+    with tqdm(total=total, unit="robot-step", unit_scale=True, desc="bench",
+              disable=True if quiet else None) as bar:  # fmt: skip
+        rows = run_bench(work, resolved, overwrite, jobs or 1, not no_throughput, bar.update)
+    if record is not None:
+        with np.errstate(all="ignore"):
+            record_run(record, first_run(work), cfg.robot)
+    if not quiet:
+        failures = sum(row["failed"] for row in rows)
+        print(f"{len(rows)} runs, {failures} failed; wrote {out}/ (summary.md, results.csv)")
+        if record is not None:
+            first = rows[0]
+            print(f"wrote {record} (the run {first['scenario']} {first['controller']} seed "
+                  f"{first['seed']}, docs/recording.md)")  # fmt: skip
+    return rows
+
+
+@_failures
+def train(
+    out: Path,
+    *,
+    config: Path | None = None,
+    seed: int | None = None,
+    overwrite: bool = False,
+    quiet: bool = False,
+    recordings: Sequence[Path] | None = None,
+    topic: Sequence[str] = (),
+) -> Path:
+    """`nnpid train`: the stand-alone network, on simulations of the PID-TV or only on the
+    `recordings`, written as `out`/model.json with its report; returns model.json's path."""
+    with _input():
+        cfg = load_config(config)
+        recorded = None
+        if recordings:  # every recording is read and checked before any work
+            topics = Topics.parse(list(topic))
+            recorded = recorded_pairs([read_recording(f, topics) for f in recordings],
+                                      cfg.pid_tv)  # fmt: skip
+        resolved = check_out_dir(out, overwrite)
+    progress = _Progress(not quiet)
+    with staged(resolved, overwrite, "train") as tmp:  # an unwritable --out fails now
+        model, history, valid = train_model(cfg, seed, recorded, progress)
+        progress.close()
+        model.save(tmp / "model.json")
+        write_training_report(model, history, valid, tmp / "report.html")
+    if not quiet:
+        r2 = ", ".join(f"{v:.4f}" for v in model.info["validation"]["r2"])
+        print(f"held-out R² (u_1, u_2): {r2}; {history.seconds:.1f} s")
+        print(f"wrote {out}/ (model.json, report.html)")
+    return out / "model.json"
+
+
+def recording(file: Path, *, topic: Sequence[str] = ()) -> str:
+    """`nnpid recording`: a recording (CSV, MCAP, bag) read, checked and summarised on stdout."""
+    with _input():
+        text = f"{file}: {describe(read_recording(file, Topics.parse(list(topic))))}"
+    print(text)
+    return text
+
+
+@_failures
+def export(
+    model: Path,
+    format: str,
+    out: Path,
+    *,
+    precision: str = "double",
+    config: Path | None = None,
+    overwrite: bool = False,
+    quiet: bool = False,
+) -> list[str]:
+    """`nnpid export`: the model file `model` as `format` (json, onnx, c) into `out`; returns the
+    names of the files written."""
+    with _input():
+        cfg = load_config(config)
+        trained = load_model(model)
+        resolved = check_out_dir(out, overwrite)
+    with staged(resolved, overwrite, "export") as tmp:
+        names = [p.name for p in write_export(trained, format, tmp, cfg.timing.dt,
+                                              cfg.robot, precision)]  # fmt: skip
+    if not quiet:
+        print(f"wrote {out}/ ({', '.join(names)}; docs/deploy.md)")
+    return names
