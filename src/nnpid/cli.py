@@ -8,9 +8,8 @@ Building the parser imports only light modules (the names of controllers, paths,
 from __future__ import annotations
 
 import argparse
-import logging
+import os
 import sys
-import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -20,7 +19,6 @@ from nnpid.controllers.registry import controller_names, model_controllers
 from nnpid.failures import BadInput, RunFailed
 from nnpid.interrupts import Terminated, exit_status, signals_as_exceptions
 from nnpid.names import DISTURBANCES, EXPORT_FORMATS, EXPORT_PRECISIONS, PHYSICS_SCENARIO_NAMES
-from nnpid.parallel import available_cores
 
 DESCRIPTION = """\
 Trajectory tracking for differential-drive robots: the paper's NN-PID (a perceptron trained
@@ -66,6 +64,14 @@ def _at_least(minimum: int) -> Callable[[str], int]:
         return value
 
     return integer
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its affinity mask where the system has one): the
+    default of --jobs."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -236,6 +242,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return 1
         except Exception:
+            import traceback
+
             traceback.print_exc()
             print(BUG_REPORT.format(version=nnpid.__version__), file=sys.stderr)
             return 70  # EX_SOFTWARE of sysexits.h
@@ -256,6 +264,8 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
 def _notices(quiet: bool) -> None:
     """The library's notices and progress lines (logger "nnpid") go to stderr, one line each;
     --quiet keeps only warnings (e.g. dropped duplicates)."""
+    import logging
+
     logger = logging.getLogger("nnpid")
     if not logger.handlers:
         logger.addHandler(logging.StreamHandler(sys.stderr))

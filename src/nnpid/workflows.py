@@ -144,20 +144,19 @@ def configure(
     model), checked: a bad model file or plant fails here, before any work (BadInput)."""
     with _input():
         cfg = load_config(config)
-    if seed is not None:
-        cfg = replace(cfg, seed=seed)
-    kind = cfg.plant
-    if plant is not None:
-        same = kind.scenario if plant == kind.kind else "nominal"
-        kind = replace(kind, kind=plant, scenario=same)
-    if scenario is not None:
-        kind = replace(kind, scenario=scenario)
-    if odometry:
-        kind = replace(kind, odometry=True)
-    if model is not None:
-        with _input():
+        if seed is not None:
+            cfg = replace(cfg, seed=seed)
+        kind = cfg.plant
+        if plant is not None:
+            same = kind.scenario if plant == kind.kind else "nominal"
+            kind = replace(kind, kind=plant, scenario=same)
+        if scenario is not None:
+            kind = replace(kind, scenario=scenario)
+        if odometry:
+            kind = replace(kind, odometry=True)
+        if model is not None:
             load_model(model)  # a bad model file fails here, before any work
-        cfg = replace(cfg, model=str(model.resolve()))
+            cfg = replace(cfg, model=str(model.resolve()))
     where = f"{config} or --plant/--scenario" if config else "--plant/--scenario"
     with _input(where):
         cfg = replace(cfg, plant=kind)
