@@ -31,7 +31,7 @@ def _imported(*args: str) -> set[str]:
 @pytest.mark.parametrize(
     "args",
     [["--help"], ["--version"], *([name, "--help"] for name in
-     ("reproduce", "track", "bench", "train", "recording", "export"))],
+     ("reproduce", "track", "bench", "train", "recording", "export", "doctor"))],
 )  # fmt: skip
 def test_help_imports_no_heavy_module(args: list[str]) -> None:
     assert not _imported(*args) & set(HEAVY)

@@ -39,6 +39,7 @@ EXAMPLES = {
     "  nnpid train --from rec0.mcap --from rec1.mcap --out model_rec/",
     "recording": "example:\n  nnpid recording run.mcap\n"
     "  nnpid recording robot.db3 --topic odom=/robot/odom --topic cmd_vel=/robot/cmd_vel",
+    "doctor": "example:\n  nnpid doctor\n  nnpid doctor --warm",
     "export": "example:\n  nnpid export --model model/model.json --format c --out c/\n"
     "  nnpid export --model model/model.json --format onnx --precision single --out onnx/",
 }
@@ -210,8 +211,12 @@ def _parser() -> argparse.ArgumentParser:
         )  # fmt: skip
     bench.add_argument("--jobs", type=int, help="worker processes (default: 1)")
     bench.add_argument(
-        "--no-throughput", action="store_true", help="skip the engine throughput measurement"
-    )
+        "--throughput", action="store_true",
+        help="also measure the engine's throughput into bench.json (about 10 s more)",
+    )  # fmt: skip
+    bench.add_argument("--no-throughput", action="store_true", help=argparse.SUPPRESS)  # default
+    doctor = command("doctor", "where the compiled engine is cached and whether it is warm", [])
+    doctor.add_argument("--warm", action="store_true", help="compile the engine now, once")
     return parser
 
 

@@ -21,7 +21,6 @@ from typing import Literal, ParamSpec, TypeVar
 import numpy as np
 from tqdm import tqdm
 
-from nnpid.batch import supported
 from nnpid.bench.runner import Bench, first_run, run_bench
 from nnpid.bench.store import unfinished
 from nnpid.bench.suite import SUITES
@@ -312,10 +311,13 @@ def bench(
     record: Path | None = None,
     path_topic: str | None = None,
     jobs: int | None = None,
+    throughput: bool = False,
     no_throughput: bool = False,
 ) -> list[dict[str, object]]:
     """`nnpid bench`: the comma lists of `controllers`, `paths` and `disturbances` of `suite`
-    (default: all), `runs` seeded runs per cell, into `out`; returns the rows of results.csv."""
+    (default: all), `runs` seeded runs per cell, into `out`; returns the rows of results.csv.
+    throughput: also measure the engine's throughput (no_throughput, the default, is kept for
+    old command lines)."""
     cfg = configure(config, seed, plant, None, odometry, model)
     chosen = SUITES[suite]
     for option, value in (("--runs", runs), ("--jobs", jobs)):
@@ -351,11 +353,6 @@ def bench(
         ),
         config=cfg,
     )
-    if not no_throughput and not supported(cfg.nn_pid_paper):
-        raise BadInput(
-            "[nn_pid_paper]: the throughput measurement needs the batch engine's network (2 hidden "
-            "layers, bipolar/logistic/linear); pass --no-throughput"
-        )
     with _input():
         # A bench killed after its outputs were moved into place finishes on the same command.
         overwrite = overwrite or unfinished(resolve_out(out), work.manifest())
@@ -371,7 +368,7 @@ def bench(
         )
     with tqdm(total=total, unit="robot-step", unit_scale=True, desc="bench",
               disable=True if quiet else None) as bar:  # fmt: skip
-        rows = run_bench(work, resolved, overwrite, jobs or 1, not no_throughput, bar.update)
+        rows = run_bench(work, resolved, overwrite, jobs or 1, throughput, bar.update)
     if record is not None:
         with np.errstate(all="ignore"):
             record_run(record, first_run(work), cfg.robot)
@@ -417,6 +414,20 @@ def train(
         print(f"held-out R² (u_1, u_2): {r2}; {history.seconds:.1f} s")
         print(f"wrote {out}/ (model.json, report.html)")
     return out / "model.json"
+
+
+def doctor(*, warm: bool = False) -> None:
+    """`nnpid doctor`: where the compiled engine is cached and whether it is warm (`warm`:
+    compile it now)."""
+    from nnpid.engine import cache_status
+    from nnpid.engine import warm as compile_engine
+
+    status = compile_engine() if warm else cache_status()
+    print(f"engine cache: {status.path}")
+    for name, ready in status.warm.items():
+        print(
+            f"  {name}: {'warm' if ready else 'cold: compiles on first use (nnpid doctor --warm)'}"
+        )
 
 
 def recording(file: Path, *, topic: Sequence[str] = ()) -> str:
