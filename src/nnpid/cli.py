@@ -10,7 +10,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from collections.abc import Callable, Sequence
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import nnpid
@@ -255,8 +258,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace, argv: list[str]) -> int:
-    """The subcommand's library call (workflows.py, imported now: the heavy modules)."""
-    from nnpid import workflows
+    """The subcommand's library call (workflows.py, imported now: the heavy modules, a second
+    or two, said on a terminal so that it is not a silence)."""
+    if not getattr(args, "quiet", False) and sys.stderr.isatty():
+        with _loading():
+            from nnpid import workflows
+    else:
+        from nnpid import workflows
 
     options = vars(args)
     command = options.pop("command")
@@ -264,6 +272,29 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
         options["argv"] = argv  # for the provenance
     getattr(workflows, command)(**options)
     return 0
+
+
+@contextmanager
+def _loading() -> Iterator[None]:
+    """A line "nnpid: loading … N s" on stderr, its clock redrawn while the block runs, then
+    erased."""
+    stop, start = threading.Event(), time.monotonic()
+
+    def tell() -> None:
+        while True:
+            seconds = time.monotonic() - start
+            print(f"\rnnpid: loading … {seconds:.0f} s", end="", file=sys.stderr, flush=True)
+            if stop.wait(0.5):
+                return
+
+    thread = threading.Thread(target=tell, name="nnpid-loading", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+        print("\r\033[K", end="", file=sys.stderr, flush=True)  # the line erased
 
 
 def _notices(quiet: bool) -> None:

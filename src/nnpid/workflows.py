@@ -10,9 +10,10 @@ before any work, then the work, the outputs and a summary on stdout (unless quie
 from __future__ import annotations
 
 import logging
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import replace
 from functools import partial, wraps
 from pathlib import Path
@@ -43,7 +44,7 @@ from nnpid.report.animation import animate, preferred_suffix
 from nnpid.report.outputs import write_outputs
 from nnpid.sim import Diverged
 from nnpid.trajectory.paths import path_points
-from nnpid.trajectory.points import Waypoints, drop_stops
+from nnpid.trajectory.points import PAPER_POINTS, Waypoints, drop_stops
 
 SUMMARY_KEYS = (
     ("max δ [mm]", "max_position_error_m", 1e3),
@@ -54,6 +55,7 @@ SUMMARY_KEYS = (
 )
 ANIMATION_STRIDE = 4  # samples per frame: 0.4 s of a Δt = 0.1 s run per frame
 ANIMATION_FPS = 25  # so the animation plays at 10× real time
+REDRAW_S = 0.5  # the longest a progress bar goes undrawn: its clock runs while its work is silent
 
 P = ParamSpec("P")
 R = TypeVar("R")
@@ -86,11 +88,39 @@ def _failures(work: Callable[P, R]) -> Callable[P, R]:
     return reported
 
 
+@contextmanager
+def _kept_alive(bar: tqdm) -> Iterator[tqdm]:
+    """`bar` redrawn every REDRAW_S while the block runs, so that progress never goes silent
+    for long on a piece of work that does not report (writing a report, an animation)."""
+    stop = threading.Event()
+
+    def redraw() -> None:
+        while not stop.wait(REDRAW_S):
+            bar.refresh()
+
+    thread = threading.Thread(target=redraw, name="nnpid-progress", daemon=True)
+    thread.start()
+    try:
+        yield bar
+    finally:
+        stop.set()
+        thread.join()
+
+
 class _Progress:
+    """One progress bar per named piece of work on stderr (when it is a terminal), kept alive."""
+
     def __init__(self, enabled: bool) -> None:
         self.enabled = enabled
         self.bar: tqdm | None = None
+        self.alive: AbstractContextManager[tqdm] | None = None
         self.name = ""
+
+    def __enter__(self) -> _Progress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def __call__(self, name: str, done: float, total: int) -> None:
         """`done` of `total` pieces of work called `name` (a float: parts count by fraction)."""
@@ -103,17 +133,25 @@ class _Progress:
                 total=total, desc=f"{name:<13}", leave=False, disable=None,
                 bar_format="{desc} {percentage:3.0f}%|{bar}| {elapsed}<{remaining}",
             )  # fmt: skip
+            self.alive = _kept_alive(self.bar)
+            self.alive.__enter__()
         if self.bar is not None:
+            if self.bar.total != total:  # a bar started before its work knew its size
+                self.bar.total = total
             self.bar.update(done - self.bar.n)
 
     def close(self) -> None:
+        if self.alive is not None:
+            self.alive.__exit__(None, None, None)
+            self.alive = None
         if self.bar is not None:
             self.bar.close()
             self.bar = None
 
 
-def summary(repro: Reproduction) -> str:
-    """The table of the runs' errors, the path and the plant, as `reproduce` prints it."""
+def summary(repro: Reproduction, paper: bool = True) -> str:
+    """The table of the runs' errors, the path and the plant, as `reproduce` prints it; `paper`:
+    with the paper's sample count beside the path's (only for the paper's path)."""
     head = f"{'run':<24}" + "".join(f"{label:>17}" for label, _, _ in SUMMARY_KEYS)
     rows = [head, "-" * len(head)]
     for name, ev in repro.evaluations.items():
@@ -122,9 +160,9 @@ def summary(repro: Reproduction) -> str:
             f"{name:<24}" + "".join(f"{values[key] * f:>17.4g}" for _, key, f in SUMMARY_KEYS)
         )
     ref = repro.reference
+    versus = " (paper: 892)" if paper else ""
     rows.append(
-        f"path: {ref.n_samples} samples per lap (paper: 892), {ref.length:.3f} m, "
-        f"{ref.duration:.1f} s"
+        f"path: {ref.n_samples} samples per lap{versus}, {ref.length:.3f} m, {ref.duration:.1f} s"
     )
     speed = ", ".join(f"{n} {repro.real_time_factor(n):.0f}×" for n in repro.wall_s)
     rows.append(f"plant: {repro.plant.label}; simulated/wall-clock time: {speed}")
@@ -254,9 +292,9 @@ def _experiment(
     # timing errors and the work budget surface here, before any simulation
     with _input(str(source)):
         config.reference(curve, work, f"laps = {config.laps}, {len(controllers)} controllers")
-    progress = _Progress(not quiet)
     # An unwritable --out fails now, when the staging folder is made.
-    with staged(resolved, overwrite, command) as tmp:
+    with _Progress(not quiet) as progress, staged(resolved, overwrite, command) as tmp:
+        progress("simulating", 0, 1)  # the bar runs while the controllers are set up
         # A diverging controller is reported by Diverged in one line, not by numpy's warnings.
         with np.errstate(over="ignore", invalid="ignore"):
             repro = run_experiment(config, controllers, points, progress, jobs=jobs)
@@ -266,7 +304,7 @@ def _experiment(
                 baseline = run_experiment(
                     ideal, controllers, points, discriminating=False, jobs=jobs
                 )
-        progress.close()
+        progress("writing", 0, 1)  # and while metrics.json and the tables are written
         write_outputs(repro, tmp, baseline, jobs, partial(progress, "writing"),
                       provenance(config, list(argv)), config_toml(config))  # fmt: skip
         progress.close()
@@ -275,20 +313,28 @@ def _experiment(
         if animate:
             _animate(repro, config, tmp, quiet)
     if not quiet:
-        print(summary(repro))
+        paper = command == "reproduce" or (points is not None and _is_paper(points))
+        print(summary(repro, paper))
         print(f"wrote {out}/ (report.html, metrics.json, figures, CSVs)")
         if record is not None:
             print(f"wrote {record} (the run of {controllers[0]}, docs/recording.md)")
     return repro
 
 
+def _is_paper(points: np.ndarray) -> bool:
+    """Whether `points` are Table 2's (then the paper's numbers are a fair comparison)."""
+    return bool(points.shape == PAPER_POINTS.shape and np.allclose(points, PAPER_POINTS))
+
+
 def _animate(repro: Reproduction, config: Config, out: Path, quiet: bool) -> None:
     """animation_NAME.mp4 (with ffmpeg) or .gif of every controller's run, from its poses."""
     suffix = preferred_suffix()
-    for name, run in tqdm(repro.runs.items(), desc="animations", disable=True if quiet else None):
-        animate(run, out / f"animation_{name}{suffix}", robot=config.robot,
-                path_xy=repro.reference.pose[:, :2], fps=ANIMATION_FPS,
-                stride=ANIMATION_STRIDE)  # fmt: skip
+    bar = tqdm(repro.runs.items(), desc="animations", disable=True if quiet else None)
+    with _kept_alive(bar):
+        for name, run in bar:
+            animate(run, out / f"animation_{name}{suffix}", robot=config.robot,
+                    path_xy=repro.reference.pose[:, :2], fps=ANIMATION_FPS,
+                    stride=ANIMATION_STRIDE)  # fmt: skip
 
 
 @_failures
@@ -367,7 +413,7 @@ def bench(
             total, cfg.budget, f"bench --runs {work.runs} × {cells} cells", kept=False
         )
     with tqdm(total=total, unit="robot-step", unit_scale=True, desc="bench",
-              disable=True if quiet else None) as bar:  # fmt: skip
+              disable=True if quiet else None) as bar, _kept_alive(bar):  # fmt: skip
         rows = run_bench(work, resolved, overwrite, jobs or 1, throughput, bar.update)
     if record is not None:
         with np.errstate(all="ignore"):
@@ -403,10 +449,9 @@ def train(
             recorded = recorded_pairs([read_recording(f, topics) for f in recordings],
                                       cfg.pid_tv)  # fmt: skip
         resolved = check_out_dir(out, overwrite)
-    progress = _Progress(not quiet)
-    with staged(resolved, overwrite, "train") as tmp:  # an unwritable --out fails now
+    # An unwritable --out fails now, when the staging folder is made.
+    with _Progress(not quiet) as progress, staged(resolved, overwrite, "train") as tmp:
         model, history, valid = train_model(cfg, seed, recorded, progress)
-        progress.close()
         model.save(tmp / "model.json")
         write_training_report(model, history, valid, tmp / "report.html")
     if not quiet:

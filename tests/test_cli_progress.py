@@ -1,0 +1,50 @@
+"""Progress and summaries (issue 10 §4): a bar is redrawn while its work is silent, and `track`
+on your own path prints no comparison with the paper."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import pytest
+
+from nnpid import workflows
+from nnpid.cli import main
+from nnpid.trajectory.points import PAPER_POINTS
+
+
+def test_a_bar_is_redrawn_while_its_work_reports_nothing(monkeypatch: pytest.MonkeyPatch):
+    class Bar:
+        def __init__(self) -> None:
+            self.redraws = 0
+            self.twice = threading.Event()
+
+        def refresh(self) -> None:
+            self.redraws += 1
+            if self.redraws >= 2:
+                self.twice.set()
+
+    monkeypatch.setattr(workflows, "REDRAW_S", 0.01)
+    bar = Bar()
+    with workflows._kept_alive(bar):  # type: ignore[arg-type]
+        assert bar.twice.wait(timeout=30)  # a silent block: redrawn all the same
+    assert not any(t.name == "nnpid-progress" for t in threading.enumerate())  # ended with it
+
+
+def test_track_on_your_path_prints_no_paper_comparison(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    csv = tmp_path / "loop.csv"
+    csv.write_text("x,y\n0,0\n1,0\n1,1\n0,1\n0,0\n")
+    out = tmp_path / "out"
+    assert main(["track", "--points", str(csv), "--controller", "pid_tv", "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[-1] == f"wrote {out}/ (report.html, metrics.json, figures, CSVs)"
+    assert not any("paper" in line for line in lines)
+    assert any(line.startswith("path: ") for line in lines)
+
+
+def test_only_table_2_is_the_papers_path() -> None:
+    assert workflows._is_paper(PAPER_POINTS.copy())
+    assert not workflows._is_paper(PAPER_POINTS[:-1].copy())
+    assert not workflows._is_paper(PAPER_POINTS + 0.01)
