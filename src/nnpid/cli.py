@@ -8,7 +8,6 @@ Building the parser imports only light modules (the names of controllers, paths,
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import threading
 import time
@@ -68,14 +67,6 @@ def _at_least(minimum: int) -> Callable[[str], int]:
         return value
 
     return integer
-
-
-def available_cores() -> int:
-    """The cores this process may run on (its affinity mask where the system has one): the
-    default of --jobs."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -139,8 +130,8 @@ def _parser() -> argparse.ArgumentParser:
             help="also write the first controller's run as FILE.mcap (ROS 2) or FILE.csv",
         )  # fmt: skip
         subcommand.add_argument(
-            "--jobs", type=_at_least(1), default=available_cores(),
-            help="worker processes for the runs and figures (default: the cores, %(default)s)",
+            "--jobs", type=_at_least(1),
+            help="worker processes for the runs and figures (default: every core)",
         )  # fmt: skip
     training = command("train", "train the stand-alone network on the PID-TV", [])
     training.add_argument("--out", type=Path, required=True, help="output folder (created)")

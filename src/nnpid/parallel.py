@@ -32,6 +32,13 @@ Task = Callable[[Any, Tick], T]
 POLL_S = 0.25  # how often the parent reports progress while tasks run
 
 
+def available_cores() -> int:
+    """The cores this process may run on (its affinity mask where the system has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
 def run_tasks(
     tasks: Sequence[Task[T]],
     jobs: int,

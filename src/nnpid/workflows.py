@@ -35,6 +35,7 @@ from nnpid.learning.model import load_model
 from nnpid.learning.report import write_report as write_training_report
 from nnpid.learning.train import train as train_model
 from nnpid.outdir import check_out_dir, resolve_out, staged
+from nnpid.parallel import available_cores
 from nnpid.plants.base import PlantFailure
 from nnpid.provenance import config_toml, provenance
 from nnpid.recording import Topics, check_target, read_path, read_recording, record_run
@@ -227,10 +228,11 @@ def reproduce(
     scenario: str | None = None,
     animate: bool = False,
     record: Path | None = None,
-    jobs: int = 1,
+    jobs: int | None = None,
     argv: Sequence[str] = (),
 ) -> Reproduction:
-    """`nnpid reproduce`: the paper's experiment with every registered controller into `out`."""
+    """`nnpid reproduce`: the paper's experiment with every registered controller into `out`
+    (`jobs` worker processes, default: every core)."""
     cfg = configure(config, seed, plant, scenario, odometry, model)
     controllers = controller_names(with_model=bool(cfg.model))
     return _experiment("reproduce", out, cfg, controllers, None, config or "path",
@@ -253,7 +255,7 @@ def track(
     scenario: str | None = None,
     animate: bool = False,
     record: Path | None = None,
-    jobs: int = 1,
+    jobs: int | None = None,
     argv: Sequence[str] = (),
 ) -> Reproduction:
     """`nnpid track`: the path of the file `points` with the controllers of the comma list
@@ -278,9 +280,10 @@ def _experiment(
     quiet: bool,
     animate: bool,
     record: Path | None,
-    jobs: int,
+    jobs: int | None,
     argv: Sequence[str],
 ) -> Reproduction:
+    jobs = available_cores() if jobs is None else jobs
     with _input():
         if record is not None:
             check_target(record)
