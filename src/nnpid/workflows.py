@@ -41,7 +41,6 @@ from nnpid.provenance import config_toml, provenance
 from nnpid.recording import Topics, check_target, read_path, read_recording, record_run
 from nnpid.recording.pairs import recorded_pairs
 from nnpid.recording.recording import describe
-from nnpid.report.animation import animate, preferred_suffix
 from nnpid.report.outputs import write_outputs
 from nnpid.sim import Diverged
 from nnpid.trajectory.paths import path_points
@@ -54,8 +53,6 @@ SUMMARY_KEYS = (
     ("max|δV| [m/s]", "max_linear_velocity_error_mps", 1.0),
     ("max|δΩ| [rad/s]", "max_angular_velocity_error_radps", 1.0),
 )
-ANIMATION_STRIDE = 4  # samples per frame: 0.4 s of a Δt = 0.1 s run per frame
-ANIMATION_FPS = 25  # so the animation plays at 10× real time
 REDRAW_S = 0.5  # the longest a progress bar goes undrawn: its clock runs while its work is silent
 
 P = ParamSpec("P")
@@ -309,12 +306,12 @@ def _experiment(
                 )
         progress("writing", 0, 1)  # and while metrics.json and the tables are written
         write_outputs(repro, tmp, baseline, jobs, partial(progress, "writing"),
-                      provenance(config, list(argv)), config_toml(config))  # fmt: skip
+                      provenance(config, list(argv)), config_toml(config),
+                      paper=True if command == "reproduce" else None,
+                      animate_robot=config.robot if animate else None)  # fmt: skip
         progress.close()
         if record is not None:
             record_run(record, repro.runs[controllers[0]], config.robot)
-        if animate:
-            _animate(repro, config, tmp, quiet)
     if not quiet:
         paper = command == "reproduce" or (points is not None and _is_paper(points))
         print(summary(repro, paper))
@@ -327,17 +324,6 @@ def _experiment(
 def _is_paper(points: np.ndarray) -> bool:
     """Whether `points` are Table 2's (then the paper's numbers are a fair comparison)."""
     return bool(points.shape == PAPER_POINTS.shape and np.allclose(points, PAPER_POINTS))
-
-
-def _animate(repro: Reproduction, config: Config, out: Path, quiet: bool) -> None:
-    """animation_NAME.mp4 (with ffmpeg) or .gif of every controller's run, from its poses."""
-    suffix = preferred_suffix()
-    bar = tqdm(repro.runs.items(), desc="animations", disable=True if quiet else None)
-    with _kept_alive(bar):
-        for name, run in bar:
-            animate(run, out / f"animation_{name}{suffix}", robot=config.robot,
-                    path_xy=repro.reference.pose[:, :2], fps=ANIMATION_FPS,
-                    stride=ANIMATION_STRIDE)  # fmt: skip
 
 
 @_failures
