@@ -159,10 +159,17 @@ def finished(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+def summary_tables(folder: Path) -> int:
+    return sum(line.startswith("|---") for line in (folder / "summary.md").read_text().split("\n"))
+
+
 def test_bench_writes_every_output(finished: Path) -> None:
     assert {p.name for p in finished.iterdir()} == {
-        "results.csv", "summary.md", "bench.json", "figures", ".nnpid.json"
+        "results.csv", "summary.md", "report.html", "bench.json", "figures", ".nnpid.json"
     }  # fmt: skip
+    page = (finished / "report.html").read_text()
+    assert page.count('<img src="data:image/png;base64,') == 2  # the box plots, embedded
+    assert page.count('<table class="sortable">') == summary_tables(finished)
     rows = _rows(finished / "results.csv")
     assert len(rows) == 2 * 2 * 3  # disturbances x controllers x runs
     assert {r["seed"] for r in rows} == {"0", "1", "2"}

@@ -1,7 +1,8 @@
-"""What `nnpid bench` writes: results.csv, summary.md, box plots and bench.json.
+"""What `nnpid bench` writes: results.csv, summary.md, box plots, report.html and bench.json.
 
-results.csv and summary.md depend on the results only (byte-identical for the same arguments);
-timings go to bench.json alone.
+results.csv, summary.md and report.html (summary.md with the box plots embedded, its tables
+sortable) depend on the results only (byte-identical for the same arguments); timings go to
+bench.json alone.
 """
 
 from __future__ import annotations
@@ -12,13 +13,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from nnpid.bench.scoring import METRICS  # noqa: E402
+from nnpid.bench.scoring import METRICS
+from nnpid.report.html import write_html
+from nnpid.report.plotting import new_figure, save_png
+from nnpid.report.tables import fixed
 
 KEYS = ("suite", "suite_version", "scenario", "path", "disturbance", "controller", "seed")
 COLUMNS = (*KEYS, *METRICS, "failed", "failure_reason")
@@ -59,7 +59,7 @@ def _stat(values: np.ndarray, q: float) -> float:
 
 
 def _mm(x: float) -> str:
-    return "∞" if not np.isfinite(x) else f"{x * 1e3:.3g}"
+    return fixed(x * 1e3)
 
 
 def _group(rows: Sequence[dict[str, Any]]) -> dict[tuple[str, str], dict[str, list]]:
@@ -73,8 +73,8 @@ def _group(rows: Sequence[dict[str, Any]]) -> dict[tuple[str, str], dict[str, li
 LEADERBOARD = (
     "controller", "runs", "failures", "max δ p50 [mm]", "max δ p95 [mm]",
     "final-lap max δ p50 [mm]", "final-lap max δ p95 [mm]", "RMS δ p50 [mm]", "RMS δ p95 [mm]",
-    "max eθ p50 [rad]", "max eθ p95 [rad]", "settling p50 [s]", "ΣΔV p50 [m/s]",
-    "saturated p50",
+    "max eθ p50 [mrad]", "max eθ p95 [mrad]", "settling p50 [s]", "ΣΔV p50 [m/s]",
+    "saturated p50 [%]",
 )  # fmt: skip
 
 
@@ -98,9 +98,9 @@ def _leaderboard(by_controller: dict[str, list]) -> list[str]:
             f"| {_mm(s['max_position_error_final_m@50'])} "
             f"| {_mm(s['max_position_error_final_m@95'])} "
             f"| {_mm(s['rms_position_error_m@50'])} | {_mm(s['rms_position_error_m@95'])} "
-            f"| {s['max_heading_error_rad@50']:.3g} | {s['max_heading_error_rad@95']:.3g} "
-            f"| {s['settling_time_s@50']:.3g} | {s['control_effort_v_mps@50']:.3g} "
-            f"| {s['saturated_fraction@50']:.1%} |"
+            f"| {_mm(s['max_heading_error_rad@50'])} | {_mm(s['max_heading_error_rad@95'])} "
+            f"| {fixed(s['settling_time_s@50'], 1)} | {fixed(s['control_effort_v_mps@50'])} "
+            f"| {fixed(100 * s['saturated_fraction@50'], 1)} |"
         )
     return lines
 
@@ -197,34 +197,46 @@ def write_summary(rows: Sequence[dict[str, Any]], header: dict[str, Any], path: 
     path.write_text("\n".join(lines))
 
 
+BOX_COLUMNS = 2  # panels per row: a box plot stays wide enough to read on a page
+BOX_SIZE = (6.0, 3.6)  # inches per panel
+
+
 def write_box_plots(rows: Sequence[dict[str, Any]], folder: Path) -> list[Path]:
     """A figure per disturbance: a panel per path, a box of final-lap max δ per controller."""
     groups = _group(rows)
     paths = list(dict.fromkeys(p for p, _ in groups))
     written = []
     for dist in dict.fromkeys(d for _, d in groups):
-        cols = min(5, len(paths))
+        cols = min(BOX_COLUMNS, len(paths))
         n_rows = -(-len(paths) // cols)
-        fig, axes = plt.subplots(n_rows, cols, figsize=(3.2 * cols, 2.8 * n_rows), squeeze=False)
+        fig = new_figure((BOX_SIZE[0] * cols, BOX_SIZE[1] * n_rows + 0.6), dpi=100)
+        axes = fig.subplots(n_rows, cols, squeeze=False)
         for ax, p in zip(axes.flat, paths, strict=False):
             cell = groups.get((p, dist), {})
             names = list(cell)
             data = [_finite(_values(cell[c], "max_position_error_final_m")) * 1e3 for c in names]
             ax.boxplot(data, showfliers=True)
-            ax.set_xticks(range(1, len(names) + 1), names, rotation=60, fontsize=7)
+            ax.set_xticks(range(1, len(names) + 1), names, rotation=30, ha="right", fontsize=9)
             if any(np.isfinite(d).any() and (d > 0).any() for d in data):
                 ax.set_yscale("log")  # else every run failed: an empty panel
-            ax.set_title(p, fontsize=9)
-            ax.set_ylabel("final-lap max δ [mm]", fontsize=7)
+            ax.set_title(p, fontsize=11)
+            ax.set_ylabel("final-lap max δ [mm]", fontsize=9)
+            ax.grid(True, axis="y", alpha=0.4)
         for ax in list(axes.flat)[len(paths) :]:
             ax.set_visible(False)
         fig.suptitle(f"disturbance: {dist}")
-        fig.tight_layout()
-        out = folder / f"box_{dist}.png"
-        fig.savefig(out, dpi=90, metadata={"Software": None})
-        plt.close(fig)
-        written.append(out)
+        written.append(save_png(fig, folder / f"box_{dist}.png"))
     return written
+
+
+def write_report(summary: Path, figures: Sequence[Path], path: Path) -> Path:
+    """report.html: summary.md with the box plots after it, embedded; tables sortable."""
+    folder = path.parent
+    names = [f.relative_to(folder).as_posix() for f in figures]
+    boxes = "\n\n".join(f"![box plots, {f.stem}]({n})" for f, n in zip(figures, names, strict=True))
+    markdown = summary.read_text() + "\n## Box plots\n\n" + boxes + "\n"
+    title = markdown.splitlines()[0].lstrip("# ")
+    return write_html(markdown, title, dict(zip(names, figures, strict=True)), path)
 
 
 def _finite(values: np.ndarray) -> np.ndarray:

@@ -22,7 +22,13 @@ from typing import Any
 
 import numpy as np
 
-from nnpid.bench.report import write_bench_json, write_box_plots, write_results, write_summary
+from nnpid.bench.report import (
+    write_bench_json,
+    write_box_plots,
+    write_report,
+    write_results,
+    write_summary,
+)
 from nnpid.bench.scoring import score
 from nnpid.bench.store import Store, code_hash, library_versions
 from nnpid.bench.suite import Suite, Unit, batch_seed, reference, units
@@ -256,5 +262,6 @@ def _write(bench: Bench, rows: list[dict[str, Any]], results: list[UnitResult], 
         write_results(rows, tmp / "results.csv")
         write_summary(rows, header, tmp / "summary.md")
         (tmp / "figures").mkdir()
-        write_box_plots(rows, tmp / "figures")
+        boxes = write_box_plots(rows, tmp / "figures")
+        write_report(tmp / "summary.md", boxes, tmp / "report.html")
         write_bench_json(document, tmp / "bench.json")
