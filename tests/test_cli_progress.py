@@ -10,6 +10,7 @@ import pytest
 
 from nnpid import workflows
 from nnpid.cli import main
+from nnpid.paper import is_paper_path
 from nnpid.trajectory.points import PAPER_POINTS
 
 
@@ -45,6 +46,6 @@ def test_track_on_your_path_prints_no_paper_comparison(
 
 
 def test_only_table_2_is_the_papers_path() -> None:
-    assert workflows._is_paper(PAPER_POINTS.copy())
-    assert not workflows._is_paper(PAPER_POINTS[:-1].copy())
-    assert not workflows._is_paper(PAPER_POINTS + 0.01)
+    assert is_paper_path(PAPER_POINTS.copy())
+    assert not is_paper_path(PAPER_POINTS[:-1].copy())
+    assert not is_paper_path(PAPER_POINTS + 0.01)

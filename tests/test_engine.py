@@ -84,6 +84,11 @@ def _assert_equal(fast: Run, slow: Run) -> None:
 
 def _both(name: str, disturbance: str, n_robots: int, seed: int = 7) -> tuple[Run, Run]:
     fast, slow = _pair(name)
+    plant = make_plant(disturbance, ROBOT)  # the fast side really runs compiled:
+    plant.reset(np.tile(REF.pose[0], (n_robots, 1)), seed=seed)
+    fast.reset(n_robots, seed=seed)  # type: ignore[attr-defined]
+    assert loop.compile_plant(plant) is not None
+    assert loop.compile_controller(fast, n_robots) is not None
     runs = [
         simulate(
             c,

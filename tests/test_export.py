@@ -11,6 +11,7 @@ import ctypes
 import json
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -224,6 +225,19 @@ def test_export_through_the_command_line(tmp_path: Path) -> None:
         load_model(tmp_path / "json" / "model.json").document() == load_model(model_file).document()
     )
     onnx.checker.check_model(str(tmp_path / "onnx" / "model.onnx"))
+
+
+def test_onnx_without_the_export_extra_is_one_line_exit_2(
+    tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    model_file = tmp_path / "model.json"
+    MODELS["paper_activations"].save(model_file)
+    monkeypatch.setitem(sys.modules, "onnx", None)  # import onnx raises ImportError
+    out = tmp_path / "out"
+    assert main(["export", "--model", str(model_file), "--format", "onnx", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --format onnx needs the onnx package") and err.count("\n") == 1
+    assert not out.exists()
 
 
 def test_a_bad_model_file_is_one_line_exit_2(tmp_path: Path, capsys) -> None:

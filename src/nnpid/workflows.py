@@ -35,6 +35,7 @@ from nnpid.learning.model import load_model
 from nnpid.learning.report import write_report as write_training_report
 from nnpid.learning.train import train as train_model
 from nnpid.outdir import check_out_dir, resolve_out, staged
+from nnpid.paper import is_paper_path
 from nnpid.parallel import available_cores
 from nnpid.plants.base import PlantFailure
 from nnpid.provenance import config_toml, provenance
@@ -44,7 +45,7 @@ from nnpid.recording.recording import describe
 from nnpid.report.outputs import write_outputs
 from nnpid.sim import Diverged
 from nnpid.trajectory.paths import path_points
-from nnpid.trajectory.points import PAPER_POINTS, Waypoints, drop_stops
+from nnpid.trajectory.points import Waypoints, drop_stops
 
 SUMMARY_KEYS = (
     ("max δ [mm]", "max_position_error_m", 1e3),
@@ -313,17 +314,12 @@ def _experiment(
         if record is not None:
             record_run(record, repro.runs[controllers[0]], config.robot)
     if not quiet:
-        paper = command == "reproduce" or (points is not None and _is_paper(points))
+        paper = command == "reproduce" or (points is not None and is_paper_path(points))
         print(summary(repro, paper))
         print(f"wrote {out}/ (report.html, metrics.json, figures, CSVs)")
         if record is not None:
             print(f"wrote {record} (the run of {controllers[0]}, docs/recording.md)")
     return repro
-
-
-def _is_paper(points: np.ndarray) -> bool:
-    """Whether `points` are Table 2's (then the paper's numbers are a fair comparison)."""
-    return bool(points.shape == PAPER_POINTS.shape and np.allclose(points, PAPER_POINTS))
 
 
 @_failures

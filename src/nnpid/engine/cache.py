@@ -51,10 +51,6 @@ class CacheStatus:
     path: Path
     warm: dict[str, bool]
 
-    @property
-    def all_warm(self) -> bool:
-        return all(self.warm.values())
-
 
 def _dispatchers() -> list[Any]:
     from nnpid.engine import kernels

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from nnpid.failures import BadInput
 from nnpid.learning.model import Model
 from nnpid.names import EXPORT_FORMATS as FORMATS
 from nnpid.robot import Robot
@@ -31,7 +32,7 @@ def write_export(
 
             from nnpid.export.onnx_graph import to_onnx
         except ImportError:
-            raise ValueError(
+            raise BadInput(
                 '--format onnx needs the onnx package: pip install "nnpid[export]"'
             ) from None
 
