@@ -119,13 +119,14 @@ def rollouts(
     finish with (f"rollouts {round_}", done, total).
     """
     extra = [random_closed(TRAIN_PATH_SEED + i) for i in range(settings.random_paths)]
-    paths = [path_points(p) for p in settings.paths] + extra
-    pairs = [(p, d) for p in range(len(paths)) for d in settings.disturbances]
+    refs = [_reference(config, settings, points)
+            for points in [path_points(p) for p in settings.paths] + extra]  # fmt: skip
+    pairs = [(p, d) for p in range(len(refs)) for d in settings.disturbances]
     children = np.random.SeedSequence(seed).spawn(len(pairs))
     tasks = [partial(_rollout, path=p, disturbance=d, seed=child)
              for (p, d), child in zip(pairs, children, strict=True)]  # fmt: skip
     report = None if progress is None else partial(progress, f"rollouts {round_}")
-    results = run_tasks(tasks, jobs, report, (config, settings, driver, paths))
+    results = run_tasks(tasks, jobs, report, (config, settings, driver, refs))
     xs, us, groups = [], [], []
     for i, (x, u, robot) in enumerate(results):
         xs.append(x)
@@ -134,16 +135,20 @@ def rollouts(
     return DataSet(np.vstack(xs), np.vstack(us), np.concatenate(groups))
 
 
+def _reference(config: Config, settings: TrainSettings, points: np.ndarray) -> Reference:
+    """The reference of one training path: `laps` laps of a closed one, an open one once."""
+    lap = config.reference(interpolate(points, config.path.degree, config.path.parametrization))
+    return lap.laps(settings.laps) if lap.closed and settings.laps > 1 else lap
+
+
 def _rollout(
-    shared: tuple[Config, TrainSettings, Model | None, list[np.ndarray]], tick: Tick, *,
+    shared: tuple[Config, TrainSettings, Model | None, list[Reference]], tick: Tick, *,
     path: int, disturbance: str, seed: np.random.SeedSequence,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """One (path, disturbance) rollout of `robots` robots: the kept inputs, labels and the robot
     (0 … robots - 1) of each sample."""
-    config, settings, driver, paths = shared
-    curve = interpolate(paths[path], config.path.degree, config.path.parametrization)
-    lap = config.reference(curve)
-    ref = lap.laps(settings.laps) if lap.closed and settings.laps > 1 else lap
+    config, settings, driver, refs = shared
+    ref = refs[path]
     rng = np.random.default_rng(seed)
     run_seed = int(rng.integers(2**62))
     with np.errstate(all="ignore"):
