@@ -401,3 +401,19 @@ def test_figures_tell_desired_from_actual_and_runs_apart(repro: Reproduction) ->
     fig11 = figures.fig11(repro)
     fig11.canvas.draw()
     assert all(ax.yaxis.get_offset_text().get_text() == "" for ax in fig11.axes)
+
+
+def test_parameter_figures_start_from_the_initial_weights(repro: Reproduction) -> None:
+    """Issue 10: Figures 5-7 draw the weights before the first update at t = −Δt, so the first
+    update's jump shows (it was never drawn)."""
+    run = repro.runs["nn_pid"]
+    initial = run.extra["params"][0] - 5.0
+    fig = figures.fig05(replace(repro, initial_parameters={"nn_pid": initial}))
+    names = repro.parameter_names
+    for line in fig.axes[0].lines:
+        if not str(line.get_label()).startswith("b1["):
+            continue
+        x, y = np.asarray(line.get_xdata()), np.asarray(line.get_ydata())
+        col = names.index(str(line.get_label()))
+        assert x[0] == pytest.approx(run.t[0] - repro.reference.dt)
+        assert y[0] == initial[col] and y[1] == run.extra["params"][0, col]

@@ -23,7 +23,7 @@ import numpy as np
 from nnpid.config import Config, PlantConfig, ReferenceConfig
 from nnpid.controllers.base import Controller
 from nnpid.controllers.feedforward import Feedforward
-from nnpid.controllers.mlp import parameter_names
+from nnpid.controllers.mlp import flatten, parameter_names
 from nnpid.controllers.nn_pid import NnPid, seeded_weights
 from nnpid.controllers.registry import make_controller
 from nnpid.metrics import Metrics, direction_change_table, settling_time, summarize
@@ -104,6 +104,9 @@ class Reproduction:
     wall_s: dict[str, float] = field(default_factory=dict)  # wall time of each controller's runs
     discriminating: dict[str, Evaluation] = field(default_factory=dict)
     spreads: dict[str, dict[str, Spread]] = field(default_factory=dict)
+    # a network's parameters before its first update (flatten's order), by run name: the first
+    # update's jump, which runs[name].extra["params"] (recorded after each update) does not show
+    initial_parameters: dict[str, np.ndarray] = field(default_factory=dict)
 
     def real_time_factor(self, name: str) -> float:
         """Simulated seconds per wall-clock second of controller `name`'s closed loop."""
@@ -224,10 +227,13 @@ def run_experiment(
     runs: dict[str, Run] = {}
     evaluations: dict[str, Evaluation] = {}
     wall_s: dict[str, float] = {}
+    initial: dict[str, np.ndarray] = {}
     for name, outcome in zip(names, results, strict=False):
         assert outcome.run is not None  # an episode's
         runs[name], wall_s[name] = outcome.run, outcome.seconds
         evaluations |= outcome.evaluations(changes)
+        if outcome.initial_parameters is not None:
+            initial[name] = outcome.initial_parameters
     spreads: dict[str, dict[str, Spread]] = {}
     if spread_names:
         spreads["ideal"] = {k: v for _ in spread_names for k, v in next(results).spreads.items()}
@@ -239,7 +245,9 @@ def run_experiment(
             hard |= outcome.evaluations(changes)
     nn = make_controller("nn_pid", config)
     params = parameter_names(nn.network.sizes if isinstance(nn, NnPid) else ())
-    return Reproduction(pts, lap, runs, evaluations, params, config.plant, wall_s, hard, spreads)
+    return Reproduction(
+        pts, lap, runs, evaluations, params, config.plant, wall_s, hard, spreads, initial
+    )
 
 
 def _with_paper_feedforward(controllers: tuple[str, ...]) -> list[str]:
@@ -277,6 +285,7 @@ class _Outcome:
     run: Run | None = None
     spreads: dict[str, Spread] = field(default_factory=dict)
     seconds: float = 0.0
+    initial_parameters: np.ndarray | None = None  # a network's, before its first update
 
     def evaluations(self, changes: np.ndarray) -> dict[str, Evaluation]:
         return {label: evaluate(label, part, changes, nn) for label, (part, nn) in self.parts}
@@ -323,6 +332,10 @@ def _episode(
     own = controller_config(name, config)
     lap = own.reference(own.curve(points))
     controller = _controller(name, own)
+    initial = None
+    if isinstance(controller, NnPid):  # the weights simulate's reset gives it (same seed)
+        controller.reset(1, seed=own.seed)
+        initial = flatten(controller.weights_, controller.biases_)[0]
     total = lap.n_samples * (own.laps + (frozen and isinstance(controller, NnPid)))
     steps = partial(_steps, tick, total=total)
     run = check_finite(_simulate(controller, own, lap, scenario, steps))
@@ -347,7 +360,7 @@ def _episode(
                 (frozen_run, nn_stats(frozen_run, frozen_run, threshold, False)),
             )
         )
-    return _Outcome(parts, run)
+    return _Outcome(parts, run, initial_parameters=initial)
 
 
 def _spread(

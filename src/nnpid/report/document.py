@@ -185,6 +185,7 @@ def captions(repro: Reproduction, paper: bool) -> dict[str, str]:
     n_marks = len(repro.reference.direction_changes()) + 2
     network = next((n for n in ("nn_pid", "nn_pid_paper") if n in repro.runs), None)
     params = f"of `{network}` over {_laps(repro)}" if network else "(no network run)"
+    history = ", from the initial weights (drawn at t = −Δt) on, so the first update shows"
     delta = MISSING
     if primary in repro.evaluations:
         delta = _mm(repro.evaluations[primary].metrics.max_position_error_m)
@@ -195,11 +196,10 @@ def captions(repro: Reproduction, paper: bool) -> dict[str, str]:
         "points of the direction-change table (start, direction changes, end) numbered",
         "fig04_cost": "E = ½‖u_m − u_n‖² (eq. 11) of every network's run over "
         f"{_laps(repro)}, log scale, laps marked",
-        "fig05_biases": f"the change of the biases b1, b2, b3 since the first step {params}",
-        "fig06_weights_layer3": f"the change of every entry of W3 (output layer) since the first "
-        f"step {params}",
-        "fig07a_weights_layer1": f"the change of every entry of W1 since the first step {params}",
-        "fig07b_weights_layer2": f"the change of every entry of W2 since the first step {params}",
+        "fig05_biases": f"the biases b1, b2, b3 {params}{history}",
+        "fig06_weights_layer3": f"every entry of W3 (output layer) {params}{history}",
+        "fig07a_weights_layer1": f"every entry of W1 {params}{history}",
+        "fig07b_weights_layer2": f"every entry of W2 {params}{history}",
         "fig08_tracking": f"the desired path against every controller's last lap, `{primary}` in "
         "bold, "
         f"with a zoom on its largest position error ({delta})",

@@ -217,27 +217,30 @@ MAX_LEGEND = 16  # a larger network's parameters (e.g. a warm start's 11-32-32-2
 
 
 def _parameter_figure(repro: Reproduction, title: str, panels: Sequence[tuple[str, str]]) -> Figure:
-    """Parameters whose names start with each prefix (e.g. 'b1['), one panel per prefix, as
-    their change since the first step's update (the values differ by far more than they change
-    later)."""
+    """Parameters whose names start with each prefix (e.g. 'b1['), one panel per prefix, from
+    the initial weights on (drawn at t = −Δt, before the first update, so its jump shows)."""
     run_name = _nn_run_name(repro)
     names = repro.parameter_names
     if run_name is None or repro.runs[run_name].extra["params"].shape[1] != len(names):
         return _placeholder(title, "no NN-PID parameter history in this reproduction")
     run = repro.runs[run_name]
-    params = run.extra["params"]
+    t, values = run.t, run.extra["params"]
+    initial = repro.initial_parameters.get(run_name)
+    if initial is not None:
+        t = np.concatenate([[run.t[0] - repro.reference.dt], run.t])
+        values = np.vstack([initial, values])
     fig = _new(size=(8.0, 2.0 + 2.4 * len(panels)))
     axes = _axes(fig, len(panels), sharex=True)
     for ax, (prefix, panel_title) in zip(axes, panels, strict=True):
         cols = [i for i, n in enumerate(names) if n.startswith(prefix + "[")]
-        for col in cols:  # the change since the first step: small later changes stay visible
-            ax.plot(run.t, params[:, col] - params[0, col], lw=0.9, label=names[col])
+        for col in cols:
+            ax.plot(t, values[:, col], lw=0.9, label=names[col])
         _mark_laps(ax, run)
         ax.set_title(panel_title if len(cols) <= MAX_LEGEND else f"{panel_title} ({len(cols)})",
                      fontsize=10)  # fmt: skip
         legend: LegendLoc | None = "outside" if len(cols) <= MAX_LEGEND else None
         _plain_numbers(ax)
-        _finish(ax, "t (s)" if ax is axes[-1] else "", "change since step 1 (–)", legend)
+        _finish(ax, "t (s)" if ax is axes[-1] else "", "value (–)", legend)
     fig.suptitle(f"{title} ({_text(run_name)})")
     return fig
 
