@@ -417,3 +417,11 @@ def test_parameter_figures_start_from_the_initial_weights(repro: Reproduction) -
         col = names.index(str(line.get_label()))
         assert x[0] == pytest.approx(run.t[0] - repro.reference.dt)
         assert y[0] == initial[col] and y[1] == run.extra["params"][0, col]
+
+
+def test_figure_titles_carry_no_number_of_their_own(repro: Reproduction) -> None:
+    """Issue 10: the images said "Figure 5 — …" (the paper's numbering) in reports that number
+    them 1-11 in their captions; the number is the caption's alone."""
+    for stem, maker in figures.FIGURES.items():
+        text = maker(repro).get_suptitle()
+        assert text and not re.match(r"Figure\s*\d", text), (stem, text)

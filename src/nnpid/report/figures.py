@@ -4,8 +4,10 @@ Each ``figNN`` function returns a fresh :class:`matplotlib.figure.Figure` (no py
 state). Figures 4-7 (training) use the full NN simulations in ``repro.runs`` so learning over
 every lap is visible; Figures 8-12 use the reported evaluations (``repro.evaluations``), plotted
 against the time into the reported lap. A figure whose data is missing is drawn as a labelled
-placeholder so a report always has all eleven. :func:`write_figures` saves them as PNGs with no
-metadata, so the same data gives byte-identical files.
+placeholder so a report always has all eleven. Their titles carry no number: the report numbers
+its figures in their captions (and gives the paper's number there when it compares with it).
+:func:`write_figures` saves them as PNGs with no metadata, so the same data gives byte-identical
+files.
 """
 
 from __future__ import annotations
@@ -187,7 +189,7 @@ def fig03(repro: Reproduction, source: str = "way-points") -> Figure:
     fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=SMALL)
     n = len(points)
     what = f"{n} recorded points" if n > RECORDING_POINTS else f"A1–A{n}"
-    fig.suptitle(f"Figure 3 — desired trajectory of the DDMR (NURBS through {what})")
+    fig.suptitle(f"Desired trajectory of the DDMR (NURBS through {what})")
     return fig
 
 
@@ -196,7 +198,7 @@ def fig03(repro: Reproduction, source: str = "way-points") -> Figure:
 
 def fig04(repro: Reproduction) -> Figure:
     """Figure 4: the cost E = ½‖u_m − u_n‖² (eq. 11) of every NN run over time, log scale."""
-    title = "Figure 4 — cost function E of the online training"
+    title = "Cost function E of the online training"
     names = [n for n in NN_RUNS if n in repro.runs and "cost" in repro.runs[n].extra]
     if not names:
         return _placeholder(title, "no NN-PID run in this reproduction")
@@ -252,25 +254,25 @@ def fig05(repro: Reproduction) -> Figure:
         ("b2", "(b) hidden layer 2: b2"),
         ("b3", "(c) hidden layer 3 (output): b3"),
     ]
-    return _parameter_figure(repro, "Figure 5 — bias vectors b updated online", panels)
+    return _parameter_figure(repro, "Bias vectors b updated online", panels)
 
 
 def fig06(repro: Reproduction) -> Figure:
     """Figure 6: weights W of hidden layer 3 (the output layer) over time."""
     panels = [("W3", "hidden layer 3 (output): W3[neuron, input]")]
-    return _parameter_figure(repro, "Figure 6 — weights W of hidden layer 3", panels)
+    return _parameter_figure(repro, "Weights W of hidden layer 3", panels)
 
 
 def fig07a(repro: Reproduction) -> Figure:
     """Figure 7a: weights W of hidden layer 1 over time."""
     panels = [("W1", "hidden layer 1: W1[neuron, input]")]
-    return _parameter_figure(repro, "Figure 7a — weights W of hidden layer 1", panels)
+    return _parameter_figure(repro, "Weights W of hidden layer 1", panels)
 
 
 def fig07b(repro: Reproduction) -> Figure:
     """Figure 7b: weights W of hidden layer 2 over time."""
     panels = [("W2", "hidden layer 2: W2[neuron, input]")]
-    return _parameter_figure(repro, "Figure 7b — weights W of hidden layer 2", panels)
+    return _parameter_figure(repro, "Weights W of hidden layer 2", panels)
 
 
 # --- Figures 8-12: tracking ----------------------------------------------------------------------
@@ -349,7 +351,7 @@ def fig08(repro: Reproduction) -> Figure:
     handles, labels = axes[0].get_legend_handles_labels()
     if handles:
         fig.legend(handles, labels, loc="outside lower center", ncol=5, fontsize=SMALL)
-    fig.suptitle("Figure 8 — trajectory tracking of the DDMR: desired vs actual")
+    fig.suptitle("Trajectory tracking of the DDMR: desired vs actual")
     return fig
 
 
@@ -427,7 +429,7 @@ def fig09(repro: Reproduction) -> Figure:
         ("$e_y$ (mm)", lambda r: [("$e_y$", r.e[:, 1] * 1e3, ACTUAL)]),
         (r"$e_\theta$ (rad)", lambda r: [(r"$e_\theta$", r.e[:, 2], ACTUAL)]),
     ]
-    title = "Figure 9 — position and posture error of the DDMR"
+    title = "Position and posture error of the DDMR"
     return _tracking_figure(repro, title, panels, compared=COMPARED)
 
 
@@ -440,7 +442,7 @@ def fig10(repro: Reproduction) -> Figure:
             lambda r: [(r"$\Omega_d$", r.omega_d, DESIRED), (r"$\Omega$", r.omega, ACTUAL)],
         ),
     ]
-    return _tracking_figure(repro, "Figure 10 — linear and angular velocities of the DDMR", panels)
+    return _tracking_figure(repro, "Linear and angular velocities of the DDMR", panels)
 
 
 def fig11(repro: Reproduction, bounds: Sequence[float] = ()) -> Figure:
@@ -453,7 +455,7 @@ def fig11(repro: Reproduction, bounds: Sequence[float] = ()) -> Figure:
             lambda r: [(r"$\Omega - \Omega_d$", 1e3 * (r.omega - r.omega_d), ACTUAL)],
         ),
     ]
-    title = "Figure 11 — errors in linear and angular velocity"
+    title = "Errors in linear and angular velocity"
     return _tracking_figure(repro, title, panels, bounds=[1e3 * b for b in bounds])
 
 
@@ -477,7 +479,7 @@ def fig12(repro: Reproduction) -> Figure:
             ],
         ),
     ]
-    return _tracking_figure(repro, "Figure 12 — angular velocities of the two wheels", panels)
+    return _tracking_figure(repro, "Angular velocities of the two wheels", panels)
 
 
 # --- output --------------------------------------------------------------------------------------
