@@ -21,6 +21,7 @@ FILES = {
     "fig08_tracking.png", "fig09_errors.png", "fig10_velocities.png",
     "fig11_velocity_errors.png", "fig12_wheel_speeds.png",
 }  # fmt: skip
+COARSE = "laps = 2\n[timing]\ndt = 0.5\n"  # the paper's experiment sampled every 0.5 s
 RUN_KEYS = {
     "max_position_error_m", "rms_position_error_m", "max_heading_error_rad",
     "max_linear_velocity_error_mps", "max_angular_velocity_error_radps",
@@ -61,30 +62,31 @@ def test_reproduce_meets_the_papers_bounds(reproduced: Path) -> None:
     assert runs["nn_pid"]["max_angular_velocity_error_radps"] <= 0.0007
 
 
-def test_the_written_config_reproduces_the_run_byte_identically(
-    reproduced: Path, tmp_path: Path
-) -> None:
+def test_the_written_config_reproduces_the_run_byte_identically(tmp_path: Path) -> None:
     """--config DIR/config.toml (the effective configuration) gives the same outputs, byte for
-    byte, also in one process (the fixture's runs in two); only the provenance block
-    (date, command line) differs."""
-    again = tmp_path / "again"
-    config = reproduced / "config.toml"
+    byte, also in one process (the first run's in two); only the provenance block (date,
+    command line) differs. (The paper's experiment sampled every 0.5 s: the same code, cheaper.)"""
+    (tmp_path / "coarse.toml").write_text(COARSE)
+    first, again = tmp_path / "first", tmp_path / "again"
+    assert main(["reproduce", "--out", str(first), "--quiet", "--jobs", "2", "--config",
+                 str(tmp_path / "coarse.toml")]) == 0  # fmt: skip
+    config = first / "config.toml"
     assert main(["reproduce", "--out", str(again), "--quiet", "--jobs", "1", "--config",
                  str(config)]) == 0  # fmt: skip
-    names = sorted(p.name for p in reproduced.iterdir() if not p.name.startswith("."))
+    names = sorted(p.name for p in first.iterdir() if not p.name.startswith("."))
     assert sorted(p.name for p in again.iterdir() if not p.name.startswith(".")) == names
     for name in names:
         if name in ("metrics.json", "report.html", "report.md"):
             continue
-        assert (again / name).read_bytes() == (reproduced / name).read_bytes(), name
-    first, second = (json.loads((d / "metrics.json").read_text()) for d in (reproduced, again))
-    assert first.pop("provenance")["command"] == (
-        f"nnpid reproduce --out {reproduced} --quiet --jobs 2"
+        assert (again / name).read_bytes() == (first / name).read_bytes(), name
+    docs = [json.loads((d / "metrics.json").read_text()) for d in (first, again)]
+    assert docs[0].pop("provenance")["command"] == (
+        f"nnpid reproduce --out {first} --quiet --jobs 2 --config {tmp_path / 'coarse.toml'}"
     )
-    assert second.pop("provenance")["command"].endswith(f"--config {config}")
-    assert first == second
+    assert docs[1].pop("provenance")["command"].endswith(f"--config {config}")
+    assert docs[0] == docs[1]
     for name in ("report.md", "report.html"):
-        texts = [(d / name).read_text().split("Provenance")[0] for d in (reproduced, again)]
+        texts = [(d / name).read_text().split("Provenance")[0] for d in (first, again)]
         assert texts[0] == texts[1], name
 
 

@@ -95,7 +95,9 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
 
 def _command(name: str, folder: Path) -> list[str]:
     (folder / "square.csv").write_text(SQUARE)
-    (folder / "square.toml").write_text("[path]\npoints = [[0,0],[1,0],[1,1],[0,1],[0,0]]\n")
+    (folder / "square.toml").write_text(  # sampled every 0.5 s: the same code, cheaper
+        "[path]\npoints = [[0,0],[1,0],[1,1],[0,1],[0,0]]\n[timing]\ndt = 0.5\n"
+    )
     return {
         "reproduce": ["reproduce", "--config", str(folder / "square.toml"), "--quiet"],
         "track": ["track", "--points", str(folder / "square.csv"), "--controller", "pid_tv",
