@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from nnpid.config import Config
 from nnpid.controllers.mlp import Mlp
@@ -162,8 +163,18 @@ def train(
     runs recorded_epochs with recorded_patience. progress: called as each round's rollouts and
     each epoch end ("rollouts 0", rollout, rollouts; "fit 0", epoch, epochs; …). jobs: worker
     processes of the rollouts (default: every core); the model does not depend on it.
-    Deterministic: the same config and seed give the same model to the bit.
+    Deterministic: the same config and seed give the same model to the bit. BLAS runs one
+    thread: the fit's matrices are small, and more threads only spin (measured: 19 s of a
+    2 min 26 s training on 2 cores, the same model).
     """
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _train(config, seed, recorded, progress, jobs)
+
+
+def _train(
+    config: Config, seed: int | None, recorded: DataSet | None, progress: Progress | None,
+    jobs: int | None,
+) -> tuple[Model, History, DataSet]:  # fmt: skip
     settings = config.train
     seed = config.seed if seed is None else seed
     jobs = available_cores() if jobs is None else jobs
