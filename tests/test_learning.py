@@ -116,7 +116,9 @@ def test_train_writes_a_model_that_loads_and_predicts_exactly(trained: Path) -> 
     again = replace(model, weights=tuple(weights), biases=tuple(biases))
     np.testing.assert_array_equal(model.predict(data.x), again.predict(data.x))
     assert len(doc["validation"]["r2"]) == 2 and doc["validation"]["loss"] > 0
-    assert "data:image/png;base64," in (trained / "report.html").read_text()
+    page = (trained / "report.html").read_text()
+    assert page.count('<img src="data:image/png;base64,') == 3  # curves, map, parity
+    assert '<meta name="viewport"' in page and '<code class="language-json">' in page
 
 
 def test_same_seed_gives_a_byte_identical_model(trained: Path, tmp_path: Path) -> None:

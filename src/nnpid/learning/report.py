@@ -1,25 +1,23 @@
 """report.html of `nnpid train`: learning curves, the learned map beside the teacher's, R².
 
-Figures use matplotlib's object API on the Agg canvas and are embedded as base64 PNG, so the
-HTML file stands alone.
+Written as markdown and rendered by report/html.py into the reports' one template; the figures
+(report/plotting.py's object API) are embedded as PNG data, so the page stands alone.
 """
 
 from __future__ import annotations
 
-import base64
-import html
-import io
 import json
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from nnpid.controllers.pid_tv import pid_law
 from nnpid.learning.dataset import DataSet
 from nnpid.learning.model import INPUTS, Model
 from nnpid.learning.train import History
+from nnpid.report.html import write_html
+from nnpid.report.plotting import new_figure, png_bytes
 
 # Slices of the map: (label, swept input, its range, output index, V_d, Ω_d).
 SLICES = (
@@ -28,17 +26,11 @@ SLICES = (
     ("u₂ against e_θ", 2, 0.5, 1),
 )
 FEEDFORWARD = ((0.3, 0.0), (0.15, 0.6))
-
-
-def _png(fig: Figure) -> str:
-    buffer = io.BytesIO()
-    FigureCanvasAgg(fig)
-    fig.savefig(buffer, format="png", dpi=100)
-    return base64.b64encode(buffer.getvalue()).decode("ascii")
+DPI = 100
 
 
 def learning_curves(history: History) -> Figure:
-    fig = Figure(figsize=(7, 3.5), layout="constrained")
+    fig = new_figure((7, 3.5), dpi=DPI)
     ax = fig.add_subplot()
     epochs = np.arange(1, len(history.train_loss) + 1)
     ax.semilogy(epochs, history.train_loss, label="training")
@@ -54,7 +46,7 @@ def learning_curves(history: History) -> Figure:
 
 def map_slices(model: Model) -> Figure:
     """The network's u beside the teacher's along one error input, the others zero."""
-    fig = Figure(figsize=(10, 3.4), layout="constrained")
+    fig = new_figure((10, 3.4), dpi=DPI)
     for i, (title, column, extent, out) in enumerate(SLICES):
         ax = fig.add_subplot(1, len(SLICES), i + 1)
         sweep = np.linspace(-extent, extent, 201)
@@ -77,7 +69,7 @@ def map_slices(model: Model) -> Figure:
 
 
 def parity(model: Model, valid: DataSet) -> Figure:
-    fig = Figure(figsize=(7, 3.4), layout="constrained")
+    fig = new_figure((7, 3.4), dpi=DPI)
     u_n = model.predict(valid.x)
     for out, unit in enumerate(("m/s", "rad/s")):
         ax = fig.add_subplot(1, 2, out + 1)
@@ -91,6 +83,8 @@ def parity(model: Model, valid: DataSet) -> Figure:
 
 
 def write_report(model: Model, history: History, valid: DataSet, path: Path) -> None:
+    """`path` (report.html): the network, its held-out R², the three figures, the data set and
+    the training settings."""
     doc = model.document()
     validation = doc["validation"]
     figures = {
@@ -100,21 +94,17 @@ def write_report(model: Model, history: History, valid: DataSet, path: Path) -> 
     }
     r2 = ", ".join(f"{n}: {v:.5f}" for n, v in zip(("u₁", "u₂"), validation["r2"], strict=True))
     parts = [
-        "<!doctype html><html><head><meta charset='utf-8'><title>nnpid train</title>",
-        "<style>body{font-family:sans-serif;max-width:1050px;margin:auto}"
-        "pre{background:#f4f4f4;padding:8px;overflow:auto}</style></head><body>",
-        "<h1>nnpid train</h1>",
-        f"<p>Network {' - '.join(map(str, model.network.sizes))} "
+        "# nnpid train",
+        f"Network {' - '.join(map(str, model.network.sizes))} "
         f"({', '.join(model.network.activations)}), imitating the PID-TV. "
         f"Held-out R² against the teacher: {r2}. Validation loss {validation['loss']:.3g}. "
         f"{len(history.train_loss)} epochs in {len(history.samples)} rounds "
-        f"(data set sizes per round: {history.samples}); wall time {history.seconds:.1f} s.</p>",
+        f"(data set sizes per round: {history.samples}); wall time {history.seconds:.1f} s.",
     ]
-    for title, fig in figures.items():
-        parts.append(f"<h2>{html.escape(title)}</h2><img src='data:image/png;base64,{_png(fig)}'>")
-    parts.append(
-        "<h2>Data set</h2><pre>" + html.escape(json.dumps(doc["dataset"], indent=1)) + "</pre>"
-    )
-    settings = html.escape(json.dumps(doc["training"], indent=1))
-    parts.append(f"<h2>Training settings</h2><pre>{settings}</pre></body></html>")
-    path.write_text("\n".join(parts) + "\n", encoding="utf-8")
+    media: dict[str, Path | bytes] = {}
+    for i, (title, fig) in enumerate(figures.items()):
+        media[f"figure{i}.png"] = png_bytes(fig)
+        parts += [f"## {title}", f"![{title}](figure{i}.png)"]
+    for title, key in (("Data set", "dataset"), ("Training settings", "training")):
+        parts += [f"## {title}", "```json\n" + json.dumps(doc[key], indent=1) + "\n```"]
+    write_html("\n\n".join(parts) + "\n", "nnpid train", media, path)

@@ -66,10 +66,18 @@ def markdown_to_html(text: str, media: Mapping[str, str] | None = None) -> str:
     return _renderer(media or {}).render(text)
 
 
-def write_html(markdown: str, title: str, media: Mapping[str, Path], path: Path) -> Path:
-    """Write `markdown` as the page `path`, embedding `media` (src in the markdown -> file)."""
-    uris = {src: data_uri(file) for src, file in media.items()}
+def write_html(markdown: str, title: str, media: Mapping[str, Path | bytes], path: Path) -> Path:
+    """Write `markdown` as the page `path`, embedding `media` (src in the markdown -> the file,
+    or a PNG's bytes)."""
+    uris = {
+        src: data_uri(item) if isinstance(item, Path) else _png_uri(item)
+        for src, item in media.items()
+    }
     body = Markup(markdown_to_html(markdown, uris))
     page = _TEMPLATES.get_template("page.html.j2").render(title=title, body=body)
     Path(path).write_text(page, encoding="utf-8")
     return Path(path)
+
+
+def _png_uri(png: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")

@@ -3,11 +3,13 @@
 Every figure of a report is made by :func:`new_figure` (a ``Figure`` with its Agg canvas: the
 backend is chosen here, once) and written by :func:`save_png`, which lays the figure out once
 and draws it once (``savefig`` on a figure with a layout engine draws it twice: once to lay it
-out, once to render), with no metadata, so the same data gives byte-identical files.
+out, once to render), with no metadata, so the same data gives byte-identical files;
+:func:`png_bytes` gives the same PNG in memory.
 """
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -23,11 +25,18 @@ def new_figure(size: tuple[float, float], dpi: float = DPI, constrained: bool = 
     return fig
 
 
-def save_png(fig: Figure, path: Path) -> Path:
-    """Lay `fig` out once, then draw it once into the PNG `path` at its own dpi."""
+def png_bytes(fig: Figure) -> bytes:
+    """Lay `fig` out once, then draw it once into a PNG at its own dpi, with no metadata."""
     engine = fig.get_layout_engine()
     if engine is not None:
         engine.execute(fig)
         fig.set_layout_engine("none")
-    fig.savefig(path, dpi=fig.dpi, metadata={"Software": None})
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=fig.dpi, metadata={"Software": None})
+    return buffer.getvalue()
+
+
+def save_png(fig: Figure, path: Path) -> Path:
+    """`fig` written as the PNG `path` (:func:`png_bytes`)."""
+    Path(path).write_bytes(png_bytes(fig))
     return Path(path)
