@@ -31,16 +31,23 @@ def position_error(run: Run) -> np.ndarray:
     return np.hypot(run.e[..., 0], run.e[..., 1])
 
 
-def summarize(run: Run) -> Metrics:
+def core_metrics(run: Run) -> dict[str, np.ndarray]:
+    """The fields of :class:`Metrics` for every robot of `run`: arrays of its leading shape
+    (() for one robot, (M,) for a batch), the one definition the reports and the bench use."""
     delta = position_error(run)
-    return Metrics(
-        max_position_error_m=float(delta.max()),
-        rms_position_error_m=float(np.sqrt(np.mean(delta**2))),
-        max_heading_error_rad=float(np.abs(run.e[..., 2]).max()),
-        max_linear_velocity_error_mps=float(np.abs(run.v - run.v_d).max()),
-        max_angular_velocity_error_radps=float(np.abs(run.omega - run.omega_d).max()),
-        max_wheel_speed_error_radps=float(np.abs(run.wheel - run.wheel_d).max()),
-    )
+    return {
+        "max_position_error_m": delta.max(axis=-1),
+        "rms_position_error_m": np.sqrt(np.mean(delta**2, axis=-1)),
+        "max_heading_error_rad": np.abs(run.e[..., 2]).max(axis=-1),
+        "max_linear_velocity_error_mps": np.abs(run.v - run.v_d).max(axis=-1),
+        "max_angular_velocity_error_radps": np.abs(run.omega - run.omega_d).max(axis=-1),
+        "max_wheel_speed_error_radps": np.abs(run.wheel - run.wheel_d).max(axis=(-2, -1)),
+    }
+
+
+def summarize(run: Run) -> Metrics:
+    """The metrics of a single-robot run."""
+    return Metrics(**{name: float(value) for name, value in core_metrics(run).items()})
 
 
 def direction_change_table(run: Run, indices: np.ndarray) -> np.ndarray:

@@ -1,6 +1,6 @@
 """Per-run scores of a batch Run (M robots): the core metrics plus the bench's own.
 
-Core (as :func:`nnpid.metrics.summarize`, per robot): max and RMS δ, max |e_θ|, max |V − V_d|,
+Core (:func:`nnpid.metrics.core_metrics`, per robot): max and RMS δ, max |e_θ|, max |V − V_d|,
 max |Ω − Ω_d|, max wheel-speed error. Bench: settling time (δ below the suite's threshold for
 good), RMS δ after settling, max δ over the final window (the last lap of a closed path, the
 second half of an open one: the steady tracking quality, the same window for every controller),
@@ -15,7 +15,7 @@ from dataclasses import fields, replace
 import numpy as np
 
 from nnpid.bench.suite import Suite
-from nnpid.metrics import Metrics
+from nnpid.metrics import Metrics, core_metrics
 from nnpid.robot import Robot
 from nnpid.sim import Run
 
@@ -52,12 +52,7 @@ def score(run: Run, robot: Robot, suite: Suite) -> tuple[dict[str, np.ndarray], 
         nan = np.full(len(delta), np.nan)
         settled_sq = np.where(after, delta, 0.0) ** 2
         metrics = {
-            "max_position_error_m": delta.max(axis=1),
-            "rms_position_error_m": np.sqrt(np.mean(delta**2, axis=1)),
-            "max_heading_error_rad": np.abs(run.e[..., 2]).max(axis=1),
-            "max_linear_velocity_error_mps": np.abs(run.v - run.v_d).max(axis=1),
-            "max_angular_velocity_error_radps": np.abs(run.omega - run.omega_d).max(axis=1),
-            "max_wheel_speed_error_radps": np.abs(run.wheel - run.wheel_d).max(axis=(1, 2)),
+            **core_metrics(run),
             "settling_time_s": np.where(settled, run.t[np.minimum(start, k - 1)] - run.t[0], nan),
             "rms_position_error_settled_m": np.where(
                 settled, np.sqrt(settled_sq.sum(axis=1) / np.maximum(k - start, 1)), nan
