@@ -16,6 +16,9 @@ import math
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba.core import types
+from numba.extending import intrinsic
 
 FEEDFORWARD, PID_TV, NN_PID = 0, 1, 2  # controller kinds
 ONLINE, TEACHER, FROZEN = 0, 1, 2  # NnPidConfig.mode
@@ -38,6 +41,7 @@ F_LR, F_HALF, F_OUT, F_TR, F_VS, F_OS, F_SPREAD = 0, 1, 2, 4, 6, 7, 8
 # runaway network's last bits enough to leave the oracle's 1e-10 (tests/test_engine.py).
 _LOG2E = 1.4426950408889634
 _LN2_HI, _LN2_LO = 6.93145751953125e-1, 1.42860682030941723212e-6
+_U = np.uint64  # indices that numba does not check for wrap-around (negative ones)
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -52,14 +56,23 @@ def _clip(a: float, limit: float) -> float:
     return min(max(a, -limit), limit)
 
 
+@intrinsic
+def _float_of_bits(typingctx, bits):  # type: ignore[no-untyped-def]
+    """The float64 whose IEEE bits are the int64 `bits` (a bit cast, so a loop of it is SIMD)."""
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return types.float64(types.int64), codegen
+
+
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _exp_neg(x: float, bits, scale, c: int) -> float:
+def _exp_neg(x: float) -> float:
     """exp(−x) for x >= 0 (NaN stays NaN) without a library call, so that a loop of them runs
     as SIMD: 2^−k · exp(r), |r| <= ln 2 / 2, exp(r) by its Taylor series to r¹³ (relative error
-    < 3e-16), 2^−k written into the exponent bits of bits[c] (an int64 scratch; `scale`: its float64
-    view)."""
+    < 3e-16), 2^−k written into the exponent bits."""
     x = 708.0 if x > 708.0 else x
-    k = math.floor(x * _LOG2E + 0.5)
+    k = np.floor(x * _LOG2E + 0.5)
     r = (k * _LN2_HI - x) + k * _LN2_LO
     p = 1.0 / 6227020800.0
     p = p * r + 1.0 / 479001600.0
@@ -75,25 +88,8 @@ def _exp_neg(x: float, bits, scale, c: int) -> float:
     p = p * r + 0.5
     p = p * r + 1.0
     p = p * r + 1.0
-    bits[c] = (1023 - np.int64(k)) << 52
-    return p * scale[c]
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _activate_row(code: int, a, row: int, nb: int, bits, scale) -> None:
-    """a[row, :nb] = f(a[row, :nb]) for the activation `code` (controllers/mlp.py)."""
-    if code == TANH or code == BIPOLAR:
-        half = 1.0 if code == TANH else 0.5
-        for c in range(nb):
-            n = a[row, c] * half
-            e = _exp_neg(2.0 * abs(n), bits, scale, c)
-            t = (1.0 - e) / (1.0 + e)
-            a[row, c] = t if n >= 0 else -t
-    elif code == LOGISTIC:
-        for c in range(nb):
-            n = a[row, c]
-            e = _exp_neg(abs(n), bits, scale, c)
-            a[row, c] = (1.0 if n >= 0 else e) / (1.0 + e)
+    k = k if k == k else 0.0  # NaN: p is NaN already; an integer conversion of NaN is undefined
+    return p * _float_of_bits((1023 - np.int64(k)) << 52)
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -120,56 +116,126 @@ def pid_law(gp, v_d, om_d, e0, e1, e2, d0, d1, d2, i0, i1, i2):
     return -(k * b0), -(ky * b1 + k * b2)
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _activate(code: int, a, start, stop) -> None:  # type: ignore[no-untyped-def]
+    """a[start:stop] = f(a[start:stop]) for the activation `code` (controllers/mlp.py); unsigned
+    indices (no wrap-around of negative ones), so that the loop runs as SIMD."""
+    if code == TANH or code == BIPOLAR:
+        half = 1.0 if code == TANH else 0.5
+        for c in range(_U(start), _U(stop)):
+            n = a[c] * half
+            e = _exp_neg(2.0 * abs(n))
+            t = (1.0 - e) / (1.0 + e)
+            a[c] = t if n >= 0 else -t
+    elif code == LOGISTIC:
+        for c in range(_U(start), _U(stop)):
+            n = a[c]
+            e = _exp_neg(abs(n))
+            a[c] = (1.0 if n >= 0 else e) / (1.0 + e)
+
+
 @numba.njit(cache=True, error_model="numpy")
-def _forward(params, sizes, acts, wo, uo, a, nb, bits, scale):
-    """Eq. (8) for the network `params` on the nb inputs in the columns of a[:sizes[0], :nb]
-    (activations: one row per neuron, one column per sample)."""
+def _forward(params, sizes, acts, wo, uo, a, nc_):  # type: ignore[no-untyped-def]
+    """Eq. (8) for the network `params` on the nc inputs (samples) in the columns of the
+    activations a (flat: neuron r, sample c at r * nc + c; the inputs in rows :sizes[0]).
+    Four samples at a time, each sum in a register of its own in the order of its terms;
+    unsigned indices (no wrap-around of negative ones)."""
+    nc, one, two, three, four = _U(nc_), _U(1), _U(2), _U(3), _U(4)
     for m in range(len(sizes) - 1):
-        n_in, n_out, w, b = sizes[m], sizes[m + 1], wo[m], wo[m] + sizes[m] * sizes[m + 1]
-        first = uo[m]
+        n_in, n_out, w = _U(sizes[m]), _U(sizes[m + 1]), _U(wo[m])
+        b = w + n_in * n_out
+        first, out = _U(uo[m]) * nc, _U(uo[m + 1]) * nc
         for i in range(n_out):
-            row = uo[m + 1] + i
-            weights = params[w + i * n_in : w + (i + 1) * n_in]
-            for c in range(nb):  # the sum in a register, not through memory
-                total = params[b + i]
+            bias, wi, row = params[b + i], w + i * n_in, out + i * nc
+            c = _U(0)
+            while c + four <= nc:
+                t0 = t1 = t2 = t3 = bias
                 for j in range(n_in):
-                    total += weights[j] * a[first + j, c]
-                a[row, c] = total
-            _activate_row(acts[m], a, row, nb, bits, scale)
+                    weight, src = params[wi + j], first + j * nc + c
+                    t0 += weight * a[src]
+                    t1 += weight * a[src + one]
+                    t2 += weight * a[src + two]
+                    t3 += weight * a[src + three]
+                dst = row + c
+                a[dst], a[dst + one], a[dst + two], a[dst + three] = t0, t1, t2, t3
+                c += four
+            while c < nc:
+                t0 = bias
+                for j in range(n_in):
+                    t0 += params[wi + j] * a[first + j * nc + c]
+                a[row + c] = t0
+                c += one
+        _activate(acts[m], a, out, out + n_out * nc)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _backward(params, sizes, acts, wo, uo, a, nb, g, grad, s, s_new):
-    """Adds eq. (10)'s ∂L/∂W, ∂L/∂b summed over the nb samples (columns of a) with
-    ∂L/∂a_N = g[:, :nb] to `grad`; s, s_new: (width, nb) scratch."""
+def _backward(params, sizes, acts, wo, uo, a, at, nc_, g, grad, s, s_new):  # type: ignore[no-untyped-def]
+    """Adds eq. (10)'s ∂L/∂W, ∂L/∂b summed over the nc samples (columns of a, flat as in
+    :func:`_forward`) with ∂L/∂a_N = g (flat (2, nc)) to `grad` (zero on entry); at: (nc,
+    neurons) scratch for a transposed; s, s_new: (width, nc) scratch. Four sums at a time,
+    each in a register of its own in the order of its terms; unsigned indices."""
+    nc, one, two, three, four = _U(nc_), _U(1), _U(2), _U(3), _U(4)
     last = len(sizes) - 1
-    for i in range(2):
-        for c in range(nb):
-            s[i, c] = _slope(acts[last - 1], a[uo[last] + i, c]) * g[i, c]
+    rows = _U(uo[last])
+    for c in range(nc):
+        for r in range(rows):
+            at[c * rows + r] = a[r * nc + c]
+    out, code = rows * nc, acts[last - 1]
+    for i in range(two * nc):
+        s[i] = _slope(code, a[out + i]) * g[i]
     for m in range(last - 1, -1, -1):
-        n_in, n_out, w = sizes[m], sizes[m + 1], wo[m]
+        n_in, n_out, w, base = _U(sizes[m]), _U(sizes[m + 1]), _U(wo[m]), _U(uo[m])
         b = w + n_in * n_out
-        for i in range(n_out):
+        for i in range(n_out):  # ∂L/∂W_ij = Σ_c s_ic a_jc, ∂L/∂b_i = Σ_c s_ic
+            wi, si = w + i * n_in, i * nc
+            j = _U(0)
+            while j + four <= n_in:
+                t0 = t1 = t2 = t3 = 0.0
+                for c in range(nc):
+                    sc, src = s[si + c], c * rows + base + j
+                    t0 += sc * at[src]
+                    t1 += sc * at[src + one]
+                    t2 += sc * at[src + two]
+                    t3 += sc * at[src + three]
+                dst = wi + j
+                grad[dst], grad[dst + one] = grad[dst] + t0, grad[dst + one] + t1
+                grad[dst + two], grad[dst + three] = grad[dst + two] + t2, grad[dst + three] + t3
+                j += four
+            while j < n_in:
+                t0 = 0.0
+                for c in range(nc):
+                    t0 += s[si + c] * at[c * rows + base + j]
+                grad[wi + j] += t0
+                j += one
+            t0 = 0.0
+            for c in range(nc):
+                t0 += s[si + c]
+            grad[b + i] += t0
+        if m:  # the sensitivities of the layer below: Σ_i s_ic W_ij, times f'
+            code, first = acts[m - 1], base * nc
             for j in range(n_in):
-                total = 0.0
-                for c in range(nb):
-                    total += s[i, c] * a[uo[m] + j, c]
-                grad[w + i * n_in + j] += total
-            total = 0.0
-            for c in range(nb):
-                total += s[i, c]
-            grad[b + i] += total
-        if m:
-            slope_code = acts[m - 1]
-            for j in range(n_in):
-                for c in range(nb):
-                    back = 0.0
+                c = _U(0)
+                while c + four <= nc:
+                    t0 = t1 = t2 = t3 = 0.0
                     for i in range(n_out):
-                        back += s[i, c] * params[w + i * n_in + j]
-                    s_new[j, c] = back * _slope(slope_code, a[uo[m] + j, c])
-            for j in range(n_in):
-                for c in range(nb):
-                    s[j, c] = s_new[j, c]
+                        weight, src = params[w + i * n_in + j], i * nc + c
+                        t0 += s[src] * weight
+                        t1 += s[src + one] * weight
+                        t2 += s[src + two] * weight
+                        t3 += s[src + three] * weight
+                    dst = j * nc + c
+                    s_new[dst], s_new[dst + one], s_new[dst + two], s_new[dst + three] = (
+                        t0, t1, t2, t3,
+                    )  # fmt: skip
+                    c += four
+                while c < nc:
+                    t0 = 0.0
+                    for i in range(n_out):
+                        t0 += s[i * nc + c] * params[w + i * n_in + j]
+                    s_new[j * nc + c] = t0
+                    c += one
+            for j in range(n_in * nc):
+                s[j] = s_new[j] * _slope(code, a[first + j])
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -199,15 +265,14 @@ def _robot(
             wo[m + 1] = wo[m] + sizes[m] * sizes[m + 1] + sizes[m + 1]
     anchor = n_exc + 1
     n_cols = n_exc + 1 + (ni[N_INPUTS] == MODEL)
-    a = np.zeros((uo[n_layers] + (sizes[n_layers] if n_layers else 0), n_cols))
+    a = np.zeros((uo[n_layers] + (sizes[n_layers] if n_layers else 0)) * n_cols)
+    at = np.zeros(uo[n_layers] * n_cols)
     n_in = sizes[0] if n_layers else 0
     raw = np.zeros((n_exc + 1, max(n_in, 11)))
     labels = np.zeros((n_exc + 1, 2))
     grad = np.zeros(params.shape[1])
-    g = np.zeros((2, n_cols))
-    s, s_new = np.zeros((width, n_cols)), np.zeros((width, n_cols))
-    bits = np.zeros(n_cols, np.int64)
-    powers = bits.view(np.float64)
+    g = np.zeros(2 * n_cols)
+    s, s_new = np.zeros(width * n_cols), np.zeros(width * n_cols)
     p = params[i]
     for k in range(k0, k1):
         x, y, th = pose[i, 0], pose[i, 1], pose[i, 2]
@@ -265,15 +330,15 @@ def _robot(
                 for b in range(n_exc + 1):  # the network's inputs, one column per sample
                     for j in range(n_in):
                         value = raw[b, j]
-                        a[j, b] = (value - in_off[j]) / in_scale[j] if inputs == MODEL else value
+                        a[j * n_cols + b] = (value - in_off[j]) / in_scale[j] if inputs == MODEL else value
                 if inputs == MODEL:  # the anchor x₀: zero error, rate and integral
                     for j in range(11):
-                        a[j, anchor] = ((raw[0, j] if j >= 9 else 0.0) - in_off[j]) / in_scale[j]
-                _forward(p, sizes, acts, wo, uo, a, n_cols, bits, powers)
-                out = uo[n_layers]
-                o0, o1 = a[out, 0], a[out + 1, 0]
+                        a[j * n_cols + anchor] = ((raw[0, j] if j >= 9 else 0.0) - in_off[j]) / in_scale[j]
+                _forward(p, sizes, acts, wo, uo, a, n_cols)
+                out0, out1 = uo[n_layers] * n_cols, (uo[n_layers] + 1) * n_cols
+                o0, o1 = a[out0], a[out1]
                 if inputs == MODEL:
-                    o0, o1 = o0 - a[out, anchor], o1 - a[out + 1, anchor]
+                    o0, o1 = o0 - a[out0 + anchor], o1 - a[out1 + anchor]
                 un0, un1 = o0 * nf[F_OUT], o1 * nf[F_OUT + 1]
                 if inputs == MODEL:
                     un0, un1 = _clip(un0, gp[G_UMAX]), _clip(un1, gp[G_UMAX + 1])
@@ -292,15 +357,15 @@ def _robot(
                     grad[:] = 0.0
                     back0, back1 = 0.0, 0.0
                     for b in range(n_exc + 1):
-                        o0, o1 = a[out, b], a[out + 1, b]
+                        o0, o1 = a[out0 + b], a[out1 + b]
                         if inputs == MODEL:
-                            o0, o1 = o0 - a[out, anchor], o1 - a[out + 1, anchor]
-                        g[0, b] = o0 - labels[b, 0] / nf[F_OUT]
-                        g[1, b] = o1 - labels[b, 1] / nf[F_OUT + 1]
-                        back0, back1 = back0 - g[0, b], back1 - g[1, b]
+                            o0, o1 = o0 - a[out0 + anchor], o1 - a[out1 + anchor]
+                        g[b] = o0 - labels[b, 0] / nf[F_OUT]
+                        g[n_cols + b] = o1 - labels[b, 1] / nf[F_OUT + 1]
+                        back0, back1 = back0 - g[b], back1 - g[n_cols + b]
                     if inputs == MODEL:
-                        g[0, anchor], g[1, anchor] = back0, back1
-                    _backward(p, sizes, acts, wo, uo, a, n_cols, g, grad, s, s_new)
+                        g[anchor], g[n_cols + anchor] = back0, back1
+                    _backward(p, sizes, acts, wo, uo, a, at, n_cols, g, grad, s, s_new)
                     n_k = n_updates + k
                     tau = nf[F_HALF]
                     alpha = nf[F_LR] if tau <= 0 else nf[F_LR] * tau / (tau + n_k)
