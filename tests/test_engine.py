@@ -15,9 +15,13 @@ from conftest import circle_reference
 
 from nnpid.config import Config
 from nnpid.controllers.feedforward import Feedforward
+from nnpid.controllers.kanayama import Kanayama
+from nnpid.controllers.mlp import Mlp
+from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.nn_pid import NnPid, NnPidConfig, online_variant, paper_variant
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
 from nnpid.engine import cache, loop
+from nnpid.learning.model import INPUTS, Model
 from nnpid.plants.disturbances import (
     DISTURBANCES,
     InitialOffset,
@@ -46,6 +50,29 @@ class OracleNn(NnPid):
     pass
 
 
+class OracleKanayama(Kanayama):
+    pass
+
+
+class OracleFrozen(NnFrozen):
+    pass
+
+
+def _model() -> Model:
+    """A trained network's stand-in: random weights, biases and normalisation, two layers."""
+    rng = np.random.default_rng(5)
+    network = Mlp((len(INPUTS), 6, 5, 2), ("tanh", "logistic", "linear"))
+    weights, biases = network.init(rng, 1)
+    return Model(network=network, weights=tuple(w[0] for w in weights),
+                 biases=tuple(rng.normal(scale=0.3, size=b[0].shape) for b in biases),
+                 input_offset=rng.normal(scale=0.1, size=len(INPUTS)),
+                 input_scale=rng.uniform(0.02, 0.2, size=len(INPUTS)),
+                 output_scale=np.array([0.3, 2.0]), teacher=Config().pid_tv)  # fmt: skip
+
+
+MODEL = _model()
+
+
 NN_CONFIGS = {
     "nn_pid": online_variant(),
     "nn_pid_paper": paper_variant(),
@@ -66,6 +93,10 @@ def _pair(name: str) -> tuple[object, object]:
         return Feedforward(), OracleFf()
     if name == "pid_tv":
         return PidTv(), OraclePid()
+    if name == "kanayama":
+        return Kanayama(), OracleKanayama()
+    if name == "nn_pid_frozen":
+        return NnFrozen(MODEL), OracleFrozen(MODEL)
     return NnPid(NN_CONFIGS[name]), OracleNn(NN_CONFIGS[name])
 
 
@@ -104,7 +135,9 @@ def _both(name: str, disturbance: str, n_robots: int, seed: int = 7) -> tuple[Ru
 
 
 @pytest.mark.parametrize("disturbance", DISTURBANCES)
-@pytest.mark.parametrize("name", ["feedforward", "pid_tv", "nn_pid", "nn_pid_paper"])
+@pytest.mark.parametrize(
+    "name", ["feedforward", "pid_tv", "kanayama", "nn_pid", "nn_pid_paper", "nn_pid_frozen"]
+)
 def test_engine_equals_the_oracle_for_every_disturbance(name: str, disturbance: str) -> None:
     _assert_equal(*_both(name, disturbance, 3))
 
@@ -117,7 +150,7 @@ def test_engine_equals_the_oracle_for_every_network_configuration(name: str) -> 
 
 
 @pytest.mark.parametrize("n_robots", [1, 63, 64, 65])
-@pytest.mark.parametrize("name", ["pid_tv", "nn_pid_paper"])
+@pytest.mark.parametrize("name", ["pid_tv", "kanayama", "nn_pid_paper", "nn_pid_frozen"])
 def test_engine_equals_the_oracle_at_every_batch_size(name: str, n_robots: int) -> None:
     _assert_equal(*_both(name, "combined", n_robots))
 
@@ -238,3 +271,15 @@ def test_nnpid_doctor_prints_the_cache_folder_and_each_entry_point(
     assert main(["doctor"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("engine cache: ") and "advance_serial: " in out
+
+
+def test_a_frozen_models_states_are_the_oracles_after_a_run() -> None:
+    """nn_pid_frozen's filtered rate, integral (grown on its own clipping) and last command."""
+    fast, slow = NnFrozen(MODEL), OracleFrozen(MODEL)
+    for controller in (fast, slow):
+        simulate(controller, make_plant("combined"), REF, n_robots=2, seed=1)
+    for name in ("integral", "derivative", "_previous"):
+        np.testing.assert_allclose(getattr(fast.states, name), getattr(slow.states, name),
+                                   rtol=0, atol=1e-10)  # fmt: skip
+    np.testing.assert_allclose(fast.telemetry()["u_n"], slow.telemetry()["u_n"], atol=1e-10)
+    assert np.any(fast.states.integral != 0)

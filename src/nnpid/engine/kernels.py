@@ -13,6 +13,7 @@ cores, for large M). Robots are independent: robot i's steps are the same whatev
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
@@ -20,8 +21,9 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
-FEEDFORWARD, PID_TV, NN_PID = 0, 1, 2  # controller kinds
-ONLINE, TEACHER, FROZEN = 0, 1, 2  # NnPidConfig.mode
+FEEDFORWARD, PID_TV, NN_PID, KANAYAMA = 0, 1, 2, 3  # controller kinds
+# NnPidConfig.mode; NETWORK: the network alone, integrating on its own clipping (NnFrozen)
+ONLINE, TEACHER, FROZEN, NETWORK = 0, 1, 2, 3
 PAPER, ROBOT, ROBOT_FF, MODEL = 0, 1, 2, 3  # NnPidConfig.inputs
 BIPOLAR, LOGISTIC, LINEAR, TANH = 0, 1, 2, 3  # activations of controllers/mlp.py
 
@@ -29,7 +31,8 @@ BIPOLAR, LOGISTIC, LINEAR, TANH = 0, 1, 2, 3  # activations of controllers/mlp.p
 P_NOISE, P_SLIP, P_WD, P_SUBSTEPS, P_LATENCY, P_MISMATCH = 0, 1, 2, 3, 4, 5
 # plant floats (`pp`): robot r, L, wheel limit (0: none); wheel dynamics τ, max speed, max accel
 P_R, P_L, P_WMAX, P_TAU, P_WSPEED, P_WACCEL = 0, 1, 2, 3, 4, 5
-# PID-TV floats (`gp`): ζ, g, a_min, t_i (0: none), t_d, τ_d, u_max (2), i_max
+# PID-TV floats (`gp`): ζ, g, a_min, t_i (0: none), t_d, τ_d, u_max (2), i_max; Kanayama: K_x,
+# K_y, K_θ
 G_ZETA, G_G, G_AMIN, G_TI, G_TD, G_TAUD, G_UMAX, G_IMAX = 0, 1, 2, 3, 4, 5, 6, 8
 # NN ints (`ni`): layers, mode, inputs, excitation samples, supervisor
 N_LAYERS, N_MODE, N_INPUTS, N_EXC, N_TR = 0, 1, 2, 3, 4
@@ -41,7 +44,7 @@ F_LR, F_HALF, F_OUT, F_TR, F_VS, F_OS, F_SPREAD = 0, 1, 2, 4, 6, 7, 8
 # runaway network's last bits enough to leave the oracle's 1e-10 (tests/test_engine.py).
 _LOG2E = 1.4426950408889634
 _LN2_HI, _LN2_LO = 6.93145751953125e-1, 1.42860682030941723212e-6
-_U = np.uint64  # indices that numba does not check for wrap-around (negative ones)
+_U: Any = np.uint64  # indices that numba does not check for wrap-around (negative ones)
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -56,14 +59,16 @@ def _clip(a: float, limit: float) -> float:
     return min(max(a, -limit), limit)
 
 
-@intrinsic
-def _float_of_bits(typingctx, bits):  # type: ignore[no-untyped-def]
+def _bit_cast(typingctx: Any, bits: Any) -> Any:
     """The float64 whose IEEE bits are the int64 `bits` (a bit cast, so a loop of it is SIMD)."""
 
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         return builder.bitcast(args[0], ir.DoubleType())
 
     return types.float64(types.int64), codegen
+
+
+_float_of_bits: Any = intrinsic(_bit_cast)
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -72,7 +77,7 @@ def _exp_neg(x: float) -> float:
     as SIMD: 2^−k · exp(r), |r| <= ln 2 / 2, exp(r) by its Taylor series to r¹³ (relative error
     < 3e-16), 2^−k written into the exponent bits."""
     x = 708.0 if x > 708.0 else x
-    k = np.floor(x * _LOG2E + 0.5)
+    k: float = np.floor(x * _LOG2E + 0.5)
     r = (k * _LN2_HI - x) + k * _LN2_LO
     p = 1.0 / 6227020800.0
     p = p * r + 1.0 / 479001600.0
@@ -89,7 +94,8 @@ def _exp_neg(x: float) -> float:
     p = p * r + 1.0
     p = p * r + 1.0
     k = k if k == k else 0.0  # NaN: p is NaN already; an integer conversion of NaN is undefined
-    return p * _float_of_bits((1023 - np.int64(k)) << 52)
+    power: float = _float_of_bits((1023 - np.int64(k)) << 52)  # 2^−k
+    return p * power
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -105,7 +111,10 @@ def _slope(code: int, a: float) -> float:
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def pid_law(gp, v_d, om_d, e0, e1, e2, d0, d1, d2, i0, i1, i2):
+def pid_law(
+    gp: Any, v_d: Any, om_d: Any, e0: Any, e1: Any, e2: Any, d0: Any, d1: Any, d2: Any, i0: Any,
+    i1: Any, i2: Any,
+) -> Any:  # fmt: skip
     """The unclipped PID-TV output (u_1, u_2) (controllers/pid_tv.py `pid_law`)."""
     a = max(math.sqrt(om_d**2 + gp[G_G] * v_d**2), gp[G_AMIN])
     k = 2 * gp[G_ZETA] * a
@@ -117,7 +126,7 @@ def pid_law(gp, v_d, om_d, e0, e1, e2, d0, d1, d2, i0, i1, i2):
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _activate(code: int, a, start, stop) -> None:  # type: ignore[no-untyped-def]
+def _activate(code: int, a: Any, start: Any, stop: Any) -> None:
     """a[start:stop] = f(a[start:stop]) for the activation `code` (controllers/mlp.py); unsigned
     indices (no wrap-around of negative ones), so that the loop runs as SIMD."""
     if code == TANH or code == BIPOLAR:
@@ -135,7 +144,7 @@ def _activate(code: int, a, start, stop) -> None:  # type: ignore[no-untyped-def
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _forward(params, sizes, acts, wo, uo, a, nc_):  # type: ignore[no-untyped-def]
+def _forward(params: Any, sizes: Any, acts: Any, wo: Any, uo: Any, a: Any, nc_: Any) -> None:
     """Eq. (8) for the network `params` on the nc inputs (samples) in the columns of the
     activations a (flat: neuron r, sample c at r * nc + c; the inputs in rows :sizes[0]).
     Four samples at a time, each sum in a register of its own in the order of its terms;
@@ -169,7 +178,10 @@ def _forward(params, sizes, acts, wo, uo, a, nc_):  # type: ignore[no-untyped-de
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _backward(params, sizes, acts, wo, uo, a, at, nc_, g, grad, s, s_new):  # type: ignore[no-untyped-def]
+def _backward(
+    params: Any, sizes: Any, acts: Any, wo: Any, uo: Any, a: Any, at: Any, nc_: Any, g: Any,
+    grad: Any, s: Any, s_new: Any,
+) -> None:  # fmt: skip
     """Adds eq. (10)'s ∂L/∂W, ∂L/∂b summed over the nc samples (columns of a, flat as in
     :func:`_forward`) with ∂L/∂a_N = g (flat (2, nc)) to `grad` (zero on entry); at: (nc,
     neurons) scratch for a transposed; s, s_new: (width, nc) scratch. Four sums at a time,
@@ -240,11 +252,12 @@ def _backward(params, sizes, acts, wo, uo, a, at, nc_, g, grad, s, s_new):  # ty
 
 @numba.njit(cache=True, error_model="numpy")
 def _robot(
-    i, k0, k1, pose_d, v_d, om_d, dt, periods, kind, pf, pp, scales, noise, slip,
-    gp, ni, nf, sizes, acts, in_off, in_scale, exc, n_updates,
-    pose, kin_w, wd_w, pid, params,
-    pose_rec, cmd_rec, wheel_rec, um_rec, x_rec, un_rec, u_rec, cost_rec, clip_rec, par_rec,
-):  # fmt: skip
+    i: Any, k0: Any, k1: Any, pose_d: Any, v_d: Any, om_d: Any, dt: Any, periods: Any, kind: Any,
+    pf: Any, pp: Any, scales: Any, noise: Any, slip: Any, gp: Any, ni: Any, nf: Any, sizes: Any,
+    acts: Any, in_off: Any, in_scale: Any, exc: Any, n_updates: Any, pose: Any, kin_w: Any,
+    wd_w: Any, pid: Any, params: Any, pose_rec: Any, cmd_rec: Any, wheel_rec: Any, um_rec: Any,
+    x_rec: Any, un_rec: Any, u_rec: Any, cost_rec: Any, clip_rec: Any, par_rec: Any,
+) -> None:  # fmt: skip
     """Steps k0 … k1 − 1 of robot i; its state (pose, wheels, PID states, weights) in place."""
     n_steps = pose_d.shape[0]
     record = um_rec.shape[1] > 0
@@ -254,7 +267,7 @@ def _robot(
     # the network's scratch: activations (one row per neuron, one column per sample: the
     # visited state, the excited ones, the anchor of "model" inputs last)
     n_layers = ni[N_LAYERS]
-    n_exc = ni[N_EXC] if ni[N_INPUTS] == MODEL and ni[N_MODE] != FROZEN else 0
+    n_exc = ni[N_EXC] if ni[N_INPUTS] == MODEL and ni[N_MODE] < FROZEN else 0
     wo = np.zeros(max(n_layers, 1), np.int64)
     uo = np.zeros(n_layers + 1, np.int64)
     width = 2
@@ -281,7 +294,13 @@ def _robot(
             x, y, th = x + noise[i, k, 0], y + noise[i, k, 1], th + noise[i, k, 2]
         vd, wd = v_d[k], om_d[k]
         v, om = vd, wd
-        if kind != FEEDFORWARD:
+        if kind == KANAYAMA:  # Kanayama et al. (1990), controllers/kanayama.py
+            ex, ey, eth = pose_d[k, 0] - x, pose_d[k, 1] - y, _wrap(pose_d[k, 2] - th)
+            c, sn = math.cos(th), math.sin(th)
+            e0, e1, e2 = c * ex + sn * ey, -sn * ex + c * ey, eth  # eq. (4)
+            v = vd * math.cos(e2) + gp[0] * e0
+            om = wd + vd * (gp[1] * e1 + gp[2] * math.sin(e2))
+        elif kind != FEEDFORWARD:
             ex, ey, eth = pose_d[k, 0] - x, pose_d[k, 1] - y, _wrap(pose_d[k, 2] - th)
             c, sn = math.cos(th), math.sin(th)
             e0, e1, e2 = c * ex + sn * ey, -sn * ex + c * ey, eth  # eq. (4)
@@ -296,7 +315,8 @@ def _robot(
                 gp, vd, wd, e0, e1, e2, pid[i, 3], pid[i, 4], pid[i, 5], i0, i1, i2
             )
             um0, um1 = _clip(raw0, gp[G_UMAX]), _clip(raw1, gp[G_UMAX + 1])
-            if gp[G_TI] > 0 and um0 == raw0 and um1 == raw1:
+            own = kind == NN_PID and ni[N_MODE] == NETWORK  # integrates on its own clipping
+            if gp[G_TI] > 0 and not own and um0 == raw0 and um1 == raw1:
                 for j, e in enumerate((e0, e1, e2)):
                     pid[i, 6 + j] = _clip(pid[i, 6 + j] + e * dt, gp[G_IMAX])
             u0, u1 = um0, um1
@@ -330,10 +350,13 @@ def _robot(
                 for b in range(n_exc + 1):  # the network's inputs, one column per sample
                     for j in range(n_in):
                         value = raw[b, j]
-                        a[j * n_cols + b] = (value - in_off[j]) / in_scale[j] if inputs == MODEL else value
+                        if inputs == MODEL:
+                            value = (value - in_off[j]) / in_scale[j]
+                        a[j * n_cols + b] = value
                 if inputs == MODEL:  # the anchor x₀: zero error, rate and integral
                     for j in range(11):
-                        a[j * n_cols + anchor] = ((raw[0, j] if j >= 9 else 0.0) - in_off[j]) / in_scale[j]
+                        value = (raw[0, j] if j >= 9 else 0.0) - in_off[j]
+                        a[j * n_cols + anchor] = value / in_scale[j]
                 _forward(p, sizes, acts, wo, uo, a, n_cols)
                 out0, out1 = uo[n_layers] * n_cols, (uo[n_layers] + 1) * n_cols
                 o0, o1 = a[out0], a[out1]
@@ -341,7 +364,11 @@ def _robot(
                     o0, o1 = o0 - a[out0 + anchor], o1 - a[out1 + anchor]
                 un0, un1 = o0 * nf[F_OUT], o1 * nf[F_OUT + 1]
                 if inputs == MODEL:
+                    free0, free1 = un0, un1
                     un0, un1 = _clip(un0, gp[G_UMAX]), _clip(un1, gp[G_UMAX + 1])
+                    if own and gp[G_TI] > 0 and un0 == free0 and un1 == free1:
+                        for j, e in enumerate((e0, e1, e2)):
+                            pid[i, 6 + j] = _clip(pid[i, 6 + j] + e * dt, gp[G_IMAX])
                 clipped = False
                 if mode == TEACHER:
                     u0, u1 = um0, um1
@@ -353,7 +380,7 @@ def _robot(
                     u1 = um1 + (_clip(d1, nf[F_TR + 1]) if ok1 else 0.0)
                 else:
                     u0, u1 = un0, un1
-                if mode != FROZEN:  # eq. (10) on E = ½‖u_m − u_n‖² (eq. 11), mean over samples
+                if mode < FROZEN:  # eq. (10) on E = ½‖u_m − u_n‖² (eq. 11), mean over samples
                     grad[:] = 0.0
                     back0, back1 = 0.0, 0.0
                     for b in range(n_exc + 1):
@@ -370,7 +397,7 @@ def _robot(
                     tau = nf[F_HALF]
                     alpha = nf[F_LR] if tau <= 0 else nf[F_LR] * tau / (tau + n_k)
                     scale = alpha / (n_exc + 1)
-                    for j in range(len(p)):
+                    for j in range(_U(len(p))):
                         p[j] -= scale * grad[j]
                 if record:
                     for j in range(n_in):
@@ -379,8 +406,9 @@ def _robot(
                     u_rec[i, k, 0], u_rec[i, k, 1] = u0, u1
                     cost_rec[i, k] = 0.5 * ((um0 - un0) ** 2 + (um1 - un1) ** 2)
                     clip_rec[i, k] = clipped
-                    for j in range(len(p)):
-                        par_rec[i, k, j] = p[j]
+                    row = par_rec[i, k]
+                    for j in range(_U(len(p))):
+                        row[j] = p[j]
             v, om = vd - u0, wd - u1
         cmd_rec[i, k, 0], cmd_rec[i, k, 1] = v, om
         if k == n_steps - 1:
@@ -421,7 +449,10 @@ def _robot(
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _wheels_step(i, row, v, om, h, pf, pp, sr, sl, slip, pose, kin_w):
+def _wheels_step(
+    i: Any, row: Any, v: Any, om: Any, h: Any, pf: Any, pp: Any, sr: Any, sl: Any, slip: Any,
+    pose: Any, kin_w: Any,
+) -> None:  # fmt: skip
     """WheelSlip, ParameterMismatch and the kinematic plant (saturation, eq. 2) for h s."""
     r, track = pp[P_R], pp[P_L]
     if pf[P_SLIP]:
@@ -450,11 +481,12 @@ def _wheels_step(i, row, v, om, h, pf, pp, sr, sl, slip, pose, kin_w):
 
 @numba.njit(cache=True, error_model="numpy")
 def advance_serial(
-    k0, k1, pose_d, v_d, om_d, dt, periods, kind, pf, pp, scales, noise, slip,
-    gp, ni, nf, sizes, acts, in_off, in_scale, exc, n_updates,
-    pose, kin_w, wd_w, pid, params,
-    pose_rec, cmd_rec, wheel_rec, um_rec, x_rec, un_rec, u_rec, cost_rec, clip_rec, par_rec,
-):  # fmt: skip
+    k0: Any, k1: Any, pose_d: Any, v_d: Any, om_d: Any, dt: Any, periods: Any, kind: Any, pf: Any,
+    pp: Any, scales: Any, noise: Any, slip: Any, gp: Any, ni: Any, nf: Any, sizes: Any, acts: Any,
+    in_off: Any, in_scale: Any, exc: Any, n_updates: Any, pose: Any, kin_w: Any, wd_w: Any,
+    pid: Any, params: Any, pose_rec: Any, cmd_rec: Any, wheel_rec: Any, um_rec: Any, x_rec: Any,
+    un_rec: Any, u_rec: Any, cost_rec: Any, clip_rec: Any, par_rec: Any,
+) -> None:  # fmt: skip
     """Every robot through steps k0 … k1 − 1, one after the other."""
     for i in range(pose.shape[0]):
         _robot(
@@ -467,11 +499,12 @@ def advance_serial(
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
 def advance_parallel(
-    k0, k1, pose_d, v_d, om_d, dt, periods, kind, pf, pp, scales, noise, slip,
-    gp, ni, nf, sizes, acts, in_off, in_scale, exc, n_updates,
-    pose, kin_w, wd_w, pid, params,
-    pose_rec, cmd_rec, wheel_rec, um_rec, x_rec, un_rec, u_rec, cost_rec, clip_rec, par_rec,
-):  # fmt: skip
+    k0: Any, k1: Any, pose_d: Any, v_d: Any, om_d: Any, dt: Any, periods: Any, kind: Any, pf: Any,
+    pp: Any, scales: Any, noise: Any, slip: Any, gp: Any, ni: Any, nf: Any, sizes: Any, acts: Any,
+    in_off: Any, in_scale: Any, exc: Any, n_updates: Any, pose: Any, kin_w: Any, wd_w: Any,
+    pid: Any, params: Any, pose_rec: Any, cmd_rec: Any, wheel_rec: Any, um_rec: Any, x_rec: Any,
+    un_rec: Any, u_rec: Any, cost_rec: Any, clip_rec: Any, par_rec: Any,
+) -> None:  # fmt: skip
     """:func:`advance_serial` with the robots spread over the cores."""
     for i in numba.prange(pose.shape[0]):
         _robot(

@@ -7,10 +7,11 @@ simulate records. Every random number is drawn here, before the kernel runs, fro
 generators the Python classes hold after their reset (so both paths draw the same numbers), and
 the controller's learned state (weights, update count, teacher states) is written back after.
 
-Supported: the controllers :class:`Feedforward`, :class:`PidTv` and :class:`NnPid` (any
-configuration: every mode, input kind, activation, depth, warm start and excitation), exactly
-those classes; the :class:`KinematicPlant` inside any of the standard disturbances of
-plants/disturbances.py, each at most once and nested in the order of ``COMBINED_ORDER``.
+Supported: the controllers :class:`Feedforward`, :class:`PidTv`, :class:`Kanayama`,
+:class:`NnPid` (any configuration: every mode, input kind, activation, depth, warm start and
+excitation) and :class:`NnFrozen` (a trained model driving alone), exactly those classes; the
+:class:`KinematicPlant` inside any of the standard disturbances of plants/disturbances.py, each
+at most once and nested in the order of ``COMBINED_ORDER``.
 """
 
 from __future__ import annotations
@@ -21,6 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from nnpid.controllers.feedforward import Feedforward
+from nnpid.controllers.kanayama import Kanayama
+from nnpid.controllers.mlp import flatten
+from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.nn_pid import NnPid
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
 from nnpid.engine import kernels as K
@@ -58,7 +62,7 @@ class CompiledPlant:
     """A reset plant as the kernels' arrays: flags, floats, per-robot scales, the start pose
     (an offset applied) and the random draws of the whole episode."""
 
-    layers: list
+    layers: list[Plant]
     core: KinematicPlant
     flags: np.ndarray
     floats: np.ndarray
@@ -66,7 +70,7 @@ class CompiledPlant:
     start: np.ndarray
 
 
-def _layers(plant: Plant) -> tuple[list, KinematicPlant] | None:
+def _layers(plant: Plant) -> tuple[list[Plant], KinematicPlant] | None:
     """The wrappers from the outermost in and the kinematic plant at the core, or None."""
     layers = []
     while type(plant) in _LAYERS:
@@ -132,7 +136,7 @@ def _draws(plant: CompiledPlant, n_steps: int, dt: float) -> tuple[np.ndarray, .
 class CompiledController:
     """A reset controller as the kernels' arrays (the NN ones empty for the others)."""
 
-    controller: Feedforward | PidTv | NnPid
+    controller: Feedforward | PidTv | Kanayama | NnPid | NnFrozen
     kind: int
     gains: np.ndarray
     ints: np.ndarray
@@ -160,6 +164,14 @@ def compile_controller(controller: object, n_robots: int) -> CompiledController 
         return CompiledController(controller, K.PID_TV, _gains(controller.gains),
                                   np.zeros(5, np.int64), np.zeros(9), none, none, empty, empty,
                                   np.zeros((n_robots, 0)))  # fmt: skip
+    if type(controller) is Kanayama:
+        g = controller.gains
+        gains = np.array([g.k_x, g.k_y, g.k_theta, *np.zeros(6)])
+        return CompiledController(controller, K.KANAYAMA, gains, np.zeros(5, np.int64),
+                                  np.zeros(9), none, none, empty, empty,
+                                  np.zeros((n_robots, 0)))  # fmt: skip
+    if type(controller) is NnFrozen:
+        return _frozen(controller, n_robots)
     if type(controller) is not NnPid:
         return None
     c = controller.config
@@ -182,6 +194,24 @@ def compile_controller(controller: object, n_robots: int) -> CompiledController 
         np.array([_ACTIVATIONS[a] for a in c.activations], np.int64),
         np.ascontiguousarray(offset), np.ascontiguousarray(scale),
         np.ascontiguousarray(np.concatenate(parts, axis=1)),
+    )  # fmt: skip
+
+
+def _frozen(controller: NnFrozen, n_robots: int) -> CompiledController:
+    """A trained model driving alone (nn_frozen.py): a frozen network on "model" inputs whose
+    teacher states integrate on the network's own clipping (mode NETWORK)."""
+    model = controller.model
+    network = model.network
+    ints = np.array([len(network.sizes) - 1, K.NETWORK, K.MODEL, 0, 0], np.int64)
+    floats = np.array([0.0, 0.0, *model.output_scale, 0.0, 0.0, 1.0, 1.0, 0.0])
+    params = flatten([w[None] for w in model.weights], [b[None] for b in model.biases])
+    return CompiledController(
+        controller, K.NN_PID, _gains(model.teacher), ints, floats,
+        np.asarray(network.sizes, np.int64),
+        np.array([_ACTIVATIONS[a] for a in network.activations], np.int64),
+        np.ascontiguousarray(model.input_offset, dtype=float),
+        np.ascontiguousarray(model.input_scale, dtype=float),
+        np.ascontiguousarray(np.repeat(params, n_robots, axis=0), dtype=float),
     )  # fmt: skip
 
 
@@ -214,13 +244,13 @@ def run(
     pose_d, v_d, omega_d = (np.ascontiguousarray(a, dtype=float) for a in (pose_d, v_d, omega_d))
     noise, slip, periods = _draws(plant, n, dt)
     nn = controller.kind == K.NN_PID
-    kt = n if telemetry and controller.kind != K.FEEDFORWARD else 0
+    kt = n if telemetry and controller.kind in (K.PID_TV, K.NN_PID) else 0
     kn = kt if nn else 0
     n_in = int(controller.sizes[0]) if nn else 0
-    n_exc = 0
+    ints = controller.ints
+    learns = nn and ints[K.N_INPUTS] == K.MODEL and ints[K.N_MODE] < K.FROZEN
+    n_exc = int(ints[K.N_EXC]) if learns else 0
     ctl = controller.controller
-    if nn and ctl.config.inputs == "model" and ctl.config.mode != "frozen":  # type: ignore[union-attr]
-        n_exc = ctl.config.excitation_samples  # type: ignore[union-attr]
     pose = np.ascontiguousarray(plant.start, dtype=float)
     rec = {
         "pose": np.zeros((m, n, 3)), "cmd": np.zeros((m, n, 2)), "wheel": np.zeros((m, n, 2)),
@@ -248,12 +278,14 @@ def run(
             rec["u_m"], rec["x"], rec["u_n"], rec["u"], rec["cost"], rec["clipped"],
             rec["params"],
         )  # fmt: skip
-    _write_back(controller, state[3], n)
+    _write_back(controller, state[3], n, rec["u"])
     _plant_back(plant, state, rec["cmd"], rec["wheel"], noise)
-    if controller.kind == K.FEEDFORWARD or not telemetry:
+    if controller.kind in (K.FEEDFORWARD, K.KANAYAMA) or not telemetry:
         extra = {}
     elif controller.kind == K.PID_TV:
         extra = {"u_m": rec["u_m"]}
+    elif isinstance(ctl, NnFrozen):
+        extra = {"u_n": rec["u"]}
     else:
         extra = {k: rec[k] for k in ("cost", "x", "u_m", "u_n", "u", "clipped", "params")}
     return Signals(rec["pose"], rec["cmd"], rec["wheel"], extra)
@@ -279,16 +311,23 @@ def _plant_back(plant: CompiledPlant, state: tuple[np.ndarray, ...], cmd: np.nda
     plant.core._pose, plant.core._wheels = pose.copy(), kin_w.copy()
 
 
-def _write_back(controller: CompiledController, pid: np.ndarray, n_steps: int) -> None:
+def _write_back(
+    controller: CompiledController, pid: np.ndarray, n_steps: int, u: np.ndarray
+) -> None:
     """The learned state after the episode into the Python controller (keep_learned goes on
-    from it): the weights and update count of a network, the teacher's states."""
+    from it): the weights and update count of a network, the teacher's states (a frozen
+    model's own states and last command)."""
     ctl = controller.controller
-    if isinstance(ctl, Feedforward):
+    if isinstance(ctl, Feedforward | Kanayama):
         return
-    teacher = ctl.teacher if isinstance(ctl, NnPid) else ctl
-    teacher.states.integral = pid[:, 6:9].copy()
-    teacher.states.derivative = pid[:, 3:6].copy()
-    teacher.states._previous = pid[:, 0:3].copy()
+    states = ctl.teacher.states if isinstance(ctl, NnPid) else ctl.states
+    states.integral = pid[:, 6:9].copy()
+    states.derivative = pid[:, 3:6].copy()
+    states._previous = pid[:, 0:3].copy()
+    if isinstance(ctl, NnFrozen):
+        if u.shape[1]:
+            ctl._u = u[:, -1].copy()
+        return
     if not isinstance(ctl, NnPid):
         return
     column = 0
