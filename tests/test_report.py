@@ -425,3 +425,14 @@ def test_figure_titles_carry_no_number_of_their_own(repro: Reproduction) -> None
     for stem, maker in figures.FIGURES.items():
         text = maker(repro).get_suptitle()
         assert text and not re.match(r"Figure\s*\d", text), (stem, text)
+
+
+def test_the_literal_feedforwards_gap_is_measured_on_the_references(repro: Reproduction) -> None:
+    """The paper's Ω_d = V_d κ differs from the exact step's; the report printed feedforward's
+    own Ω − Ω_d (0 by construction) as that gap."""
+    evaluations = dict(repro.evaluations, feedforward_paper=repro.evaluations["pid_tv"])
+    text = comparison.differences(replace(repro, evaluations=evaluations))
+    literal = repro.reference.with_paper_feedforward()
+    gap = float(np.abs(repro.reference.omega - literal.omega).max())
+    assert gap > 1e-4
+    assert f"Ω − Ω_d of up to {tables.fixed(gap * 1e3)} mrad/s" in text

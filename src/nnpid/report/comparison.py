@@ -145,12 +145,15 @@ def differences(repro: Reproduction) -> str:
         )
     if "feedforward_paper" in ev:
         ffp = ev["feedforward_paper"].metrics
+        literal = ref.with_paper_feedforward()  # what the exact feedforward (ref's) differs by
+        gap_v, gap_omega = (float(np.abs(a - b).max()) for a, b in
+                            ((ref.v, literal.v), (ref.omega, literal.omega)))  # fmt: skip
         lines.append(
             "- **The paper's literal feedforward** (V_d = chord/Δt, eq. 13; Ω_d = V_d κ, "
             "eqs. 14–15) is not what the exact step needs: alone it drifts to "
             f"{_mm(ffp.max_position_error_m)}, and a robot that tracks the path exactly needs "
-            f"Ω − Ω_d of up to {fixed(ffp.max_angular_velocity_error_radps * 1e3)} mrad/s "
-            "against it. `nn_pid_paper` is run on it."
+            f"V − V_d of up to {fixed(gap_v * 1e3)} mm/s and Ω − Ω_d of up to "
+            f"{fixed(gap_omega * 1e3)} mrad/s against it. `nn_pid_paper` is run on it."
         )
     if "pid_tv" in ev:
         lines.append(

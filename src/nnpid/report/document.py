@@ -203,7 +203,8 @@ def captions(repro: Reproduction, paper: bool) -> dict[str, str]:
         "fig08_tracking": f"the desired path against every controller's last lap, `{primary}` in "
         "bold, "
         f"with a zoom on its largest position error ({delta})",
-        "fig09_errors": f"e_x, e_y (mm) and e_θ (rad) of `{primary}` over the reported lap"
+        "fig09_errors": f"the position errors e_x, e_y (mm) and the posture error e_θ (rad) of "
+        f"`{primary}` over the reported lap"
         + (f", {', '.join(f'`{n}`' for n in others[:3])} faint" if others else "")
         + ", direction-change points dashed",
         "fig10_velocities": f"the commanded V, Ω of `{primary}` (dark line) against the "
