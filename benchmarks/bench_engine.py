@@ -23,12 +23,21 @@ import re
 import subprocess
 import time
 from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
 
 from nnpid.config import Config
 from nnpid.controllers.feedforward import Feedforward
+from nnpid.controllers.kanayama import Kanayama
+from nnpid.controllers.mlp import Mlp
+from nnpid.controllers.mpc import LtvMpc
+from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.nn_pid import NnPid, NnPidConfig
 from nnpid.controllers.pid_tv import PidTv
+from nnpid.controllers.pure_pursuit import RegulatedPurePursuit
 from nnpid.engine import loop
+from nnpid.learning.model import INPUTS, Model
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.sim import simulate
 
@@ -43,6 +52,28 @@ class _OraclePid(PidTv):
 
 class _OracleFf(Feedforward):
     pass
+
+
+class _OracleKanayama(Kanayama):
+    pass
+
+
+class _OracleRpp(RegulatedPurePursuit):
+    pass
+
+
+class _OracleFrozen(NnFrozen):
+    pass
+
+
+def _model(config: Config) -> Model:
+    """A stand-in for a model of `nnpid train` with the default's architecture (11-16-16-2)."""
+    network = Mlp((len(INPUTS), 16, 16, 2), ("tanh", "tanh", "linear"))
+    weights, biases = network.init(np.random.default_rng(0), 1)
+    return Model(network=network, weights=tuple(w[0] for w in weights),
+                 biases=tuple(b[0] for b in biases), input_offset=np.zeros(len(INPUTS)),
+                 input_scale=np.asarray(config.nn_pid.feature_scale),
+                 output_scale=np.array([0.3, 2.0]), teacher=config.pid_tv)  # fmt: skip
 
 
 CLOCK = time.process_time  # CPU seconds of this process (all its threads): --clock wall changes
@@ -136,9 +167,14 @@ def main() -> None:
             if m == 1:
                 print(f"  M = 1, two paper laps: {seconds * 1e3:.3f} ms")
     print("\nµs per robot-step through simulate, M = 1 (engine | numpy oracle)")
+    model = _model(config)
     cases = [
         ("feedforward", Feedforward, _OracleFf),
         ("pid_tv", lambda: PidTv(config.pid_tv), lambda: _OraclePid(config.pid_tv)),
+        ("kanayama", lambda: Kanayama(config.kanayama),
+         lambda: _OracleKanayama(config.kanayama)),
+        ("rpp", lambda: RegulatedPurePursuit(config.rpp), lambda: _OracleRpp(config.rpp)),
+        ("nn_pid_frozen", lambda: NnFrozen(model), lambda: _OracleFrozen(model)),
         ("nn_pid_paper", lambda: NnPid(config.nn_pid_paper),
          lambda: _OracleNn(config.nn_pid_paper)),
         ("nn_pid", lambda: NnPid(config.nn_pid), lambda: _OracleNn(config.nn_pid)),
@@ -153,6 +189,20 @@ def main() -> None:
         print(
             f"  {name:>13}: {times[0]:8.2f} µs | {times[1]:8.2f} µs  ({times[1] / times[0]:.0f}×)"
         )
+    first = slice(0, 200)
+    short = replace(ref, t=ref.t[first], pose=ref.pose[first], v=ref.v[first],
+                    omega=ref.omega[first], kappa=ref.kappa[first], s=ref.s[first],
+                    lap=ref.lap[first])  # fmt: skip
+    print("\nLTV-MPC (the Python path only; one OSQP problem per robot and step), first 200 "
+          "samples, µs per robot-step")
+    for m in (1, 10):
+
+        def mpc(m: int = m) -> None:
+            simulate(LtvMpc(config.mpc), KinematicPlant(config.robot), short, robot=config.robot,
+                     n_robots=m, seed=0)  # fmt: skip
+
+        mpc()
+        print(f"  M = {m:>3}: {best(1, mpc) / (m * short.n_samples) * 1e6:8.1f} µs")
     print(f"\nload average after: {os.getloadavg()}")
 
 

@@ -20,6 +20,7 @@ from nnpid.controllers.mlp import Mlp
 from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.nn_pid import NnPid, NnPidConfig, online_variant, paper_variant
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
+from nnpid.controllers.pure_pursuit import RegulatedPurePursuit, RppParams
 from nnpid.engine import cache, loop
 from nnpid.learning.model import INPUTS, Model
 from nnpid.plants.disturbances import (
@@ -55,6 +56,10 @@ class OracleKanayama(Kanayama):
 
 
 class OracleFrozen(NnFrozen):
+    pass
+
+
+class OracleRpp(RegulatedPurePursuit):
     pass
 
 
@@ -97,6 +102,15 @@ def _pair(name: str) -> tuple[object, object]:
         return Kanayama(), OracleKanayama()
     if name == "nn_pid_frozen":
         return NnFrozen(MODEL), OracleFrozen(MODEL)
+    if name == "rpp":
+        return RegulatedPurePursuit(), OracleRpp()
+    if name == "rpp_fixed":  # a fixed lookahead, no regulation, a window the path outruns
+        params = RppParams(
+            use_velocity_scaled_lookahead_dist=False,
+            use_regulated_linear_velocity_scaling=False,
+            search_window=4,
+        )
+        return RegulatedPurePursuit(params), OracleRpp(params)
     return NnPid(NN_CONFIGS[name]), OracleNn(NN_CONFIGS[name])
 
 
@@ -136,7 +150,8 @@ def _both(name: str, disturbance: str, n_robots: int, seed: int = 7) -> tuple[Ru
 
 @pytest.mark.parametrize("disturbance", DISTURBANCES)
 @pytest.mark.parametrize(
-    "name", ["feedforward", "pid_tv", "kanayama", "nn_pid", "nn_pid_paper", "nn_pid_frozen"]
+    "name",
+    ["feedforward", "pid_tv", "kanayama", "rpp", "nn_pid", "nn_pid_paper", "nn_pid_frozen"],
 )
 def test_engine_equals_the_oracle_for_every_disturbance(name: str, disturbance: str) -> None:
     _assert_equal(*_both(name, disturbance, 3))
@@ -150,7 +165,7 @@ def test_engine_equals_the_oracle_for_every_network_configuration(name: str) -> 
 
 
 @pytest.mark.parametrize("n_robots", [1, 63, 64, 65])
-@pytest.mark.parametrize("name", ["pid_tv", "kanayama", "nn_pid_paper", "nn_pid_frozen"])
+@pytest.mark.parametrize("name", ["pid_tv", "kanayama", "rpp", "nn_pid_paper", "nn_pid_frozen"])
 def test_engine_equals_the_oracle_at_every_batch_size(name: str, n_robots: int) -> None:
     _assert_equal(*_both(name, "combined", n_robots))
 
@@ -283,3 +298,18 @@ def test_a_frozen_models_states_are_the_oracles_after_a_run() -> None:
                                    rtol=0, atol=1e-10)  # fmt: skip
     np.testing.assert_allclose(fast.telemetry()["u_n"], slow.telemetry()["u_n"], atol=1e-10)
     assert np.any(fast.states.integral != 0)
+
+
+def test_rpp_without_its_options_equals_the_oracle_and_so_does_its_state_after_a_run() -> None:
+    """A fixed lookahead, no curvature heuristic, a 4-sample window (the carrot past the
+    window's end); the closest sample, last command and telemetry left as the Python class's."""
+    _assert_equal(*_both("rpp_fixed", "combined", 3))
+    fast, slow = RegulatedPurePursuit(), OracleRpp()
+    for controller in (fast, slow):
+        simulate(controller, make_plant("combined"), REF, n_robots=2, seed=1)
+    np.testing.assert_array_equal(fast._index, slow._index)
+    for name in ("_last_v", "_last_omega"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-10)
+    assert set(fast.telemetry()) == set(slow.telemetry())
+    for key, value in slow.telemetry().items():
+        np.testing.assert_allclose(fast.telemetry()[key], value, rtol=0, atol=1e-10)

@@ -2,12 +2,14 @@
 
 Each law is written once here, as numba code on one robot's scalars: the PID-TV (eq. 12,
 controllers/pid_tv.py), the NN-PID's perceptron forward pass (eq. 8) and its online step of
-eq. (10) (controllers/nn_pid.py, controllers/mlp.py), the feedforward, and the kinematic plant
-(eq. 2, exact) with the standard disturbances of plants/disturbances.py as flags. The Python
-classes hold the parameters and the seeds; :mod:`nnpid.engine.loop` turns them into these
-arrays, draws every random number in advance from the same generators (so the draws are the
-classes' own), and calls :func:`advance_serial` or :func:`advance_parallel` (robots over the
-cores, for large M). Robots are independent: robot i's steps are the same whatever M.
+eq. (10) (controllers/nn_pid.py, controllers/mlp.py; also nn_frozen.py's trained network alone),
+the feedforward, Kanayama's law (kanayama.py), regulated pure pursuit (pure_pursuit.py), and
+the kinematic plant (eq. 2, exact) with the standard disturbances of plants/disturbances.py as
+flags. The Python classes hold the parameters and the seeds; :mod:`nnpid.engine.loop` turns
+them into these arrays, draws every random number in advance from the same generators (so the
+draws are the classes' own), and calls :func:`advance_serial` or :func:`advance_parallel`
+(robots over the cores, for large M). Robots are independent: robot i's steps are the same
+whatever M.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
-FEEDFORWARD, PID_TV, NN_PID, KANAYAMA = 0, 1, 2, 3  # controller kinds
+FEEDFORWARD, PID_TV, NN_PID, KANAYAMA, RPP = 0, 1, 2, 3, 4  # controller kinds
 # NnPidConfig.mode; NETWORK: the network alone, integrating on its own clipping (NnFrozen)
 ONLINE, TEACHER, FROZEN, NETWORK = 0, 1, 2, 3
 PAPER, ROBOT, ROBOT_FF, MODEL = 0, 1, 2, 3  # NnPidConfig.inputs
@@ -39,6 +41,11 @@ N_LAYERS, N_MODE, N_INPUTS, N_EXC, N_TR = 0, 1, 2, 3, 4
 # NN floats (`nf`): α, half-life (0: none), output scale (2), trust region (2), v_scale,
 # omega_scale, excitation spread
 F_LR, F_HALF, F_OUT, F_TR, F_VS, F_OS, F_SPREAD = 0, 1, 2, 4, 6, 7, 8
+# RPP ints (`ni`, after the NN ones): velocity-scaled lookahead, regulated speed, search window
+R_SCALED, R_REGULATED, R_WINDOW = 5, 6, 7
+# RPP floats (`nf`): desired_linear_vel, lookahead_dist, its min, max, time, the regulated
+# speed's min radius and min speed, along_track_gain, max_angular_vel, max_linear_accel
+R_VMAX, R_LDIST, R_LMIN, R_LMAX, R_LTIME, R_RMIN, R_VMIN, R_KS, R_WMAX, R_ACCEL = range(10)
 
 # Every kernel is cached on disk (engine/cache.py). No fastmath: reassociated sums changed a
 # runaway network's last bits enough to leave the oracle's 1e-10 (tests/test_engine.py).
@@ -250,17 +257,95 @@ def _backward(
                 s[j] = s_new[j] * _slope(code, a[first + j])
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _rpp(k: Any, x: Any, y: Any, th: Any, pose_d: Any, v_d: Any, s_d: Any, dt: Any, ri: Any,
+         rf: Any, st: Any, tel: Any) -> tuple[float, float, bool]:  # fmt: skip
+    """Regulated pure pursuit (controllers/pure_pursuit.py, steps 1-5 of its docstring) for one
+    robot at step k from its measured pose: (V, Ω, whether the pose was not finite); st: its
+    state (closest sample, last V, last Ω, whether it has commanded) in place, tel: ℓ, κ, e_s
+    and the carrot (x, y) of this step."""
+    n, window = pose_d.shape[0], ri[R_WINDOW]
+    if st[3] == 0.0:  # before its first command the robot drives the feedforward
+        st[1], st[2], st[3] = min(max(v_d[k], 0.0), rf[R_VMAX]), 0.0, 1.0
+    index = int(st[0])
+    valid = math.isfinite(x) and math.isfinite(y) and math.isfinite(th)
+    if not valid:  # any finite stand-in
+        x, y, th = pose_d[index, 0], pose_d[index, 1], pose_d[index, 2]
+    else:  # the closest sample, searched forward from the last one
+        best, nearest = index, math.inf
+        for w in range(window):
+            j = min(index + w, n - 1)
+            dx, dy = pose_d[j, 0] - x, pose_d[j, 1] - y
+            d2 = dx * dx + dy * dy
+            if d2 < nearest:
+                best, nearest = j, d2
+        index = best
+    last_v = st[1]
+    if ri[R_SCALED]:
+        lookahead = min(max(abs(last_v) * rf[R_LTIME], rf[R_LMIN]), rf[R_LMAX])
+    else:
+        lookahead = rf[R_LDIST]
+    first = -1  # the carrot: the first window sample at distance >= ℓ, on the segment into it
+    for w in range(window):
+        j = min(index + w, n - 1)
+        dx, dy = pose_d[j, 0] - x, pose_d[j, 1] - y
+        if math.sqrt(dx * dx + dy * dy) >= lookahead:
+            first = w
+            break
+    if first >= 0:
+        j_in, j_out = min(index + max(first - 1, 0), n - 1), min(index + first, n - 1)
+        sx, sy = pose_d[j_in, 0], pose_d[j_in, 1]
+        ux, uy = pose_d[j_out, 0] - sx, pose_d[j_out, 1] - sy
+    else:  # past the window's end: along its last sample's heading
+        j_end = min(index + window - 1, n - 1)
+        sx, sy = pose_d[j_end, 0], pose_d[j_end, 1]
+        ux, uy = math.cos(pose_d[j_end, 2]), math.sin(pose_d[j_end, 2])
+    ox, oy = sx - x, sy - y  # circle_exit
+    qa = max(ux * ux + uy * uy, 1e-300)
+    qb = ox * ux + oy * uy
+    qc = (ox * ox + oy * oy) - lookahead * lookahead
+    t = max((-qb + math.sqrt(max(qb * qb - qa * qc, 0.0))) / qa, 0.0)
+    if first >= 0:
+        t = min(t, 1.0) if first > 0 else 1.0
+    cx, cy = sx + t * ux, sy + t * uy
+    c, sn = math.cos(th), math.sin(th)
+    rx, ry = cx - x, cy - y
+    fx, fy = c * rx + sn * ry, -sn * rx + c * ry  # the carrot in the robot frame (eq. 4)
+    dist2 = fx * fx + fy * fy
+    kappa = 2 * fy / max(dist2, 1e-3) if dist2 > 1e-3 else 0.0
+    nx, ny, nth = pose_d[index, 0], pose_d[index, 1], pose_d[index, 2]
+    s_robot = s_d[index] + ((x - nx) * math.cos(nth) + (y - ny) * math.sin(nth))
+    along = s_d[k] - s_robot
+    v = min(max(v_d[k] + rf[R_KS] * along, 0.0), rf[R_VMAX])
+    if ri[R_REGULATED]:  # the curvature heuristic
+        raw = v
+        radius = 1.0 / max(abs(kappa), 1e-12)
+        scaled = raw * radius / rf[R_RMIN] if radius < rf[R_RMIN] else raw
+        v = min(max(scaled, rf[R_VMIN]), raw)
+    step = rf[R_ACCEL] * dt
+    v = min(max(v, last_v - step), last_v + step)
+    om = min(max(v * kappa, -rf[R_WMAX]), rf[R_WMAX])
+    if not valid:  # hold the last command
+        v, om = last_v, st[2]
+    else:
+        st[0] = index
+    st[1], st[2] = v, om
+    tel[0], tel[1], tel[2], tel[3], tel[4] = lookahead, kappa, along, cx, cy
+    return v, om, not valid
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _robot(
-    i: Any, k0: Any, k1: Any, pose_d: Any, v_d: Any, om_d: Any, dt: Any, periods: Any, kind: Any,
-    pf: Any, pp: Any, scales: Any, noise: Any, slip: Any, gp: Any, ni: Any, nf: Any, sizes: Any,
-    acts: Any, in_off: Any, in_scale: Any, exc: Any, n_updates: Any, pose: Any, kin_w: Any,
-    wd_w: Any, pid: Any, params: Any, pose_rec: Any, cmd_rec: Any, wheel_rec: Any, um_rec: Any,
-    x_rec: Any, un_rec: Any, u_rec: Any, cost_rec: Any, clip_rec: Any, par_rec: Any,
+    i: Any, k0: Any, k1: Any, pose_d: Any, v_d: Any, om_d: Any, s_d: Any, dt: Any, periods: Any,
+    kind: Any, pf: Any, pp: Any, scales: Any, noise: Any, slip: Any, gp: Any, ni: Any, nf: Any,
+    sizes: Any, acts: Any, in_off: Any, in_scale: Any, exc: Any, n_updates: Any, pose: Any,
+    kin_w: Any, wd_w: Any, pid: Any, params: Any, pose_rec: Any, cmd_rec: Any, wheel_rec: Any,
+    um_rec: Any, x_rec: Any, un_rec: Any, u_rec: Any, cost_rec: Any, clip_rec: Any, par_rec: Any,
+    idx_rec: Any, rpp_rec: Any,
 ) -> None:  # fmt: skip
     """Steps k0 … k1 − 1 of robot i; its state (pose, wheels, PID states, weights) in place."""
     n_steps = pose_d.shape[0]
-    record = um_rec.shape[1] > 0
+    record = um_rec.shape[1] > 0 or idx_rec.shape[1] > 0
     r, track = pp[P_R], pp[P_L]
     sr, sl = scales[i, 0], scales[i, 1]
     n_sub = pf[P_SUBSTEPS]
@@ -287,6 +372,7 @@ def _robot(
     g = np.zeros(2 * n_cols)
     s, s_new = np.zeros(width * n_cols), np.zeros(width * n_cols)
     p = params[i]
+    tel = np.zeros(5)
     for k in range(k0, k1):
         x, y, th = pose[i, 0], pose[i, 1], pose[i, 2]
         pose_rec[i, k, 0], pose_rec[i, k, 1], pose_rec[i, k, 2] = x, y, th
@@ -294,7 +380,13 @@ def _robot(
             x, y, th = x + noise[i, k, 0], y + noise[i, k, 1], th + noise[i, k, 2]
         vd, wd = v_d[k], om_d[k]
         v, om = vd, wd
-        if kind == KANAYAMA:  # Kanayama et al. (1990), controllers/kanayama.py
+        if kind == RPP:
+            v, om, invalid = _rpp(k, x, y, th, pose_d, v_d, s_d, dt, ni, nf, pid[i], tel)
+            if record:
+                idx_rec[i, k], clip_rec[i, k] = int(pid[i, 0]), invalid
+                for j in range(5):
+                    rpp_rec[i, k, j] = tel[j]
+        elif kind == KANAYAMA:  # Kanayama et al. (1990), controllers/kanayama.py
             ex, ey, eth = pose_d[k, 0] - x, pose_d[k, 1] - y, _wrap(pose_d[k, 2] - th)
             c, sn = math.cos(th), math.sin(th)
             e0, e1, e2 = c * ex + sn * ey, -sn * ex + c * ey, eth  # eq. (4)
@@ -481,35 +573,37 @@ def _wheels_step(
 
 @numba.njit(cache=True, error_model="numpy")
 def advance_serial(
-    k0: Any, k1: Any, pose_d: Any, v_d: Any, om_d: Any, dt: Any, periods: Any, kind: Any, pf: Any,
-    pp: Any, scales: Any, noise: Any, slip: Any, gp: Any, ni: Any, nf: Any, sizes: Any, acts: Any,
-    in_off: Any, in_scale: Any, exc: Any, n_updates: Any, pose: Any, kin_w: Any, wd_w: Any,
-    pid: Any, params: Any, pose_rec: Any, cmd_rec: Any, wheel_rec: Any, um_rec: Any, x_rec: Any,
-    un_rec: Any, u_rec: Any, cost_rec: Any, clip_rec: Any, par_rec: Any,
+    k0: Any, k1: Any, pose_d: Any, v_d: Any, om_d: Any, s_d: Any, dt: Any, periods: Any, kind: Any,
+    pf: Any, pp: Any, scales: Any, noise: Any, slip: Any, gp: Any, ni: Any, nf: Any, sizes: Any,
+    acts: Any, in_off: Any, in_scale: Any, exc: Any, n_updates: Any, pose: Any, kin_w: Any,
+    wd_w: Any, pid: Any, params: Any, pose_rec: Any, cmd_rec: Any, wheel_rec: Any, um_rec: Any,
+    x_rec: Any, un_rec: Any, u_rec: Any, cost_rec: Any, clip_rec: Any, par_rec: Any, idx_rec: Any,
+    rpp_rec: Any,
 ) -> None:  # fmt: skip
     """Every robot through steps k0 … k1 − 1, one after the other."""
     for i in range(pose.shape[0]):
         _robot(
-            i, k0, k1, pose_d, v_d, om_d, dt, periods, kind, pf, pp, scales, noise, slip,
-            gp, ni, nf, sizes, acts, in_off, in_scale, exc, n_updates,
-            pose, kin_w, wd_w, pid, params,
-            pose_rec, cmd_rec, wheel_rec, um_rec, x_rec, un_rec, u_rec, cost_rec, clip_rec, par_rec,
+            i, k0, k1, pose_d, v_d, om_d, s_d, dt, periods, kind, pf, pp, scales, noise, slip, gp,
+            ni, nf, sizes, acts, in_off, in_scale, exc, n_updates, pose, kin_w, wd_w, pid, params,
+            pose_rec, cmd_rec, wheel_rec, um_rec, x_rec, un_rec, u_rec, cost_rec, clip_rec,
+            par_rec, idx_rec, rpp_rec,
         )  # fmt: skip
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
 def advance_parallel(
-    k0: Any, k1: Any, pose_d: Any, v_d: Any, om_d: Any, dt: Any, periods: Any, kind: Any, pf: Any,
-    pp: Any, scales: Any, noise: Any, slip: Any, gp: Any, ni: Any, nf: Any, sizes: Any, acts: Any,
-    in_off: Any, in_scale: Any, exc: Any, n_updates: Any, pose: Any, kin_w: Any, wd_w: Any,
-    pid: Any, params: Any, pose_rec: Any, cmd_rec: Any, wheel_rec: Any, um_rec: Any, x_rec: Any,
-    un_rec: Any, u_rec: Any, cost_rec: Any, clip_rec: Any, par_rec: Any,
+    k0: Any, k1: Any, pose_d: Any, v_d: Any, om_d: Any, s_d: Any, dt: Any, periods: Any, kind: Any,
+    pf: Any, pp: Any, scales: Any, noise: Any, slip: Any, gp: Any, ni: Any, nf: Any, sizes: Any,
+    acts: Any, in_off: Any, in_scale: Any, exc: Any, n_updates: Any, pose: Any, kin_w: Any,
+    wd_w: Any, pid: Any, params: Any, pose_rec: Any, cmd_rec: Any, wheel_rec: Any, um_rec: Any,
+    x_rec: Any, un_rec: Any, u_rec: Any, cost_rec: Any, clip_rec: Any, par_rec: Any, idx_rec: Any,
+    rpp_rec: Any,
 ) -> None:  # fmt: skip
     """:func:`advance_serial` with the robots spread over the cores."""
     for i in numba.prange(pose.shape[0]):
         _robot(
-            i, k0, k1, pose_d, v_d, om_d, dt, periods, kind, pf, pp, scales, noise, slip,
-            gp, ni, nf, sizes, acts, in_off, in_scale, exc, n_updates,
-            pose, kin_w, wd_w, pid, params,
-            pose_rec, cmd_rec, wheel_rec, um_rec, x_rec, un_rec, u_rec, cost_rec, clip_rec, par_rec,
+            i, k0, k1, pose_d, v_d, om_d, s_d, dt, periods, kind, pf, pp, scales, noise, slip, gp,
+            ni, nf, sizes, acts, in_off, in_scale, exc, n_updates, pose, kin_w, wd_w, pid, params,
+            pose_rec, cmd_rec, wheel_rec, um_rec, x_rec, un_rec, u_rec, cost_rec, clip_rec,
+            par_rec, idx_rec, rpp_rec,
         )  # fmt: skip

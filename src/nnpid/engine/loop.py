@@ -9,7 +9,8 @@ the controller's learned state (weights, update count, teacher states) is writte
 
 Supported: the controllers :class:`Feedforward`, :class:`PidTv`, :class:`Kanayama`,
 :class:`NnPid` (any configuration: every mode, input kind, activation, depth, warm start and
-excitation) and :class:`NnFrozen` (a trained model driving alone), exactly those classes; the
+excitation), :class:`NnFrozen` (a trained model driving alone) and
+:class:`RegulatedPurePursuit`, exactly those classes; the
 :class:`KinematicPlant` inside any of the standard disturbances of plants/disturbances.py, each
 at most once and nested in the order of ``COMBINED_ORDER``.
 """
@@ -27,6 +28,7 @@ from nnpid.controllers.mlp import flatten
 from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.nn_pid import NnPid
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
+from nnpid.controllers.pure_pursuit import RegulatedPurePursuit
 from nnpid.engine import kernels as K
 from nnpid.engine.cache import announce
 from nnpid.learning.model import INPUTS
@@ -136,7 +138,7 @@ def _draws(plant: CompiledPlant, n_steps: int, dt: float) -> tuple[np.ndarray, .
 class CompiledController:
     """A reset controller as the kernels' arrays (the NN ones empty for the others)."""
 
-    controller: Feedforward | PidTv | Kanayama | NnPid | NnFrozen
+    controller: Feedforward | PidTv | Kanayama | NnPid | NnFrozen | RegulatedPurePursuit
     kind: int
     gains: np.ndarray
     ints: np.ndarray
@@ -172,6 +174,8 @@ def compile_controller(controller: object, n_robots: int) -> CompiledController 
                                   np.zeros((n_robots, 0)))  # fmt: skip
     if type(controller) is NnFrozen:
         return _frozen(controller, n_robots)
+    if type(controller) is RegulatedPurePursuit:
+        return _rpp(controller, n_robots)
     if type(controller) is not NnPid:
         return None
     c = controller.config
@@ -215,6 +219,21 @@ def _frozen(controller: NnFrozen, n_robots: int) -> CompiledController:
     )  # fmt: skip
 
 
+def _rpp(controller: RegulatedPurePursuit, n_robots: int) -> CompiledController:
+    """Regulated pure pursuit: its switches and search window as ints, the rest as floats."""
+    p = controller.params
+    switches = (p.use_velocity_scaled_lookahead_dist, p.use_regulated_linear_velocity_scaling)
+    ints = np.array([0, 0, 0, 0, 0, *switches, p.search_window], np.int64)
+    floats = np.array([p.desired_linear_vel, p.lookahead_dist, p.min_lookahead_dist,
+                       p.max_lookahead_dist, p.lookahead_time,
+                       p.regulated_linear_scaling_min_radius,
+                       p.regulated_linear_scaling_min_speed, p.along_track_gain,
+                       p.max_angular_vel, p.max_linear_accel])  # fmt: skip
+    empty, none = np.zeros(1), np.zeros(1, np.int64)
+    return CompiledController(controller, K.RPP, np.zeros(9), ints, floats, none, none, empty,
+                              empty, np.zeros((n_robots, 0)))  # fmt: skip
+
+
 @dataclass(frozen=True)
 class Signals:
     """What one compiled run records, robots first: pose (M, K, 3), command (M, K, 2), wheel
@@ -234,18 +253,23 @@ def run(
     omega_d: np.ndarray,
     dt: float,
     *,
+    s_d: np.ndarray | None = None,
     telemetry: bool = True,
 ) -> Signals:
     """Every robot through every sample of the reference, in the compiled kernels.
 
-    telemetry=False records pose, commands and wheels only (a large batch's memory).
+    s_d: the reference's arc length (Reference.s; RPP needs it). telemetry=False records pose,
+    commands and wheels only (a large batch's memory).
     """
     m, n = len(plant.start), len(pose_d)
-    pose_d, v_d, omega_d = (np.ascontiguousarray(a, dtype=float) for a in (pose_d, v_d, omega_d))
+    s_d = np.zeros(n) if s_d is None else s_d
+    pose_d, v_d, omega_d, s_d = (np.ascontiguousarray(a, dtype=float)
+                                 for a in (pose_d, v_d, omega_d, s_d))  # fmt: skip
     noise, slip, periods = _draws(plant, n, dt)
     nn = controller.kind == K.NN_PID
-    kt = n if telemetry and controller.kind in (K.PID_TV, K.NN_PID) else 0
+    kt = n if telemetry and controller.kind in (K.PID_TV, K.NN_PID, K.RPP) else 0
     kn = kt if nn else 0
+    kr = kt if controller.kind == K.RPP else 0
     n_in = int(controller.sizes[0]) if nn else 0
     ints = controller.ints
     learns = nn and ints[K.N_INPUTS] == K.MODEL and ints[K.N_MODE] < K.FROZEN
@@ -256,10 +280,11 @@ def run(
         "pose": np.zeros((m, n, 3)), "cmd": np.zeros((m, n, 2)), "wheel": np.zeros((m, n, 2)),
         "u_m": np.zeros((m, kt, 2)), "x": np.zeros((m, kn, n_in)), "u_n": np.zeros((m, kn, 2)),
         "u": np.zeros((m, kn, 2)), "cost": np.zeros((m, kn)),
-        "clipped": np.zeros((m, kn), dtype=np.bool_),
+        "clipped": np.zeros((m, kn or kr), dtype=np.bool_),
         "params": np.zeros((m, kn, controller.params.shape[1])),
+        "index": np.zeros((m, kr), np.int64), "rpp": np.zeros((m, kr, 5)),
     }  # fmt: skip
-    state = (pose, np.zeros((m, 2)), np.zeros((m, 2)), np.zeros((m, 9)), controller.params)
+    state = (pose, np.zeros((m, 2)), np.zeros((m, 2)), _controller_state(ctl, m), controller.params)
     n_updates = ctl.n_updates_ if isinstance(ctl, NnPid) else 0
     chunk = n if n_exc == 0 else max(1, _EXCITATION_NUMBERS // (m * n_exc * 9))
     advance = K.advance_parallel if m >= PARALLEL_FROM else K.advance_serial
@@ -271,24 +296,45 @@ def run(
         else:
             exc = np.zeros((0, m, 1, 9))
         advance(
-            k0, k1, pose_d, v_d, omega_d, dt, periods, controller.kind, plant.flags,
+            k0, k1, pose_d, v_d, omega_d, s_d, dt, periods, controller.kind, plant.flags,
             plant.floats, plant.scales, noise, slip, controller.gains, controller.ints,
             controller.floats, controller.sizes, controller.activations, controller.offset,
             controller.scale, exc, n_updates, *state, rec["pose"], rec["cmd"], rec["wheel"],
             rec["u_m"], rec["x"], rec["u_n"], rec["u"], rec["cost"], rec["clipped"],
-            rec["params"],
+            rec["params"], rec["index"], rec["rpp"],
         )  # fmt: skip
-    _write_back(controller, state[3], n, rec["u"])
+    extra = _telemetry(controller, rec) if telemetry else {}
+    _write_back(controller, state[3], n, extra)
     _plant_back(plant, state, rec["cmd"], rec["wheel"], noise)
-    if controller.kind in (K.FEEDFORWARD, K.KANAYAMA) or not telemetry:
-        extra = {}
-    elif controller.kind == K.PID_TV:
-        extra = {"u_m": rec["u_m"]}
-    elif isinstance(ctl, NnFrozen):
-        extra = {"u_n": rec["u"]}
-    else:
-        extra = {k: rec[k] for k in ("cost", "x", "u_m", "u_n", "u", "clipped", "params")}
     return Signals(rec["pose"], rec["cmd"], rec["wheel"], extra)
+
+
+def _controller_state(ctl: object, m: int) -> np.ndarray:
+    """The kernels' per-robot controller state (M, 9): the PID-TV states (previous error, rate,
+    integral; zero after a reset) or RPP's closest sample, last V, last Ω, whether commanded."""
+    state = np.zeros((m, 9))
+    if isinstance(ctl, RegulatedPurePursuit):
+        state[:, 0] = ctl._index
+        if ctl._last_v is not None:
+            state[:, 1], state[:, 2], state[:, 3] = ctl._last_v, ctl._last_omega, 1.0
+    return state
+
+
+def _telemetry(controller: CompiledController, rec: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The controller's telemetry (M, K, ...) by name, as its Python class names it."""
+    ctl = controller.controller
+    if controller.kind in (K.FEEDFORWARD, K.KANAYAMA):
+        return {}
+    if controller.kind == K.PID_TV:
+        return {"u_m": rec["u_m"]}
+    if isinstance(ctl, NnFrozen):
+        return {"u_n": rec["u"]}
+    if isinstance(ctl, RegulatedPurePursuit):
+        tel = rec["rpp"]
+        return {"index": rec["index"], "lookahead": tel[..., 0], "curvature": tel[..., 1],
+                "along_track_error": tel[..., 2], "carrot": tel[..., 3:5],
+                "pose_invalid": rec["clipped"]}  # fmt: skip
+    return {k: rec[k] for k in ("cost", "x", "u_m", "u_n", "u", "clipped", "params")}
 
 
 def _plant_back(plant: CompiledPlant, state: tuple[np.ndarray, ...], cmd: np.ndarray,
@@ -312,21 +358,27 @@ def _plant_back(plant: CompiledPlant, state: tuple[np.ndarray, ...], cmd: np.nda
 
 
 def _write_back(
-    controller: CompiledController, pid: np.ndarray, n_steps: int, u: np.ndarray
+    controller: CompiledController, pid: np.ndarray, n_steps: int, extra: dict[str, np.ndarray]
 ) -> None:
     """The learned state after the episode into the Python controller (keep_learned goes on
     from it): the weights and update count of a network, the teacher's states (a frozen
-    model's own states and last command)."""
+    model's own states, RPP's closest sample and last command), the last step's telemetry."""
     ctl = controller.controller
     if isinstance(ctl, Feedforward | Kanayama):
+        return
+    if isinstance(ctl, RegulatedPurePursuit):
+        ctl._index = pid[:, 0].astype(int)
+        ctl._last_v, ctl._last_omega = pid[:, 1].copy(), pid[:, 2].copy()
+        if extra:
+            ctl._telemetry = {k: v[:, -1].copy() for k, v in extra.items()}
         return
     states = ctl.teacher.states if isinstance(ctl, NnPid) else ctl.states
     states.integral = pid[:, 6:9].copy()
     states.derivative = pid[:, 3:6].copy()
     states._previous = pid[:, 0:3].copy()
     if isinstance(ctl, NnFrozen):
-        if u.shape[1]:
-            ctl._u = u[:, -1].copy()
+        if extra:
+            ctl._u = extra["u_n"][:, -1].copy()
         return
     if not isinstance(ctl, NnPid):
         return
