@@ -59,10 +59,18 @@ def test_a_disturbed_kinematic_scenario_is_selected_by_name(tmp_path: Path, loop
     [
         (["--plant", "mujoco", "--scenario", "ice"], "", "unknown 'ice' for the mujoco plant"),
         (["--scenario", "low_friction"], "", "unknown 'low_friction' for the kinematic plant"),
-        (["--odometry"], "", "plant.odometry needs plant.kind = 'mujoco'"),
-        (["--plant", "mujoco"], "[physics]\nchassis_mass = -1.0\n", "physics.chassis_mass"),
-        (["--plant", "mujoco"], "[physics]\nfriction = 0.0\n", "physics.friction"),
-        ([], '[plant]\nkind = "bullet"\n', "plant.kind must be one of"),
+        (["--odometry"], "", "odometry: got true; expected kind = 'mujoco'"),
+        (
+            ["--plant", "mujoco"],
+            "[physics]\nchassis_mass = -1.0\n",
+            "[physics] chassis_mass: got -1.0",
+        ),
+        (["--plant", "mujoco"], "[physics]\nfriction = 0.0\n", "[physics] friction: got 0.0"),
+        (
+            [],
+            '[plant]\nkind = "bullet"\n',
+            "[plant] kind: got 'bullet'; expected 'kinematic' or 'mujoco'",
+        ),
         (["--plant", "mujoco"], "[physics]\ntimestep = 0.0015\n", "physics.timestep: the control"),
     ],
 )

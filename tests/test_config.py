@@ -35,7 +35,7 @@ def test_toml_sets_nested_fields_and_the_teacher_follows_pid_tv(tmp_path: Path) 
     assert (c.seed, c.laps, c.robot.wheel_radius, c.robot.max_wheel_speed) == (7, 3, 0.05, 12.0)
     assert c.timing.law == "profile" and c.timing.a_max == 0.2
     assert c.pid_tv.u_max == (0.2, 1.0)
-    assert c.nn_pid.teacher.zeta == 0.7 and c.nn_pid_paper.teacher.zeta == 0.7
+    assert c.taught("nn_pid").teacher.zeta == 0.7 and c.taught("nn_pid_paper").teacher.zeta == 0.7
     assert c.nn_pid.trust_region is None and c.nn_pid.network.sizes == (5, 16, 16, 2)
     assert c.nn_pid_paper.learning_rate == 0.1 and c.nn_pid_paper.inputs == "paper"
     assert c.points().shape == (4, 2)
@@ -44,18 +44,36 @@ def test_toml_sets_nested_fields_and_the_teacher_follows_pid_tv(tmp_path: Path) 
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("speed = 1\n", "unknown key 'speed'"),
-        ("[robot]\nradius = 1\n", "unknown key 'robot.radius'"),
-        ("[nn_pid]\nteacher = {}\n", "unknown key 'nn_pid.teacher'"),
-        ("[robot]\nwheel_radius = 0\n", "robot.wheel_radius must be a positive"),
-        ("[robot]\ntrack_width = -0.3\n", "robot.track_width must be a positive"),
-        ("[timing]\ndt = 0\n", "timing.dt must be a positive"),
-        ("[timing]\nv_max = -1\n", "timing.v_max must be a positive"),
-        ("[timing]\ndt = 'fast'\n", "timing.dt must be a number"),
-        ("[timing]\nlaw = 'magic'\n", "timing.law must be one of"),
-        ("[pid_tv]\nu_max = [1]\n", "pid_tv.u_max must have 2 entries"),
-        ("laps = 1\n", "laps must be >= 2"),
-        ("robot = 3\n", "robot must be a table"),
+        ("speed = 1\n", r"speed: unknown key; did you mean 'seed'\?"),
+        ("[robot]\nradius = 1\n", r"\[robot\] radius: unknown key; did you mean 'wheel_radius'"),
+        ("[nn_pid]\nteacher = {}\n", r"\[nn_pid\] teacher: unknown key; every network's teacher"),
+        ("[robot]\nwheel_radius = 0\n", r"\[robot\] wheel_radius: got 0; expected a number > 0$"),
+        (
+            "[robot]\ntrack_width = -0.3\n",
+            r"\[robot\] track_width: got -0.3; expected a number > 0",
+        ),
+        ("[timing]\ndt = 0\n", r"\[timing\] dt: got 0; expected a number > 0"),
+        ("[timing]\nv_max = -1\n", r"\[timing\] v_max: got -1; expected a number > 0"),
+        ("[timing]\ndt = 'fast'\n", r"\[timing\] dt: got 'fast'; expected a number$"),
+        (
+            "[timing]\nlaw = 'magic'\n",
+            r"\[timing\] law: got 'magic'; expected 'paper' or 'profile'",
+        ),
+        ("[pid_tv]\nu_max = [1]\n", r"\[pid_tv\] u_max: got \[1\]; expected 2 entries"),
+        ("[pid_tv]\nu_max = [1, 2, 3]\n", r"\[pid_tv\] u_max: got 3 entries; expected 2"),
+        (
+            "[pid_tv]\nt_i = -1\n",
+            r"\[pid_tv\] t_i: got -1; expected a number > 0 \(or false: off\)",
+        ),
+        ("laps = 1\n", r"laps: got 1; expected an integer >= 2"),
+        ("laps = 2.5\n", r"laps: got 2.5; expected an integer"),
+        ("robot = 3\n", r"robot: got 3; expected a table"),
+        ("reference_config = {}\n", r"reference_config: unknown key; expected one of budget, "),
+        (
+            "[rpp]\nmax_lookahead_dist = 0.1\n",
+            r"\[rpp\] max_lookahead_dist: got 0.1; expected >= min_lookahead_dist = 0.25",
+        ),
+        ("[path]\ntimes = [0, 1]\n", r"\[path\] times: got 2 times; expected one per point"),
         ("[robot\n", "Expected"),
     ],
 )
@@ -86,7 +104,7 @@ def test_reference_feedforward_paper_is_eqs_13_to_15(tmp_path: Path) -> None:
     # the consistent V_d is the arc over the step, longer than the chord
     assert np.all(ours.v[:-1] >= chord) and np.abs(paper.omega - ours.omega).max() > 1e-3
     path.write_text('[reference]\nfeedforward = "exact"\n')
-    with pytest.raises(ValueError, match=r"c\.toml: reference\.feedforward must be one of"):
+    with pytest.raises(ValueError, match=r"c\.toml: \[reference\] feedforward: got 'exact'"):
         load_config(path)
 
 
@@ -107,7 +125,7 @@ def test_a_misspelt_key_of_every_section_suggests_the_nearest(tmp_path, section,
     """A key with its last letter doubled (a typo) is refused naming the valid key it meant."""
     path = tmp_path / "c.toml"
     path.write_text(f"[{section}]\n{key + key[-1]} = 1\n")
-    with pytest.raises(ValueError, match=f"unknown key '{section}.{key}{key[-1]}'") as info:
+    with pytest.raises(ValueError, match=rf"\[{section}\] {key}{key[-1]}: unknown key") as info:
         load_config(path)
     assert f"did you mean '{key}'?" in str(info.value) and "\n" not in str(info.value)
 
@@ -120,7 +138,7 @@ def test_a_misspelt_top_level_key_or_section_suggests_the_nearest(tmp_path: Path
         with pytest.raises(ValueError, match=f"did you mean '{near}'"):
             load_config(path)
     path.write_text("zzz = 1\n")  # nothing near: the valid keys are listed
-    with pytest.raises(ValueError, match="unknown key 'zzz' \\(valid: budget, .*rpp, seed"):
+    with pytest.raises(ValueError, match="zzz: unknown key; expected one of budget, .*rpp, seed"):
         load_config(path)
 
 
@@ -128,7 +146,7 @@ def test_a_misspelt_top_level_key_or_section_suggests_the_nearest(tmp_path: Path
 def test_rpp_old_names_say_their_nav2_name(tmp_path: Path, old: str, new: str) -> None:
     path = tmp_path / "c.toml"
     path.write_text(f"[rpp]\n{old} = 1\n")
-    with pytest.raises(ValueError, match=f"unknown key 'rpp.{old}': renamed '{new}'"):
+    with pytest.raises(ValueError, match=rf"\[rpp\] {old}: unknown key; renamed '{new}'"):
         load_config(path)
 
 
@@ -145,5 +163,5 @@ def test_rpp_takes_nav2_names_and_says_which_nav2_ones_it_lacks(tmp_path: Path) 
     assert not rpp.use_velocity_scaled_lookahead_dist and rpp.lookahead_dist == 0.6
     for key in NAV2_LEFT_OUT:
         path.write_text(f"[rpp]\n{key} = 1\n")
-        with pytest.raises(ValueError, match=f"'rpp.{key}': a Nav2 parameter this RPP does not"):
+        with pytest.raises(ValueError, match=rf"\[rpp\] {key}: unknown key; a Nav2 parameter this"):
             load_config(path)

@@ -198,7 +198,7 @@ def test_excited_states_are_labelled_by_the_teachers_law() -> None:
     nn.reset(2, seed=4)
     x = np.array([[0.01, -0.02, 0.05, 0.0, 0.1, -0.1, 0.01, 0.0, 0.049, 0.3, 0.5]] * 2)
     xs, labels = nn.excited(x, 0.3, 0.5)
-    gains = nn.config.teacher
+    gains = nn.config.teacher_gains
     assert xs.shape == (2, nn.config.excitation_samples, 11) and labels.shape[-1] == 2
     np.testing.assert_array_equal(xs[..., 9:], np.broadcast_to(x[:, None, 9:], xs[..., 9:].shape))
     assert np.abs(xs[..., 6:9]).max() <= gains.i_max

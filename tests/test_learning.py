@@ -241,9 +241,9 @@ def test_the_frozen_network_drives_not_the_teacher(circle: Reference) -> None:
 
 
 def test_train_settings_are_validated() -> None:
-    with pytest.raises(ValueError, match="train.paths: unknown"):
+    with pytest.raises(ValueError, match=r"paths: got \['nowhere'\]; expected names from paper"):
         TrainSettings(paths=("nowhere",))
-    with pytest.raises(ValueError, match="train.activations needs 2"):
+    with pytest.raises(ValueError, match="activations: got 1 names; expected 2"):
         TrainSettings(hidden=(4,), activations=("tanh",))
 
 

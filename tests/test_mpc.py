@@ -30,6 +30,7 @@ from nnpid.plants.kinematic import KinematicPlant
 from nnpid.robot import unicycle_step
 from nnpid.sim import Run, simulate
 from nnpid.trajectory.reference import Reference
+from nnpid.validation import describe
 
 DT = 0.1
 
@@ -346,16 +347,20 @@ def test_contract_batch_deterministic_pure(paper_reference: Reference) -> None:
 
 @pytest.mark.parametrize(
     ("field", "value", "message"),
-    [("horizon", 0, "mpc.horizon must be between 1 and 100, got 0"),
-     ("horizon", 101, "mpc.horizon must be between 1 and 100"), ("q", (1.0, -1.0, 1.0), "mpc.q "),
-     ("r", (0.0, 1.0), "mpc.r "), ("r_delta", (1.0,), "mpc.r_delta "),
-     ("terminal_weight", 0.0, "mpc.terminal_weight "), ("v_max", float("nan"), "mpc.v_max "),
-     ("v_min", 0.6, "mpc.v_min "), ("omega_max", -1.0, "mpc.omega_max "),
-     ("accel_max", 0.0, "mpc.accel_max "), ("angular_accel_max", float("inf"),
-     "mpc.angular_accel_max "), ("eps_abs", 0.0, "mpc.eps_abs "), ("max_iter", 0, "mpc.max_iter "),
-     ("rho", 0.0, "mpc.rho "),
-     ("check_termination", 0, "mpc.check_termination ")],
+    [("horizon", 0, "horizon: got 0; expected an integer >= 1"),
+     ("horizon", 101, "horizon: got 101; expected an integer <= 100"),
+     ("horizon", 7.5, "horizon: got 7.5; expected an integer"),
+     ("q", (1.0, -1.0, 1.0), "q[1]: got -1.0; expected a number >= 0"),
+     ("r", (0.0, 1.0), "r[0]: got 0.0; expected a number > 0"),
+     ("r_delta", (1.0,), "r_delta: got (1.0,); expected 2 entries"),
+     ("terminal_weight", 0.0, "terminal_weight: "), ("v_max", float("nan"), "v_max: got nan"),
+     ("v_min", 0.6, "v_min: got 0.6; expected below v_max = 0.5"),
+     ("omega_max", -1.0, "omega_max: "), ("accel_max", 0.0, "accel_max: "),
+     ("angular_accel_max", float("inf"), "angular_accel_max: got inf; expected a finite number"),
+     ("eps_abs", 0.0, "eps_abs: "), ("max_iter", 0, "max_iter: "), ("rho", 0.0, "rho: "),
+     ("check_termination", 0, "check_termination: ")],
 )  # fmt: skip
 def test_bad_parameters_name_the_field(field: str, value: object, message: str) -> None:
-    with pytest.raises(ValueError, match=message.replace("(", r"\(")):
+    with pytest.raises(ValueError) as info:
         MpcParams(**{field: value})  # type: ignore[arg-type]
+    assert describe(info.value).startswith(message)

@@ -8,7 +8,6 @@ the compiled MuJoCo model for where bodies are and what they weigh.
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import replace
 
 import mujoco
@@ -33,6 +32,7 @@ from nnpid.plants.mujoco import (
 )
 from nnpid.robot import Robot, unicycle_step
 from nnpid.sim import simulate
+from nnpid.validation import describe
 
 DT = 0.1
 
@@ -244,25 +244,31 @@ def test_control_period_must_be_a_multiple_of_the_timestep():
 @pytest.mark.parametrize(
     "field, value, message",
     [
-        ("chassis_mass", -1.0, "physics.chassis_mass must be positive, got -1.0"),
-        ("friction", 0.0, "physics.friction must be positive, got 0.0"),
-        ("wheel_mass", math.nan, "physics.wheel_mass must be a finite number, got nan"),
-        ("servo_gain", True, "physics.servo_gain must be a finite number, got True"),
-        ("servo_force_limit", -0.1, "physics.servo_force_limit must be positive"),
-        ("payload_mass", -2.0, "physics.payload_mass must be >= 0, got -2.0"),
-        ("caster_friction", -0.1, "physics.caster_friction must be >= 0"),
-        ("chassis_size", (0.3, 0.2), "physics.chassis_size must be 3 numbers"),
-        ("chassis_size", (0.3, 0.0, 0.1), "physics.chassis_size must be positive"),
-        ("chassis_inertia", (0.1, 0.01, 0.01), "physics.chassis_inertia must satisfy the tri"),
-        ("chassis_inertia", (0.1, -0.1, 0.1), "physics.chassis_inertia must be positive"),
-        ("timestep", 0.05, "physics.timestep must be at most 0.01 s"),
-        ("contact_timeconst", 0.001, "physics.contact_timeconst must be at least 2 timesteps"),
-        ("chassis_offset", 0.05, "physics.chassis_offset must lie strictly between the axle"),
+        ("chassis_mass", -1.0, "chassis_mass: got -1.0; expected a number > 0"),
+        ("friction", 0.0, "friction: got 0.0; expected a number > 0"),
+        ("wheel_mass", math.nan, "wheel_mass: got nan; expected a finite number"),
+        ("servo_gain", True, "servo_gain: got true; expected a number"),
+        ("servo_force_limit", -0.1, "servo_force_limit: got -0.1; expected a number > 0"),
+        ("payload_mass", -2.0, "payload_mass: got -2.0; expected a number >= 0"),
+        ("caster_friction", -0.1, "caster_friction: got -0.1; expected a number >= 0"),
+        ("chassis_size", (0.3, 0.2), "chassis_size: got (0.3, 0.2); expected 3 entries"),
+        ("chassis_size", (0.3, 0.0, 0.1), "chassis_size[1]: got 0.0; expected a number > 0"),
+        (
+            "chassis_inertia",
+            (0.1, 0.01, 0.01),
+            "chassis_inertia: got (0.1, 0.01, 0.01); expected "
+            "moments that satisfy the triangle inequality",
+        ),
+        ("chassis_inertia", (0.1, -0.1, 0.1), "chassis_inertia[1]: got -0.1; expected a number"),
+        ("timestep", 0.05, "timestep: got 0.05; expected at most 0.01 s"),
+        ("contact_timeconst", 0.001, "contact_timeconst: got 0.001; expected at least 2 timesteps"),
+        ("chassis_offset", 0.05, "chassis_offset: got 0.05; expected strictly between the axle"),
     ],
 )
 def test_bad_params_raise_value_error_naming_the_field(field, value, message):
-    with pytest.raises(ValueError, match=re.escape(message)):
+    with pytest.raises(ValueError) as info:
         PhysicsParams(**{field: value})
+    assert describe(info.value).startswith(message)
 
 
 def test_chassis_inertia_is_a_parameter_and_defaults_to_the_box():

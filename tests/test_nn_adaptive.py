@@ -73,7 +73,7 @@ def test_command_gradient_matches_finite_differences_of_the_loss() -> None:
     m = 5
     e_prev, e_zero = _errors(rng, m), _errors(rng, m)
     r = rng.normal(size=(m, 2)) * [0.01, 0.05]
-    transform = steering(config.teacher, 0.25, -0.3)
+    transform = steering(config.teacher_gains, 0.25, -0.3)
     moved = e_zero + np.einsum("mij,mj->mi", command_jacobian(e_prev, DT), r)
     free = np.ones((m, 2), dtype=bool)
     grad = command_gradient(config, r, free, e_prev, moved, transform, DT)
@@ -97,7 +97,7 @@ def test_weight_gradients_match_finite_differences() -> None:
     rng = np.random.default_rng(2)
     x = rng.normal(size=(m, config.n_inputs))
     e_prev, e_zero = _errors(rng, m), _errors(rng, m)
-    transform = steering(config.teacher, 0.3, 0.2)
+    transform = steering(config.teacher_gains, 0.3, 0.2)
     scale = np.asarray(config.output_scale)
 
     def total(weights: list[np.ndarray], biases: list[np.ndarray]) -> np.ndarray:
@@ -195,11 +195,16 @@ def test_config_section_and_teacher(tmp_path: object) -> None:
     path.write_text("[pid_tv]\nzeta = 0.7\n[nn_pid_adaptive]\ntracking = 2.0\nlookahead = [1, 2]\n")
     config = load_config(path)
     assert config.nn_pid_adaptive.tracking == 2.0 and config.nn_pid_adaptive.lookahead == (1, 2)
-    assert config.nn_pid_adaptive.teacher.zeta == 0.7  # the teacher is [pid_tv]
-    assert config.nn_pid_adaptive.teacher_gains.t_i is None  # without its integral by default
+    assert config.taught("nn_pid_adaptive").teacher.zeta == 0.7  # the teacher is [pid_tv]
+    assert config.taught("nn_pid_adaptive").teacher_gains.t_i is None  # no integral by default
     path.write_text("[nn_pid_adaptive]\ntrust_region = [0.0, 0.1]\n")
-    with pytest.raises(ValueError, match=r"c.toml: nn_pid_adaptive.trust_region must be positive"):
+    with pytest.raises(
+        ValueError,
+        match=r"c.toml: \[nn_pid_adaptive\] trust_region\[0\]: got 0.0; expected a number > 0",
+    ):
         load_config(path)
     path.write_text("[nn_pid_adaptive]\nlookahead = [0]\n")
-    with pytest.raises(ValueError, match=r"nn_pid_adaptive.lookahead must be steps >= 1"):
+    with pytest.raises(
+        ValueError, match=r"\[nn_pid_adaptive\] lookahead\[0\]: got 0; expected an integer >= 1"
+    ):
         load_config(path)

@@ -20,6 +20,7 @@ from nnpid.sim import simulate
 from nnpid.trajectory.paths import path_curve
 from nnpid.trajectory.reference import Reference, from_samples
 from nnpid.trajectory.timing import paper_timing
+from nnpid.validation import describe
 
 DT = 0.1
 
@@ -244,5 +245,6 @@ def test_a_non_finite_pose_holds_the_last_command(paper_reference: Reference) ->
      ("search_window", 1)],
 )  # fmt: skip
 def test_bad_parameters_name_the_field(field: str, value: object) -> None:
-    with pytest.raises(ValueError, match=f"rpp.{field} "):
+    with pytest.raises(ValueError) as info:
         RppParams(**{field: value})  # type: ignore[arg-type]
+    assert describe(info.value).startswith(f"{field}: got ")

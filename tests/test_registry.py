@@ -3,12 +3,12 @@ and its TOML section; Config keeps a user's teacher setting or refuses it, never
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from pydantic.dataclasses import dataclass
 
 import nnpid
 from nnpid.config import Config, load_config
@@ -18,18 +18,15 @@ from nnpid.controllers.pid_tv import PidTvGains
 from nnpid.controllers.registry import REGISTRY, ControllerSpec, controller_names, make_controller
 from nnpid.errors import robot_frame_error
 from nnpid.trajectory.reference import Reference
+from nnpid.validation import STRICT, Positive
 
 
 # --- the worked example of docs/architecture.md: a new controller in one file ---------------
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class HeadingPParams:
     """gain: k in 1/s of Ω = Ω_d + k (e_θ + e_y)."""
 
-    gain: float = 2.0
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.gain) and self.gain > 0):
-            raise ValueError(f"heading_p.gain must be positive, got {self.gain!r}")
+    gain: Positive = 2.0
 
 
 class HeadingP:
@@ -75,17 +72,19 @@ def test_one_registry_line_adds_a_controller_with_its_section(with_heading_p, tm
     assert make_controller("heading_p", Config()).params == HeadingPParams()  # its defaults
     nnpid.check_controller(controller)
     toml.write_text("[heading_p]\ngain = -1.0\n")
-    with pytest.raises(ValueError, match=r"c\.toml: heading_p\.gain must be positive, got -1\.0"):
+    with pytest.raises(ValueError, match=r"c\.toml: \[heading_p\] gain: got -1\.0; expected a"):
         load_config(toml)
     toml.write_text("[heading_p]\ngian = 1.0\n")
-    with pytest.raises(ValueError, match=r"c\.toml: unknown key 'heading_p\.gian'"):
+    with pytest.raises(ValueError, match=r"c\.toml: \[heading_p\] gian: unknown key; did you mean"):
         load_config(toml)
+    with pytest.raises(ValueError, match="gain"):  # from Python too
+        HeadingPParams(gain=0.0)
 
 
 def test_without_the_registry_line_the_section_is_unknown(tmp_path: Path) -> None:
     toml = tmp_path / "c.toml"
     toml.write_text("[heading_p]\ngain = 3.0\n")
-    with pytest.raises(ValueError, match="unknown key 'heading_p'"):
+    with pytest.raises(ValueError, match="heading_p: unknown key; expected one of budget"):
         load_config(toml)
 
 
@@ -98,9 +97,14 @@ def test_an_unknown_controller_names_every_registered_one() -> None:
 def test_the_teacher_is_pid_tv_and_another_one_is_refused_not_replaced() -> None:
     gains = replace(PidTvGains(), zeta=0.7)
     config = Config(pid_tv=gains)
-    assert config.nn_pid.teacher == config.nn_pid_adaptive.teacher == gains
-    assert replace(config, seed=3).nn_pid.teacher == gains
+    assert config.nn_pid.teacher is None  # what was set: nothing; [pid_tv] teaches
+    assert config.taught("nn_pid").teacher == config.taught("nn_pid_adaptive").teacher == gains
+    assert make_controller("nn_pid", config).config.teacher == gains
+    assert make_controller("nn_pid_adaptive", config).teacher.gains.zeta == 0.7
+    assert replace(config, seed=3).taught("nn_pid").teacher == gains
     same = Config(pid_tv=gains, nn_pid=replace(NnPidConfig(), teacher=gains))
     assert same.nn_pid.teacher == gains
-    with pytest.raises(ValueError, match=r"nn_pid\.teacher: a network's teacher is pid_tv"):
-        Config(nn_pid=replace(NnPidConfig(), teacher=gains))
+    # the default gains named explicitly are a setting too: refused, not replaced by [pid_tv]
+    for teacher in (PidTvGains(), replace(gains, g=20.0)):
+        with pytest.raises(ValueError, match=r"nn_pid\.teacher: got gains other than pid_tv"):
+            Config(pid_tv=gains, nn_pid=replace(NnPidConfig(), teacher=teacher))

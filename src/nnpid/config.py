@@ -3,25 +3,25 @@
 Sections mirror the dataclasses they fill: [robot], [path], [timing], [reference], [pid_tv],
 [kanayama], [nn_pid], [nn_pid_paper], [nn_pid_adaptive], [rpp], [mpc], [plant], [physics],
 [train], and the section of any controller registered with its own parameters
-(controllers/registry.py); top-level keys `seed`, `laps`, `budget` (robot-steps, budget.py) and
-`model`.
-An unknown key, a wrong type or an out-of-range value raises ValueError naming the file and the
-field.
+(controllers/registry.py); top-level keys `seed`, `laps`, `cost_threshold`, `budget`
+(robot-steps, budget.py) and `model`. Every class is a strict pydantic dataclass
+(validation.py): a bad value is refused at construction, from Python as from a file, and
+:func:`load_config` reports it as ``FILE: [section] key: what is wrong; expected …``.
+docs/configuration.md is written from these classes (:func:`nnpid.schema.markdown`).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import difflib
-import math
+import json
 import tomllib
 import types
-import typing
-from dataclasses import dataclass, field, replace
+from dataclasses import field, fields, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
+from pydantic import Field, TypeAdapter, ValidationError
+from pydantic.dataclasses import dataclass
 
 from nnpid.budget import BUDGET, over_budget
 from nnpid.controllers.kanayama import KanayamaGains
@@ -29,8 +29,7 @@ from nnpid.controllers.mpc import MpcParams
 from nnpid.controllers.nn_adaptive import NnAdaptiveConfig
 from nnpid.controllers.nn_pid import NnPidConfig, online_variant, paper_variant
 from nnpid.controllers.pid_tv import PidTvGains
-from nnpid.controllers.pure_pursuit import NAV2_LEFT_OUT, RppParams
-from nnpid.controllers.pure_pursuit import RENAMED as RPP_RENAMED
+from nnpid.controllers.pure_pursuit import RppParams
 from nnpid.controllers.registry import REGISTRY, extra_sections
 from nnpid.learning.settings import TrainSettings
 from nnpid.plants.base import Plant
@@ -50,12 +49,17 @@ from nnpid.trajectory.points import (
 )
 from nnpid.trajectory.reference import Reference
 from nnpid.trajectory.timing import TooLong, paper_timing, profile_timing, recorded_timing
+from nnpid.validation import OFF, STRICT, NonNegativeInt, Positive, describe
 
 TAUGHT = ("nn_pid", "nn_pid_paper", "nn_pid_adaptive")  # the networks taught by [pid_tv]
 OVERSHOOT = 1.5  # a chord-length curve longer than this x its way-points' polygon gets a note
+# Config's fields under another name in a file, and those a file cannot set
+TOML_NAMES = {"reference_config": "reference"}
+NOT_KEYS = ("sections", "teacher")
+VARIANTS = {"nn_pid": online_variant, "nn_pid_paper": paper_variant}  # a table's base
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class PathConfig:
     """points: way-points [[x, y], ...] in metres (default: Table 2); a closed list (first =
     last) gives a C²-closed curve. parametrization: "chord" (A9.1 default) or "centripetal".
@@ -65,58 +69,38 @@ class PathConfig:
     path (trajectory/timing.py, recorded_timing; [timing] law, v_max and a_max are then not
     used), whose repeated points are stops."""
 
-    points: tuple[tuple[float, float], ...] | None = None
-    degree: int = 3
+    points: Annotated[tuple[tuple[float, float], ...] | None, OFF] = None
+    degree: Annotated[int, Field(ge=1)] = 3
     parametrization: Literal["chord", "centripetal"] = "chord"
     fit: Fit = "auto"
-    tolerance: float = 0.01
-    times: tuple[float, ...] | None = None
+    tolerance: Positive = 0.01
+    times: Annotated[tuple[float, ...] | None, OFF] = None
 
     def __post_init__(self) -> None:
-        if self.times is not None:
-            if self.points is None or len(self.times) != len(self.points):
-                count = "no points" if self.points is None else f"{len(self.points)} points"
-                raise ValueError(f"path.times: {len(self.times)} times for {count}")
-            times = np.array(self.times, dtype=float)
-            if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
-                raise ValueError("path.times must be finite and strictly increasing")
-        if self.degree < 1:
-            raise ValueError(f"path.degree must be >= 1, got {self.degree}")
-        if self.fit not in ("auto", "interpolate", "approximate"):
-            raise ValueError(f"path.fit must be auto, interpolate or approximate, got {self.fit!r}")
-        if not (math.isfinite(self.tolerance) and self.tolerance > 0):
-            raise ValueError(f"path.tolerance must be a positive number, got {self.tolerance!r}")
-        if self.parametrization not in ("chord", "centripetal"):
+        if self.times is None:
+            return
+        if self.points is None or len(self.times) != len(self.points):
+            count = "no points" if self.points is None else f"{len(self.points)} points"
             raise ValueError(
-                f"path.parametrization must be chord or centripetal, got {self.parametrization!r}"
+                f"times: got {len(self.times)} times; expected one per point ({count})"
             )
+        if np.any(np.diff(self.times) <= 0):
+            raise ValueError("times: got times that do not increase; expected strictly increasing")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class TimingConfig:
     """law: "paper" (eq. 13, uniform parameter steps) or "profile" (arc-length velocity profile
     with a_max, omega_max and the robot's wheel-speed limit). dt: control period Δt in s."""
 
     law: Literal["paper", "profile"] = "paper"
-    dt: float = 0.1
-    v_max: float = 0.3
-    a_max: float = 0.5
-    omega_max: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.law not in ("paper", "profile"):
-            raise ValueError(f"timing.law must be paper or profile, got {self.law!r}")
-        for name in ("dt", "v_max", "a_max"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"timing.{name} must be a positive number, got {value!r}")
-        if self.omega_max is not None and not (
-            math.isfinite(self.omega_max) and self.omega_max > 0
-        ):
-            raise ValueError(f"timing.omega_max must be positive, got {self.omega_max!r}")
+    dt: Positive = 0.1
+    v_max: Positive = 0.3
+    a_max: Positive = 0.5
+    omega_max: Annotated[Positive | None, OFF] = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class ReferenceConfig:
     """feedforward: "consistent" (V_d, Ω_d that the exact step of eq. 2 turns into the next
     desired sample, docs/reference.md) or "paper" (eq. 13's chord speed and Ω_d = V_d κ of
@@ -124,14 +108,8 @@ class ReferenceConfig:
 
     feedforward: Literal["consistent", "paper"] = "consistent"
 
-    def __post_init__(self) -> None:
-        if self.feedforward not in ("consistent", "paper"):
-            raise ValueError(
-                f"reference.feedforward must be consistent or paper, got {self.feedforward!r}"
-            )
 
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class PlantConfig:
     """kind: "kinematic" (the ideal model of eq. 2, optionally disturbed) or "mujoco" (the
     physics engine, docs/mujoco.md). scenario: a disturbance of the kinematic plant
@@ -149,18 +127,24 @@ class PlantConfig:
         return f"{self.kind}/{self.scenario}" + (" (odometry)" if self.odometry else "")
 
     def __post_init__(self) -> None:
-        if self.kind not in ("kinematic", "mujoco"):
-            raise ValueError(f"plant.kind must be kinematic or mujoco, got {self.kind!r}")
         if self.odometry and self.kind != "mujoco":
-            raise ValueError("plant.odometry needs plant.kind = 'mujoco'")
+            raise ValueError("odometry: got true; expected kind = 'mujoco' (or odometry false)")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class Config:
-    seed: int = 0
-    laps: int = 2
-    cost_threshold: float = 1e-6
-    budget: float = BUDGET  # robot-steps a command may simulate (budget.py)
+    """The whole configuration; each field is a TOML key or section (docs/configuration.md).
+
+    seed: the networks' initialisation. laps: laps of a closed path in a row (a training lap and
+    a measured lap at least). cost_threshold: the NN cost E below which it counts as settled.
+    budget: robot-steps a command may simulate (budget.py, docs/reliability.md). model: a
+    model.json of `nnpid train`, for nn_pid_frozen (--model). sections: the sections of
+    registered controllers that have no field here (see `section`)."""
+
+    seed: NonNegativeInt = 0
+    laps: Annotated[int, Field(ge=2)] = 2
+    cost_threshold: Positive = 1e-6
+    budget: Positive = BUDGET
     robot: Robot = field(default_factory=Robot)
     path: PathConfig = field(default_factory=PathConfig)
     timing: TimingConfig = field(default_factory=TimingConfig)
@@ -175,32 +159,22 @@ class Config:
     plant: PlantConfig = field(default_factory=PlantConfig)
     physics: PhysicsParams = field(default_factory=PhysicsParams)
     train: TrainSettings = field(default_factory=TrainSettings)
-    model: str | None = None  # model.json of `nnpid train`, for nn_pid_frozen (--model)
-    # the sections of registered controllers that have no attribute here (see `section`)
+    model: Annotated[str | None, OFF] = None
     sections: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.seed < 0:
-            raise ValueError(f"seed must be >= 0 (a numpy generator's seed), got {self.seed}")
-        if self.laps < 2:
-            raise ValueError(
-                f"laps must be >= 2 (a training lap and a measured lap), got {self.laps}"
-            )
-        if not (math.isfinite(self.budget) and self.budget > 0):
-            raise ValueError(f"budget must be a positive number of robot-steps, got {self.budget}")
-        if not self.cost_threshold > 0:
-            raise ValueError(f"cost_threshold must be positive, got {self.cost_threshold}")
         # Every network's teacher is the PID-TV of [pid_tv]: one sample controller, not two. A
-        # network config keeps its default teacher, which is set to pid_tv here; one that names
-        # another teacher is refused, not silently replaced.
+        # network's teacher is None (taught by [pid_tv], `taught`) or [pid_tv] itself; another
+        # one is refused, not replaced.
         for key in TAUGHT:
-            taught = getattr(self, key)
-            if taught.teacher not in (self.pid_tv, PidTvGains()):
-                raise ValueError(
-                    f"{key}.teacher: a network's teacher is pid_tv ([pid_tv]); set pid_tv "
-                    f"instead (to change pid_tv of a Config, build a new one)"
-                )
-            object.__setattr__(self, key, replace(taught, teacher=self.pid_tv))
+            teacher = getattr(self, key).teacher
+            if teacher is not None and teacher != self.pid_tv:
+                raise ValueError(f"{key}.teacher: got gains other than pid_tv; expected None "
+                                 "(every network's teacher is [pid_tv])")  # fmt: skip
+
+    def taught(self, key: str) -> Any:
+        """The network section `key` (one of TAUGHT) with its teacher, [pid_tv]."""
+        return replace(getattr(self, key), teacher=self.pid_tv)
 
     def section(self, name: str) -> Any:
         """The parameters in TOML section `name`: this Config's attribute ([pid_tv], [rpp], …)
@@ -230,8 +204,8 @@ class Config:
         try:
             path = replace(self.path, points=tuple(map(tuple, waypoints.points.tolist())),
                            times=tuple(waypoints.times.tolist()))  # fmt: skip
-        except ValueError as exc:
-            raise ValueError(f"{source}: {exc}") from None
+        except ValidationError as exc:
+            raise ValueError(f"{source}: {describe(exc, PathConfig, 'path')}") from None
         return replace(self, path=path), check_points(
             drop_stops(waypoints.points), degree, source, fit
         )
@@ -337,86 +311,10 @@ def _mujoco() -> types.ModuleType:
     return module
 
 
-def _convert(value: Any, hint: Any, where: str) -> Any:
-    """Check/convert a TOML value against a type hint (dataclass, tuple, Literal, scalars)."""
-    origin = typing.get_origin(hint)
-    if dataclasses.is_dataclass(hint):
-        if not isinstance(value, dict):
-            raise ValueError(f"{where} must be a table")
-        return _build(hint, value, where)  # type: ignore[arg-type]
-    if origin in (typing.Union, types.UnionType):
-        options = [a for a in typing.get_args(hint) if a is not type(None)]
-        if value is False and len(options) == 1:
-            return None  # `key = false` switches an optional feature off
-        return _convert(value, options[0], where)
-    if origin is Literal:
-        if value not in typing.get_args(hint):
-            raise ValueError(f"{where} must be one of {list(typing.get_args(hint))}, got {value!r}")
-        return value
-    if origin is tuple:
-        if not isinstance(value, list):
-            raise ValueError(f"{where} must be a list")
-        args = typing.get_args(hint)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise ValueError(f"{where} must have {len(args)} entries, got {len(value)}")
-        pairs = enumerate(zip(value, args, strict=True))
-        return tuple(_convert(v, a, f"{where}[{i}]") for i, (v, a) in pairs)
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"{where} must be a number, got {value!r}")
-        return float(value)
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{where} must be an integer, got {value!r}")
-        return value
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ValueError(f"{where} must be true or false, got {value!r}")
-        return value
-    if hint is str:
-        if not isinstance(value, str):
-            raise ValueError(f"{where} must be a string, got {value!r}")
-        return value
-    raise ValueError(f"{where}: unsupported setting")
-
-
-def _unknown(cls: type, key: str, path: str, valid: list[str]) -> ValueError:
-    """The error of an unknown key: renamed (RPP's old names), a Nav2 parameter left out, or
-    the nearest valid key (difflib), if any is near."""
-    if cls is RppParams and key in RPP_RENAMED:
-        new = RPP_RENAMED[key]
-        return ValueError(f"unknown key {path!r}: renamed {new!r} (Nav2's name, docs/baselines.md)")
-    if cls is RppParams and key in NAV2_LEFT_OUT:
-        return ValueError(f"unknown key {path!r}: a Nav2 parameter this RPP does not have "
-                          "(docs/baselines.md)")  # fmt: skip
-    near = difflib.get_close_matches(key, valid, n=1, cutoff=0.6)
-    hint = f" (did you mean {near[0]!r}?)" if near else f" (valid: {', '.join(sorted(valid))})"
-    return ValueError(f"unknown key {path!r}{hint}")
-
-
-def _build(cls: type, table: dict[str, Any], where: str, base: Any = None) -> Any:
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls) if f.init} - {
-        "teacher",
-        "reference_config",
-        "sections",
-    }
-    valid = sorted(names | ({"reference", "nn_pid", "nn_pid_paper"} if cls is Config else set()))
-    values = {}
-    for key, value in table.items():
-        path = f"{where}.{key}" if where else key
-        if key not in names:
-            raise _unknown(cls, key, path, valid)
-        values[key] = _convert(value, hints[key], path)
-    if base is not None:
-        return replace(base, **values)
-    return cls(**values)
-
-
 def load_config(path: Path | None = None) -> Config:
-    """Read a TOML file into a validated :class:`Config` (None: the paper's defaults)."""
+    """Read a TOML file into a validated :class:`Config` (None: the paper's defaults).
+
+    Raises ValueError("FILE: [section] key: what is wrong; expected …")."""
     if path is None:
         return Config()
     try:
@@ -426,27 +324,7 @@ def load_config(path: Path | None = None) -> Config:
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise ValueError(f"{path}: {exc}") from None
     try:
-        online = table.pop("nn_pid", {})
-        paper = table.pop("nn_pid_paper", {})
-        reference = table.pop("reference", {})
-        sections = {}
-        for key, params in extra_sections().items():
-            if key in table:
-                value = table.pop(key)
-                if not isinstance(value, dict):
-                    raise ValueError(f"{key} must be a table")
-                sections[key] = _build(params, value, key)
-        config = _build(Config, table, "")
-        config = replace(config, sections=sections)
-        if not isinstance(reference, dict):
-            raise ValueError("reference must be a table")
-        config = replace(config, reference_config=_build(ReferenceConfig, reference, "reference"))
-        for key, value, base in (("nn_pid", online, online_variant()),
-                                 ("nn_pid_paper", paper, paper_variant())):  # fmt: skip
-            if not isinstance(value, dict):
-                raise ValueError(f"{key} must be a table")
-            if value:
-                config = replace(config, **{key: _build(NnPidConfig, value, key, base)})
+        config = from_table(table)
         # [path] points are checked here, so that their errors name the file (a recording's
         # duplicates are dropped once, with their notice)
         if config.path.points is not None and config.path.times is None:
@@ -454,6 +332,50 @@ def load_config(path: Path | None = None) -> Config:
             config = replace(config, path=replace(config.path, points=points))
         elif config.path.points is not None:  # a timed path keeps its stops for the timing
             config.points()
-    except (ValueError, TypeError) as exc:
+    except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
     return config
+
+
+def from_table(table: dict[str, Any]) -> Config:
+    """A TOML document (a dict of tomllib's) as a Config, validated by pydantic in JSON mode (a
+    TOML array is a tuple, a table a section); ValueError("[section] key: …") if it is not one.
+
+    The file's shape: [reference] fills `reference_config`, [nn_pid] and [nn_pid_paper] change
+    their variant's defaults (online_variant, paper_variant), a registered controller's own
+    section fills `sections`, and no table sets a network's `teacher` ([pid_tv] teaches)."""
+    table = dict(table)
+    sections = {}
+    for key, params in extra_sections().items():
+        if key in table:
+            sections[key] = _validate(params, table.pop(key), key)
+    for key in TAUGHT:
+        if isinstance(table.get(key), dict) and "teacher" in table[key]:
+            raise ValueError(f"[{key}] teacher: unknown key; every network's teacher is [pid_tv]")
+    for key, variant in VARIANTS.items():
+        if isinstance(table.get(key), dict):
+            base = variant()
+            table[key] = {f.name: getattr(base, f.name) for f in fields(base)} | table[key]
+    for key in (*TOML_NAMES, *NOT_KEYS):
+        if key in table:  # a field's name, not a key of the file
+            raise ValueError(f"{key}: unknown key; expected one of {', '.join(_keys())}")
+    for name, key in TOML_NAMES.items():
+        if key in table:
+            table[name] = table.pop(key)
+    config = _validate(Config, table, "", also=tuple(extra_sections()))
+    return replace(config, sections=sections) if sections else config
+
+
+def _keys() -> list[str]:
+    """The top-level keys and sections of a file."""
+    names = [TOML_NAMES.get(f.name, f.name) for f in fields(Config) if f.name not in NOT_KEYS]
+    return sorted([*names, *extra_sections()])
+
+
+def _validate(cls: Any, value: Any, prefix: str, also: tuple[str, ...] = ()) -> Any:
+    """`value` (from TOML) as an instance of the dataclass `cls`; errors as describe's line."""
+    try:
+        return TypeAdapter(cls).validate_json(json.dumps(value, default=str))
+    except ValidationError as exc:
+        raise ValueError(describe(exc, root=cls, prefix=prefix, renamed=TOML_NAMES,
+                                  hidden=NOT_KEYS, also=also)) from None  # fmt: skip

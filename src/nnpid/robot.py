@@ -7,13 +7,15 @@ wheel, so that a faster right wheel turns the robot counter-clockwise.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
+from pydantic.dataclasses import dataclass
+
+from nnpid.validation import OFF, STRICT, Positive
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class Robot:
     """Geometry of a differential-drive robot (paper §4: r = 0.0475 m, L = 0.3 m).
 
@@ -23,18 +25,9 @@ class Robot:
         max_wheel_speed: optional limit on |ω_left|, |ω_right| in rad/s (None: unlimited).
     """
 
-    wheel_radius: float = 0.0475
-    track_width: float = 0.3
-    max_wheel_speed: float | None = None
-
-    def __post_init__(self) -> None:
-        for name in ("wheel_radius", "track_width"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"robot.{name} must be a positive finite number, got {value!r}")
-        w = self.max_wheel_speed
-        if w is not None and not (math.isfinite(w) and w > 0):
-            raise ValueError(f"robot.max_wheel_speed must be positive, got {w!r}")
+    wheel_radius: Positive = 0.0475
+    track_width: Positive = 0.3
+    max_wheel_speed: Annotated[Positive | None, OFF] = None
 
     def wheel_speeds(self, v: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """Inverse of eq. (1): body (V, Ω) -> wheel angular speeds (..., 2) as (left, right)."""

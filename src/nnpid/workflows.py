@@ -46,6 +46,7 @@ from nnpid.report.outputs import write_outputs
 from nnpid.sim import Diverged
 from nnpid.trajectory.paths import path_points
 from nnpid.trajectory.points import Waypoints, drop_stops
+from nnpid.validation import one_line
 
 SUMMARY_KEYS = (
     ("max δ [mm]", "max_position_error_m", 1e3),
@@ -68,7 +69,8 @@ def _input(where: str | None = None) -> Iterator[None]:
     except BadInput:
         raise
     except ValueError as exc:
-        raise BadInput(f"{where}: {exc}" if where else str(exc)) from None
+        message = one_line(exc)
+        raise BadInput(f"{where}: {message}" if where else message) from None
 
 
 def _failures(work: Callable[P, R]) -> Callable[P, R]:

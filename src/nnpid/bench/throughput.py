@@ -53,20 +53,20 @@ def measure(config: Config, sizes: tuple[int, ...] = BATCH_SIZES, seed: int = 0
     """
     ref = config.reference(config.curve()).laps(config.laps)
     n = ref.n_samples
-    engine_run(config.nn_pid_paper, ref, config.robot, 1, seed)  # compile or load
+    engine_run(config.taught("nn_pid_paper"), ref, config.robot, 1, seed)  # compile or load
     batch: dict[str, float] = {}
     two_laps = 0.0
     for m in sizes:
         seconds = _best(
             5 if m * n < 1_000_000 else 2,
-            partial(engine_run, config.nn_pid_paper, ref, config.robot, m, seed),
+            partial(engine_run, config.taught("nn_pid_paper"), ref, config.robot, m, seed),
         )
         batch[str(m)] = m * n / seconds
         if m == 1:
             two_laps = seconds
 
     def one() -> None:
-        simulate(NnPid(config.nn_pid_paper), KinematicPlant(config.robot), ref,
+        simulate(NnPid(config.taught("nn_pid_paper")), KinematicPlant(config.robot), ref,
                  robot=config.robot, seed=seed)  # fmt: skip
 
     return {

@@ -39,13 +39,13 @@ def kanayama(config: Config) -> Controller:
 
 def nn_pid(config: Config) -> Controller:
     if config.model is None:
-        return NnPid(config.nn_pid, name="nn_pid")
+        return NnPid(config.taught("nn_pid"), name="nn_pid")
     model = load_model(Path(config.model))  # warm start from the trained network
-    return NnPid(warm_config(config.nn_pid, model), name="nn_pid", model=model)
+    return NnPid(warm_config(config.taught("nn_pid"), model), name="nn_pid", model=model)
 
 
 def nn_pid_paper(config: Config) -> Controller:
-    return NnPid(config.nn_pid_paper, name="nn_pid_paper")
+    return NnPid(config.taught("nn_pid_paper"), name="nn_pid_paper")
 
 
 def rpp(config: Config) -> Controller:
@@ -57,7 +57,7 @@ def mpc(config: Config) -> Controller:
 
 
 def nn_pid_adaptive(config: Config) -> Controller:
-    return NnAdaptive(config.nn_pid_adaptive, name="nn_pid_adaptive")
+    return NnAdaptive(config.taught("nn_pid_adaptive"), name="nn_pid_adaptive")
 
 
 def nn_pid_frozen(config: Config) -> Controller:

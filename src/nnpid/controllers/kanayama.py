@@ -8,28 +8,21 @@ with (e_x, e_y, e_θ) the robot-frame error of eq. (4). Defaults are tuned for �
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
+from pydantic.dataclasses import dataclass
 
 from nnpid.errors import robot_frame_error
 from nnpid.trajectory.reference import Reference
+from nnpid.validation import STRICT, Positive
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class KanayamaGains:
     """K_x in 1/s, K_y in 1/m², K_θ in 1/m."""
 
-    k_x: float = 2.0
-    k_y: float = 30.0
-    k_theta: float = 8.0
-
-    def __post_init__(self) -> None:
-        for name in ("k_x", "k_y", "k_theta"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"kanayama.{name} must be positive, got {value!r}")
+    k_x: Positive = 2.0
+    k_y: Positive = 30.0
+    k_theta: Positive = 8.0
 
 
 class Kanayama:

@@ -31,6 +31,18 @@ ACTIVATIONS: dict[str, Activation] = {
 }
 
 
+def check_layers(hidden: Sequence[int], activations: Sequence[str]) -> None:
+    """A network's hidden layer sizes and its activations, one known name per layer after the
+    inputs: ValueError("activations: what is wrong; expected …") otherwise."""
+    if len(activations) != len(hidden) + 1:
+        raise ValueError(f"activations: got {len(activations)} names; expected {len(hidden) + 1}, "
+                         f"one per layer of hidden = {list(hidden)} and the output")  # fmt: skip
+    unknown = [name for name in activations if name not in ACTIVATIONS]
+    if unknown:
+        raise ValueError(f"activations: got {unknown[0]!r}; expected one of "
+                         f"{', '.join(sorted(ACTIVATIONS))}")  # fmt: skip
+
+
 @dataclass(frozen=True)
 class Mlp:
     """Layer sizes (inputs first) and one activation name per non-input layer."""

@@ -43,18 +43,20 @@ measurements and timings.
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from pydantic import Field
+from pydantic.dataclasses import dataclass
 
 from nnpid.controllers.pid_tv import PidTvGains
 from nnpid.errors import global_error, robot_frame_error, to_robot_frame
 from nnpid.robot import unicycle_step
 from nnpid.trajectory.reference import Reference
+from nnpid.validation import STRICT, Count, NonNegative2, NonNegative3, Positive
 
 # Structural non-zeros of A_j and B_j: (row, column) pairs, fixed whatever (V_d, Ω_d).
 A_PATTERN = ((0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2), (2, 2))
@@ -73,7 +75,7 @@ FALLBACK_HOLD = 3  # the measured pose was not finite: the last command held
 _USABLE = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class MpcParams:
     """Parameters of :class:`LtvMpc` (defaults and reasons: docs/baselines.md).
 
@@ -86,41 +88,25 @@ class MpcParams:
     before every solve; 0.5 needs the fewest iterations under disturbances, docs/baselines.md).
     """
 
-    horizon: int = 15
-    q: tuple[float, float, float] = (100.0, 100.0, 1.0)
-    r: tuple[float, float] = (1.0, 0.1)
-    r_delta: tuple[float, float] = (10.0, 10.0)
-    terminal_weight: float = 10.0
+    horizon: Annotated[int, Field(ge=1, le=100)] = 15
+    q: NonNegative3 = (100.0, 100.0, 1.0)
+    r: tuple[Positive, Positive] = (1.0, 0.1)  # positive: a strictly convex QP
+    r_delta: NonNegative2 = (10.0, 10.0)
+    terminal_weight: Positive = 10.0
     v_min: float = 0.0
-    v_max: float = 0.5
-    omega_max: float = 2.0
-    accel_max: float = 1.0
-    angular_accel_max: float = 3.2
-    eps_abs: float = 1e-5
-    eps_rel: float = 1e-5
-    max_iter: int = 4000
-    check_termination: int = 10
-    rho: float = 0.5
+    v_max: Positive = 0.5
+    omega_max: Positive = 2.0
+    accel_max: Positive = 1.0
+    angular_accel_max: Positive = 3.2
+    eps_abs: Positive = 1e-5
+    eps_rel: Positive = 1e-5
+    max_iter: Count = 4000
+    check_termination: Count = 10
+    rho: Positive = 0.5
 
     def __post_init__(self) -> None:
-        if not 1 <= self.horizon <= 100:
-            raise ValueError(f"mpc.horizon must be between 1 and 100, got {self.horizon!r}")
-        for name, size in (("q", 3), ("r", 2), ("r_delta", 2)):
-            value = getattr(self, name)
-            if len(value) != size or not all(math.isfinite(w) and w >= 0 for w in value):
-                raise ValueError(f"mpc.{name} must be {size} non-negative numbers, got {value!r}")
-        if not all(w > 0 for w in self.r):
-            raise ValueError(f"mpc.r must be positive (a strictly convex QP), got {self.r!r}")
-        for name in ("terminal_weight", "v_max", "omega_max", "accel_max", "angular_accel_max",
-                     "eps_abs", "eps_rel", "rho"):  # fmt: skip
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"mpc.{name} must be positive, got {value!r}")
-        if not (math.isfinite(self.v_min) and self.v_min < self.v_max):
-            raise ValueError(f"mpc.v_min must be below v_max, got {self.v_min!r}")
-        for name in ("max_iter", "check_termination"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"mpc.{name} must be >= 1, got {getattr(self, name)!r}")
+        if self.v_min >= self.v_max:
+            raise ValueError(f"v_min: got {self.v_min!r}; expected below v_max = {self.v_max!r}")
 
 
 def error_model(v_d: np.ndarray, omega_d: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -24,19 +24,20 @@ feedforward; the imitation term pulls it back to the teacher where the error say
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, replace
-from typing import Literal
+from dataclasses import replace
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic.dataclasses import dataclass
 
-from nnpid.controllers.mlp import Mlp, flatten, keep_learned_for
+from nnpid.controllers.mlp import Mlp, check_layers, flatten, keep_learned_for
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
 from nnpid.errors import robot_frame_error
 from nnpid.trajectory.reference import Reference
+from nnpid.validation import OFF, STRICT, Count, NonNegative, Positive, Positive2, Positive3
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class NnAdaptiveConfig:
     """Hyper-parameters of the adaptive NN-PID (defaults: docs/adaptive.md).
 
@@ -58,61 +59,29 @@ class NnAdaptiveConfig:
         bias it has to unlearn.
     """
 
-    hidden: tuple[int, ...] = ()
+    hidden: tuple[Count, ...] = ()
     activations: tuple[str, ...] = ("linear",)
-    lookahead: tuple[int, ...] = (1,)
+    lookahead: tuple[Count, ...] = (1,)
     error_inputs: bool = False
-    v_scale: float = 0.3
-    omega_scale: float = 1.0
-    dv_scale: float = 0.003
-    domega_scale: float = 0.05
-    error_scale: tuple[float, float, float] = (0.01, 0.01, 0.05)
-    output_scale: tuple[float, float] = (0.02, 0.1)
-    learning_rate: float = 1.0
-    learning_rate_halflife: float | None = 100.0
-    imitation: float = 0.01
-    tracking: float = 3.0
-    error_weights: tuple[float, float, float] = (1e4, 1e4, 400.0)
-    robust_scale: float = 1.0
-    trust_region: tuple[float, float] = (0.03, 0.3)
+    v_scale: Positive = 0.3
+    omega_scale: Positive = 1.0
+    dv_scale: Positive = 0.003
+    domega_scale: Positive = 0.05
+    error_scale: Positive3 = (0.01, 0.01, 0.05)
+    output_scale: Positive2 = (0.02, 0.1)
+    learning_rate: Positive = 1.0
+    learning_rate_halflife: Annotated[Positive | None, OFF] = 100.0
+    imitation: NonNegative = 0.01
+    tracking: NonNegative = 3.0
+    error_weights: tuple[NonNegative, NonNegative, NonNegative] = (1e4, 1e4, 400.0)
+    robust_scale: Positive = 1.0
+    trust_region: Positive2 = (0.03, 0.3)
     init: Literal["glorot", "zero_output"] = "zero_output"
     teacher_integral: bool = False
-    teacher: PidTvGains = field(default_factory=PidTvGains)
+    teacher: PidTvGains | None = None  # None: [pid_tv] of the Config (Config.taught), else defaults
 
     def __post_init__(self) -> None:
-        if self.init not in ("glorot", "zero_output"):
-            raise ValueError(
-                f"nn_pid_adaptive.init must be glorot or zero_output, got {self.init!r}"
-            )
-        if not all(isinstance(h, int) and h >= 1 for h in self.lookahead):
-            raise ValueError(
-                f"nn_pid_adaptive.lookahead must be steps >= 1, got {list(self.lookahead)}"
-            )
-        positives = {
-            "v_scale": [self.v_scale],
-            "omega_scale": [self.omega_scale],
-            "dv_scale": [self.dv_scale],
-            "domega_scale": [self.domega_scale],
-            "error_scale": list(self.error_scale),
-            "output_scale": list(self.output_scale),
-            "learning_rate": [self.learning_rate],
-            "learning_rate_halflife": []
-            if self.learning_rate_halflife is None
-            else [self.learning_rate_halflife],
-            "trust_region": list(self.trust_region),
-            "robust_scale": [self.robust_scale],
-        }
-        for name, values in positives.items():
-            if not all(math.isfinite(x) and x > 0 for x in values):
-                raise ValueError(f"nn_pid_adaptive.{name} must be positive, got {values}")
-        for name, values in {
-            "imitation": [self.imitation],
-            "tracking": [self.tracking],
-            "error_weights": list(self.error_weights),
-        }.items():
-            if not all(math.isfinite(x) and x >= 0 for x in values):
-                raise ValueError(f"nn_pid_adaptive.{name} must be >= 0, got {values}")
-        _ = self.network  # validates sizes and activations
+        check_layers(self.hidden, self.activations)
 
     def alpha(self, k: int) -> float:
         """The learning rate of the k-th update (k = 0, 1, …)."""
@@ -122,7 +91,8 @@ class NnAdaptiveConfig:
     @property
     def teacher_gains(self) -> PidTvGains:
         """The teacher's gains: [pid_tv]'s, without the integral unless `teacher_integral`."""
-        return self.teacher if self.teacher_integral else replace(self.teacher, t_i=None)
+        teacher = self.teacher or PidTvGains()
+        return teacher if self.teacher_integral else replace(teacher, t_i=None)
 
     @property
     def n_inputs(self) -> int:

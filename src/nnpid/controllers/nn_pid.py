@@ -25,18 +25,20 @@ normalisation and anchored output, and keeps learning online.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
-from typing import Literal
+from dataclasses import replace
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import Field
+from pydantic.dataclasses import dataclass
 
-from nnpid.controllers.mlp import Mlp, flatten, keep_learned_for
+from nnpid.controllers.mlp import Mlp, check_layers, flatten, keep_learned_for
 from nnpid.controllers.pid_tv import PidTv, PidTvGains, pid_law
 from nnpid.errors import global_error, to_robot_frame
 from nnpid.learning.model import INPUTS, N_ERROR_INPUTS, Model, anchor, features
 from nnpid.trajectory.reference import Reference
+from nnpid.validation import OFF, STRICT, Count, NonNegativeInt, Positive, Positive2, Positive3
 
 Inputs = Literal["paper", "robot", "robot_ff", "model"]
 Mode = Literal["online", "teacher", "frozen"]
@@ -45,7 +47,7 @@ N_INPUTS: dict[str, int] = {"paper": 3, "robot": 3, "robot_ff": 5, "model": len(
 Weights = tuple[Sequence[np.ndarray], Sequence[np.ndarray]]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class NnPidConfig:
     """Hyper-parameters of the NN-PID (defaults: docs/nn_pid.md).
 
@@ -64,6 +66,8 @@ class NnPidConfig:
     trust_region: ε of the supervisor (m/s, rad/s), or None for no supervisor.
     init: "glorot" (every layer Glorot-uniform, biases zero) or "zero_output" (the same, but
         the output layer starts at zero, so a fresh network commands the feedforward alone).
+    teacher: the PID-TV gains it imitates; None: [pid_tv] in a Config (`Config.taught`), the
+        default gains standalone.
     excitation_samples: K, for "model" inputs (ignored by the others): each update also fits
         K states drawn around the visited one (its nine error/rate/integral inputs plus
         `excitation_spread` × their scale × N(0, 1), integrals clamped), labelled by the
@@ -74,65 +78,31 @@ class NnPidConfig:
 
     inputs: Inputs = "robot"
     mode: Mode = "online"
-    learning_rate: float = 0.5
-    learning_rate_halflife: float | None = None
-    input_scale: tuple[float, float, float] = (0.01, 0.01, 0.05)
-    v_scale: float = 0.3
-    omega_scale: float = 1.0
-    output_scale: tuple[float, float] = (0.02, 0.1)
-    feature_scale: tuple[float, ...] = (
+    learning_rate: Positive = 0.5
+    learning_rate_halflife: Annotated[Positive | None, OFF] = None
+    input_scale: Positive3 = (0.01, 0.01, 0.05)
+    v_scale: Positive = 0.3
+    omega_scale: Positive = 1.0
+    output_scale: Positive2 = (0.02, 0.1)
+    feature_scale: Annotated[tuple[Positive, ...], Field(min_length=len(INPUTS),
+                                                         max_length=len(INPUTS))] = (
         0.05, 0.05, 0.1, 0.1, 0.1, 0.3, 0.05, 0.05, 0.05, 0.3, 1.0,
     )  # fmt: skip
-    trust_region: tuple[float, float] | None = (0.02, 0.1)
-    hidden: tuple[int, ...] = (4, 4)
+    trust_region: Annotated[Positive2 | None, OFF] = (0.02, 0.1)
+    hidden: Annotated[tuple[Count, ...], Field(min_length=1)] = (4, 4)
     activations: tuple[str, ...] = ("bipolar", "logistic", "linear")
     init: Init = "glorot"
-    excitation_samples: int = 0
-    excitation_spread: float = 1.0
-    teacher: PidTvGains = field(default_factory=PidTvGains)
+    excitation_samples: NonNegativeInt = 0
+    excitation_spread: Positive = 1.0
+    teacher: PidTvGains | None = None  # None: [pid_tv] of the Config (Config.taught), else defaults
 
     def __post_init__(self) -> None:
-        if self.inputs not in N_INPUTS:
-            raise ValueError(
-                f"nn_pid.inputs must be one of {sorted(N_INPUTS)}, got {self.inputs!r}"
-            )
-        if self.mode not in ("online", "teacher", "frozen"):
-            raise ValueError(f"nn_pid.mode must be online, teacher or frozen, got {self.mode!r}")
-        if self.init not in ("glorot", "zero_output"):
-            raise ValueError(f"nn_pid.init must be glorot or zero_output, got {self.init!r}")
-        positives = {
-            "learning_rate": [self.learning_rate],
-            "learning_rate_halflife": [] if self.learning_rate_halflife is None
-            else [self.learning_rate_halflife],
-            "input_scale": list(self.input_scale),
-            "output_scale": list(self.output_scale),
-            "v_scale": [self.v_scale],
-            "omega_scale": [self.omega_scale],
-            "feature_scale": list(self.feature_scale),
-            "excitation_spread": [self.excitation_spread],
-            "trust_region": list(self.trust_region or ()),
-        }  # fmt: skip
-        for name, values in positives.items():
-            if not all(math.isfinite(x) and x > 0 for x in values):
-                raise ValueError(f"nn_pid.{name} must be positive, got {values}")
-        if self.excitation_samples < 0:
-            raise ValueError(
-                f"nn_pid.excitation_samples must be >= 0, got {self.excitation_samples}"
-            )
-        if len(self.feature_scale) != len(INPUTS):
-            raise ValueError(
-                f"nn_pid.feature_scale needs {len(INPUTS)} values ({', '.join(INPUTS)})"
-            )
-        if not self.hidden or any(h < 1 for h in self.hidden):
-            raise ValueError(
-                f"nn_pid.hidden must list hidden layer sizes >= 1, got {list(self.hidden)}"
-            )
-        if len(self.activations) != len(self.hidden) + 1:
-            raise ValueError(
-                f"nn_pid.hidden has {len(self.hidden)} layer(s), so nn_pid.activations needs "
-                f"{len(self.hidden) + 1} names (one per layer), got {len(self.activations)}"
-            )
-        _ = self.network  # builds the Mlp, which validates the activation names
+        check_layers(self.hidden, self.activations)
+
+    @property
+    def teacher_gains(self) -> PidTvGains:
+        """The teacher's gains: `teacher`, or the default ones."""
+        return self.teacher or PidTvGains()
 
     @property
     def network(self) -> Mlp:
@@ -209,7 +179,7 @@ class NnPid:
         self.config = config or NnPidConfig()
         self.name = name
         self.network = self.config.network
-        self.teacher = PidTv(self.config.teacher)
+        self.teacher = PidTv(self.config.teacher_gains)
         self.model = model
         if model is not None:
             if self.config != warm_config(self.config, model):
@@ -318,7 +288,7 @@ class NnPid:
     def excited(self, x: np.ndarray, v_d: float, omega_d: float) -> tuple[np.ndarray, np.ndarray]:
         """K states (M, K, 11) around the visited raw inputs x (M, 11) and the teacher's clipped
         law (eq. 12) at each (M, K, 2) (see NnPidConfig.excitation_samples)."""
-        c, gains = self.config, self.config.teacher
+        c, gains = self.config, self.config.teacher_gains
         m, k, n = len(x), c.excitation_samples, N_ERROR_INPUTS
         xs = np.repeat(x[:, None, :], k, axis=1)
         kick = self.rng_.normal(size=(m, k, n)) * c.excitation_spread * self.input_scale[:n]
@@ -343,7 +313,7 @@ class NnPid:
         "model" inputs, then anchored and clipped to the teacher's u_max)."""
         u_n = self._outputs(self._normalised(x))[0] * np.asarray(self.config.output_scale)
         if self.config.inputs == "model":
-            u_max = np.asarray(self.config.teacher.u_max)
+            u_max = np.asarray(self.config.teacher_gains.u_max)
             u_n = np.clip(u_n, -u_max, u_max)
         return u_n
 

@@ -14,16 +14,17 @@ signal u_m = q̇_dR - q̇_m of eq. (12). docs/pid_tv.md gives the derivation and
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
+from pydantic.dataclasses import dataclass
 
 from nnpid.errors import robot_frame_error
 from nnpid.trajectory.reference import Reference
+from nnpid.validation import OFF, STRICT, NonNegative, Positive, Positive2
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class PidTvGains:
     """Parameters of the time-varying PID (defaults in docs/pid_tv.md).
 
@@ -35,26 +36,14 @@ class PidTvGains:
     i_max: clamp on each integrated error (m, m, rad).
     """
 
-    zeta: float = 0.9
-    g: float = 30.0
-    a_min: float = 0.2
-    t_i: float | None = 10.0
-    t_d: float = 0.02
-    tau_d: float = 0.2
-    u_max: tuple[float, float] = (0.3, 2.0)
-    i_max: float = 0.05
-
-    def __post_init__(self) -> None:
-        for name in ("zeta", "g", "a_min", "tau_d", "i_max"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"pid_tv.{name} must be positive, got {value!r}")
-        if self.t_i is not None and not (math.isfinite(self.t_i) and self.t_i > 0):
-            raise ValueError(f"pid_tv.t_i must be positive or absent, got {self.t_i!r}")
-        if not (math.isfinite(self.t_d) and self.t_d >= 0):
-            raise ValueError(f"pid_tv.t_d must be >= 0, got {self.t_d!r}")
-        if len(self.u_max) != 2 or not all(math.isfinite(u) and u > 0 for u in self.u_max):
-            raise ValueError(f"pid_tv.u_max must be two positive numbers, got {self.u_max!r}")
+    zeta: Positive = 0.9
+    g: Positive = 30.0
+    a_min: Positive = 0.2
+    t_i: Annotated[Positive | None, OFF] = 10.0
+    t_d: NonNegative = 0.02
+    tau_d: Positive = 0.2
+    u_max: Positive2 = (0.3, 2.0)
+    i_max: Positive = 0.05
 
     def scheduled(self, v_d: np.ndarray, omega_d: np.ndarray) -> tuple[np.ndarray, ...]:
         """(k_x, k_y, k_θ) at the desired velocities (V_d, Ω_d)."""

@@ -35,13 +35,15 @@ sample), ``lookahead`` (ℓ, m), ``curvature`` (κ, 1/m), ``along_track_error`` 
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from typing import Annotated, ClassVar
 
 import numpy as np
+from pydantic import Field
+from pydantic.dataclasses import dataclass
 
 from nnpid.errors import to_robot_frame
 from nnpid.trajectory.reference import Reference
+from nnpid.validation import STRICT, NonNegative, Positive
 
 # Nav2 RPP parameters (parameter_handler.cpp) this RPP does not have: no costmap, no
 # rotate-to-heading, no approach slow-down, no reversing (module docstring, docs/baselines.md).
@@ -64,7 +66,7 @@ RENAMED = {
 }  # fmt: skip
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class RppParams:
     """Parameters of :class:`RegulatedPurePursuit`, named as Nav2's (defaults, Nav2's defaults
     and reasons: docs/baselines.md).
@@ -82,38 +84,33 @@ class RppParams:
     Nav2: max_robot_pose_search_dist in m).
     """
 
-    desired_linear_vel: float = 0.5
-    lookahead_dist: float = 0.6
-    min_lookahead_dist: float = 0.25
-    max_lookahead_dist: float = 0.9
-    lookahead_time: float = 0.6
+    desired_linear_vel: Positive = 0.5
+    lookahead_dist: Positive = 0.6
+    min_lookahead_dist: Positive = 0.25
+    max_lookahead_dist: Positive = 0.9
+    lookahead_time: Positive = 0.6
     use_velocity_scaled_lookahead_dist: bool = True
     use_regulated_linear_velocity_scaling: bool = True
-    regulated_linear_scaling_min_radius: float = 0.3
-    regulated_linear_scaling_min_speed: float = 0.05
-    along_track_gain: float = 2.0
-    max_angular_vel: float = 2.0
-    max_linear_accel: float = 1.0
-    search_window: int = 80
+    regulated_linear_scaling_min_radius: Positive = 0.3
+    regulated_linear_scaling_min_speed: NonNegative = 0.05
+    along_track_gain: NonNegative = 2.0
+    max_angular_vel: Positive = 2.0
+    max_linear_accel: Positive = 1.0
+    search_window: Annotated[int, Field(ge=2)] = 80
+    # what an unknown key of [rpp] is (validation.describe): an old name or a Nav2 one left out
+    UNKNOWN_KEYS: ClassVar[dict[str, str]] = {
+        **{
+            old: f"renamed {new!r} (Nav2's name, docs/baselines.md)" for old, new in RENAMED.items()
+        },
+        **dict.fromkeys(
+            NAV2_LEFT_OUT, "a Nav2 parameter this RPP does not have (docs/baselines.md)"
+        ),
+    }
 
     def __post_init__(self) -> None:
-        for name in ("desired_linear_vel", "lookahead_dist", "min_lookahead_dist",
-                     "max_lookahead_dist", "lookahead_time", "regulated_linear_scaling_min_radius",
-                     "max_angular_vel", "max_linear_accel"):  # fmt: skip
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"rpp.{name} must be positive, got {value!r}")
-        for name in ("regulated_linear_scaling_min_speed", "along_track_gain"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"rpp.{name} must be >= 0, got {value!r}")
         if self.max_lookahead_dist < self.min_lookahead_dist:
-            raise ValueError(
-                f"rpp.max_lookahead_dist must be >= min_lookahead_dist, got "
-                f"{self.max_lookahead_dist!r}"
-            )
-        if self.search_window < 2:
-            raise ValueError(f"rpp.search_window must be >= 2, got {self.search_window!r}")
+            raise ValueError(f"max_lookahead_dist: got {self.max_lookahead_dist!r}; expected >= "
+                             f"min_lookahead_dist = {self.min_lookahead_dist!r}")  # fmt: skip
 
     def lookahead(self, speed: np.ndarray) -> np.ndarray:
         """ℓ for the measured speeds |V| (Nav2's getLookAheadDistance)."""

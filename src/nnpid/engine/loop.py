@@ -193,7 +193,7 @@ def compile_controller(controller: object, n_robots: int) -> CompiledController 
     for w, b in zip(controller.weights_, controller.biases_, strict=True):
         parts += [w.reshape(n_robots, -1), b]
     return CompiledController(
-        controller, K.NN_PID, _gains(c.teacher), ints, floats,
+        controller, K.NN_PID, _gains(c.teacher_gains), ints, floats,
         np.asarray(controller.network.sizes, np.int64),
         np.array([_ACTIVATIONS[a] for a in c.activations], np.int64),
         np.ascontiguousarray(offset), np.ascontiguousarray(scale),

@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from typing import Annotated
 
-from nnpid.controllers.mlp import ACTIVATIONS
+from pydantic import Field
+from pydantic.dataclasses import dataclass
+
+from nnpid.controllers.mlp import check_layers
 from nnpid.plants.disturbances import DISTURBANCES
 from nnpid.trajectory.paths import PATHS
+from nnpid.validation import STRICT, Count, Fraction, NonNegative, NonNegativeInt, Positive
 
 TRAIN_PATH_SEED = 2000  # random_closed seeds of the training-only paths (the suite's: 1000-1009)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class TrainSettings:
     """Defaults: docs/training.md.
 
@@ -42,64 +45,30 @@ class TrainSettings:
     disturbances: tuple[str, ...] = (
         "nominal", "mismatch", "latency", "slip", "combined", "offset",
     )  # fmt: skip
-    random_paths: int = 2
-    robots: int = 12
-    laps: int = 1
-    offset_fraction: float = 0.5
-    max_offset: tuple[float, float, float] = (0.25, 0.1, 0.4)
-    command_noise: tuple[float, float] = (0.02, 0.1)
-    dagger_rounds: int = 2
-    stride: int = 2
-    hidden: tuple[int, ...] = (32, 32)
+    random_paths: NonNegativeInt = 2
+    robots: Count = 12
+    laps: Count = 1
+    offset_fraction: Fraction = 0.5
+    max_offset: tuple[NonNegative, NonNegative, NonNegative] = (0.25, 0.1, 0.4)
+    command_noise: tuple[NonNegative, NonNegative] = (0.02, 0.1)
+    dagger_rounds: NonNegativeInt = 2
+    stride: Count = 2
+    hidden: Annotated[tuple[Count, ...], Field(min_length=1)] = (32, 32)
     activations: tuple[str, ...] = ("tanh", "tanh", "linear")
-    batch_size: int = 512
-    learning_rate: float = 0.003
-    epochs: int = 30
-    patience: int = 6
-    recorded_epochs: int = 400
-    recorded_patience: int = 30
-    validation_fraction: float = 0.2
-    relative_floor: float = 0.05
+    batch_size: Count = 512
+    learning_rate: Positive = 0.003
+    epochs: Count = 30
+    patience: Count = 6
+    recorded_epochs: Count = 400
+    recorded_patience: Count = 30
+    validation_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.2
+    relative_floor: Positive = 0.05
 
     def __post_init__(self) -> None:
-        unknown = [p for p in self.paths if p not in PATHS]
-        if unknown or not self.paths:
-            raise ValueError(
-                f"train.paths: unknown {unknown or 'empty list'} (one of {', '.join(PATHS)})"
-            )
-        unknown = [d for d in self.disturbances if d not in DISTURBANCES]
-        if unknown or not self.disturbances:
-            raise ValueError(
-                f"train.disturbances: unknown {unknown or 'empty list'} "
-                f"(one of {', '.join(DISTURBANCES)})"
-            )
-        for name in ("robots", "laps", "stride", "batch_size", "epochs", "patience",
-                     "recorded_epochs", "recorded_patience"):  # fmt: skip
-            if getattr(self, name) < 1:
-                raise ValueError(f"train.{name} must be >= 1, got {getattr(self, name)}")
-        if self.random_paths < 0:
-            raise ValueError(f"train.random_paths must be >= 0, got {self.random_paths}")
-        if self.dagger_rounds < 0:
-            raise ValueError(f"train.dagger_rounds must be >= 0, got {self.dagger_rounds}")
-        if not 0 <= self.offset_fraction <= 1:
-            raise ValueError(f"train.offset_fraction must be in [0, 1], got {self.offset_fraction}")
-        if not 0 < self.validation_fraction < 1:
-            raise ValueError(
-                f"train.validation_fraction must be in (0, 1), got {self.validation_fraction}"
-            )
-        for name in ("max_offset", "command_noise"):
-            if not all(math.isfinite(x) and x >= 0 for x in getattr(self, name)):
-                raise ValueError(f"train.{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("learning_rate", "relative_floor"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"train.{name} must be positive, got {value!r}")
-        if not self.hidden or any(h < 1 for h in self.hidden):
-            raise ValueError(f"train.hidden must be positive layer sizes, got {self.hidden}")
-        if len(self.activations) != len(self.hidden) + 1:
-            raise ValueError(f"train.activations needs {len(self.hidden) + 1} names")
-        for name in self.activations:
-            if name not in ACTIVATIONS:
-                raise ValueError(
-                    f"train.activations: unknown {name!r} (one of {sorted(ACTIVATIONS)})"
-                )
+        for key, names, valid in (("paths", self.paths, PATHS),
+                                  ("disturbances", self.disturbances, DISTURBANCES)):  # fmt: skip
+            unknown = [name for name in names if name not in valid]
+            if unknown or not names:
+                raise ValueError(f"{key}: got {list(names)}; expected names from "
+                                 f"{', '.join(valid)}")  # fmt: skip
+        check_layers(self.hidden, self.activations)

@@ -10,10 +10,12 @@ behind the axle. docs/mujoco.md explains every default.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
+from typing import Annotated
+
+from pydantic.dataclasses import dataclass
 
 from nnpid.robot import Robot
+from nnpid.validation import OFF, STRICT, NonNegative, Positive, Positive3
 
 # Names shared with nnpid.plants.mujoco (the plant looks its joints and actuators up by name).
 CHASSIS = "chassis"
@@ -21,16 +23,10 @@ PAYLOAD = "payload"
 ROOT_JOINT = "root"
 WHEELS = ("left_wheel", "right_wheel")
 
-_NON_NEGATIVE = ("payload_mass", "caster_friction")  # may be 0; every other number must be > 0
-_SIGNED = ("chassis_offset", "caster_offset")  # any finite value (their layout is checked apart)
 MAX_TIMESTEP = 0.01  # s; the model is tuned for 1-2 ms
 
 
-def _is_number(x: object) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=STRICT)
 class PhysicsParams:
     """Physical parameters of the simulated robot, SI units (defaults in docs/mujoco.md).
 
@@ -52,75 +48,43 @@ class PhysicsParams:
     payload_mass: kg, an extra box on top of the chassis, centred over its centre of mass.
 
     Every number must be finite; masses, lengths, coefficients, gains and times must be > 0,
-    except payload_mass and caster_friction (>= 0) and the two offsets (signed). A bad value
-    raises ValueError naming the field, e.g. ``physics.chassis_mass must be positive, got -1.0``.
+    except payload_mass and caster_friction (>= 0) and the two offsets (signed), as their types
+    say (validation.py); a bad value raises ValueError naming the field.
     """
 
-    chassis_mass: float = 2.5
-    chassis_inertia: tuple[float, float, float] | None = None
-    chassis_size: tuple[float, float, float] = (0.30, 0.22, 0.08)
+    chassis_mass: Positive = 2.5
+    chassis_inertia: Annotated[Positive3 | None, OFF] = None
+    chassis_size: Positive3 = (0.30, 0.22, 0.08)
     chassis_offset: float = -0.03
-    ground_clearance: float = 0.02
-    wheel_mass: float = 0.15
-    wheel_width: float = 0.025
-    caster_radius: float = 0.015
+    ground_clearance: Positive = 0.02
+    wheel_mass: Positive = 0.15
+    wheel_width: Positive = 0.025
+    caster_radius: Positive = 0.015
     caster_offset: float = -0.17
-    friction: float = 1.0
-    caster_friction: float = 0.01
-    servo_gain: float = 0.5
-    servo_force_limit: float = 0.4
-    timestep: float = 0.001
-    contact_timeconst: float = 0.005
-    payload_mass: float = 0.0
+    friction: Positive = 1.0
+    caster_friction: NonNegative = 0.01
+    servo_gain: Positive = 0.5
+    servo_force_limit: Positive = 0.4
+    timestep: Positive = 0.001
+    contact_timeconst: Positive = 0.005
+    payload_mass: NonNegative = 0.0
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name == "chassis_inertia" and value is None:
-                continue
-            if f.name in ("chassis_size", "chassis_inertia"):
-                if not (isinstance(value, tuple | list) and len(value) == 3):
-                    raise ValueError(f"physics.{f.name} must be 3 numbers, got {value!r}")
-                values = tuple(value)
-            else:
-                values = (value,)
-            if not all(_is_number(x) for x in values):
-                raise ValueError(f"physics.{f.name} must be a finite number, got {value!r}")
-            if f.name in _SIGNED:
-                continue
-            if f.name in _NON_NEGATIVE and min(values) < 0:
-                raise ValueError(f"physics.{f.name} must be >= 0, got {value!r}")
-            if f.name not in _NON_NEGATIVE and min(values) <= 0:
-                raise ValueError(f"physics.{f.name} must be positive, got {value!r}")
-        self._check_inertia()
-        self._check_layout()
-
-    def _check_inertia(self) -> None:
-        if self.chassis_inertia is None:
-            return
-        a, b, c = sorted(self.chassis_inertia)
-        if a + b < c:
-            raise ValueError(
-                "physics.chassis_inertia must satisfy the triangle inequality "
-                f"(each moment <= the sum of the other two), got {self.chassis_inertia!r}"
-            )
-
-    def _check_layout(self) -> None:
+        if self.chassis_inertia is not None:
+            a, b, c = sorted(self.chassis_inertia)
+            if a + b < c:
+                raise ValueError(f"chassis_inertia: got {self.chassis_inertia!r}; expected moments "
+                                 "that satisfy the triangle inequality (each <= the sum of the "
+                                 "other two)")  # fmt: skip
         if self.timestep > MAX_TIMESTEP:
-            raise ValueError(
-                f"physics.timestep must be at most {MAX_TIMESTEP} s, got {self.timestep!r}"
-            )
+            raise ValueError(f"timestep: got {self.timestep!r}; expected at most {MAX_TIMESTEP} s")
         if self.contact_timeconst < 2 * self.timestep:
-            raise ValueError(
-                "physics.contact_timeconst must be at least 2 timesteps "
-                f"({2 * self.timestep!r} s), got {self.contact_timeconst!r}"
-            )
+            raise ValueError(f"contact_timeconst: got {self.contact_timeconst!r}; expected at "
+                             f"least 2 timesteps ({2 * self.timestep!r} s)")  # fmt: skip
         com, caster = self.chassis_offset, self.caster_offset
         if not (caster != 0 and 0 < com / caster < 1):
-            raise ValueError(
-                "physics.chassis_offset must lie strictly between the axle (0) and the caster "
-                f"(caster_offset = {caster!r}), got {com!r}"
-            )
+            raise ValueError(f"chassis_offset: got {com!r}; expected strictly between the axle (0) "
+                             f"and the caster (caster_offset = {caster!r})")  # fmt: skip
 
     @property
     def total_mass(self) -> float:
