@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-HEAVY = ("numpy", "matplotlib", "numba", "scipy", "mujoco", "rosbags", "tqdm", "osqp")
+HEAVY = ("numpy", "matplotlib", "numba", "scipy", "mujoco", "rosbags", "tqdm", "osqp", "pydantic")
 SHOW = """
 import contextlib, io, json, sys
 from nnpid.__main__ import main
