@@ -33,7 +33,7 @@ one line and exit status 2:
 ```
 error: c.toml: [pid_tv] zeta: got -1; expected a number > 0
 error: c.toml: [pid_tv] zetaa: unknown key; did you mean 'zeta'?
-error: c.toml: [rpp] v_max: unknown key; renamed 'desired_linear_vel' (Nav2's name, docs/baselines.md)
+error: c.toml: [rpp] v_max: unknown key; renamed 'desired_linear_vel' (Nav2's name, …)
 error: c.toml: laps: got 2.5; expected an integer
 ```
 
