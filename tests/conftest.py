@@ -21,11 +21,14 @@ from nnpid.trajectory.timing import paper_timing
 # Hypothesis profiles. Both: no deadline (the machine is shared, a wall-clock limit fails at
 # random) and the failing example printed as a reproducible blob. "dev", the default, explores
 # new examples on every run and replays a failure it found first (.hypothesis/). "ci"
-# (HYPOTHESIS_PROFILE=ci in .ci/run) is derandomised, without an example database: the same
-# examples on every run, so a submission never fails on an unlucky draw.
+# (HYPOTHESIS_PROFILE=ci in .ci/run, or CI set, as CI services do) is derandomised, without an
+# example database: the same examples on every run, so a submission never fails on an unlucky
+# draw.
 settings.register_profile("dev", deadline=None, print_blob=True)
 settings.register_profile("ci", parent=settings.get_profile("dev"), derandomize=True)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "dev"))
+settings.load_profile(
+    os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.environ.get("CI") else "dev")
+)
 
 
 def pytest_configure(config: pytest.Config) -> None:
