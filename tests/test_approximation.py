@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from nnpid.config import Config, PathConfig
 from nnpid.trajectory.approximation import approximate, thin
 from nnpid.trajectory.nurbs import interpolate
+from nnpid.validation import describe
 
 
 def ellipse(count: int, closed: bool, noise: float = 0.0, seed: int = 0) -> np.ndarray:
@@ -90,5 +91,6 @@ def test_config_decides_recording_and_keeps_the_paper_interpolating():
 @pytest.mark.parametrize("field", ["fit", "tolerance"])
 def test_bad_path_fit_keys_name_the_field(field):
     value = {"fit": "spline", "tolerance": -1.0}[field]
-    with pytest.raises(ValueError, match=f"path.{field}"):
+    with pytest.raises(ValueError) as info:
         PathConfig(**{field: value})  # type: ignore[arg-type]
+    assert describe(info.value).startswith(f"{field}: got ")

@@ -539,8 +539,11 @@ def test_a_timed_circle_gives_its_recorded_speed_and_drives_laps() -> None:
 @pytest.mark.parametrize(
     ("changes", "match"),
     [
-        ({"times": (0.0, 1.0)}, "path.times: 2 times for no points"),
-        ({"points": ((0, 0), (1, 0), (2, 1), (3, 0)), "times": (0.0, 1.0)}, "2 times for 4"),
+        ({"times": (0.0, 1.0)}, r"times: got 2 times; expected one per point \(no points\)"),
+        (
+            {"points": ((0, 0), (1, 0), (2, 1), (3, 0)), "times": (0.0, 1.0)},
+            r"per point \(4 points",
+        ),
         ({"points": ((0, 0), (1, 0), (2, 1), (3, 0)), "times": (0.0, 1.0, 1.0, 2.0)}, "strictly"),
     ],
 )
