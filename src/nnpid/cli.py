@@ -20,7 +20,13 @@ from nnpid.bench.suite import SUITES
 from nnpid.controllers.registry import controller_names, model_controllers
 from nnpid.failures import BadInput, RunFailed
 from nnpid.interrupts import Terminated, exit_status, signals_as_exceptions
-from nnpid.names import DISTURBANCES, EXPORT_FORMATS, EXPORT_PRECISIONS, PHYSICS_SCENARIO_NAMES
+from nnpid.names import (
+    DISTURBANCES,
+    EXECUTORS,
+    EXPORT_FORMATS,
+    EXPORT_PRECISIONS,
+    PHYSICS_SCENARIO_NAMES,
+)
 
 DESCRIPTION = """\
 Trajectory tracking for differential-drive robots: the paper's NN-PID (a perceptron trained
@@ -203,7 +209,21 @@ def _parser() -> argparse.ArgumentParser:
             help="--points of a bag: the nav_msgs/Path, Odometry or PoseStamped topic "
             "(default: /plan, else /odom)",
         )  # fmt: skip
-    bench.add_argument("--jobs", type=int, help="worker processes (default: 1)")
+    bench.add_argument(
+        "--jobs", type=int,
+        help="worker processes (default: 1; with --executor dask and no --address, the local "
+        "cluster's, default: every core)",
+    )  # fmt: skip
+    bench.add_argument(
+        "--executor", choices=EXECUTORS, default="local",
+        help="where the runs are simulated: local processes (--jobs) or a Dask distributed "
+        "cluster (default: local; docs/benchmark.md)",
+    )  # fmt: skip
+    bench.add_argument(
+        "--address", metavar="ADDR",
+        help="--executor dask: the scheduler to use, e.g. tcp://10.0.0.5:8786 (default: start a "
+        "local cluster)",
+    )  # fmt: skip
     bench.add_argument(
         "--throughput", action="store_true",
         help="also measure the engine's throughput into bench.json (about 10 s more)",

@@ -39,3 +39,6 @@ EXPORT_FORMATS: tuple[str, ...] = ("json", "onnx", "c")
 
 EXPORT_PRECISIONS: tuple[str, ...] = ("double", "single")
 """The number types of an export (export/files.py)."""
+
+EXECUTORS: tuple[str, ...] = ("local", "dask")
+"""Where a bench's or a tune's units run (executors.py): local processes or Dask distributed."""

@@ -28,6 +28,7 @@ from nnpid.bench.suite import SUITES
 from nnpid.budget import over_budget
 from nnpid.config import Config, PlantConfig, load_config
 from nnpid.controllers.registry import controller_names, model_controllers
+from nnpid.executors import open_pool
 from nnpid.experiment import Reproduction, robot_laps, run_experiment
 from nnpid.export.files import write_export
 from nnpid.failures import BadInput, RunFailed
@@ -346,9 +347,13 @@ def bench(
     jobs: int | None = None,
     throughput: bool = False,
     no_throughput: bool = False,
+    executor: str = "local",
+    address: str | None = None,
 ) -> list[dict[str, object]]:
     """`nnpid bench`: the comma lists of `controllers`, `paths` and `disturbances` of `suite`
     (default: all), `runs` seeded runs per cell, into `out`; returns the rows of results.csv.
+    The units run on `executor` (executors.py: "local", `jobs` processes, default 1; "dask", a
+    local cluster of `jobs` processes, default every core, or the scheduler at `address`).
     throughput: also measure the engine's throughput (no_throughput, the default, is kept for
     old command lines)."""
     cfg = configure(config, seed, plant, None, odometry, model)
@@ -399,9 +404,12 @@ def bench(
         raise over_budget(
             total, cfg.budget, f"bench --runs {work.runs} × {cells} cells", kept=False
         )
-    with tqdm(total=total, unit="robot-step", unit_scale=True, desc="bench",
-              disable=True if quiet else None) as bar, _kept_alive(bar):  # fmt: skip
-        rows = run_bench(work, resolved, overwrite, jobs or 1, throughput, bar.update)
+    # An unreachable scheduler fails here, before the store is made.
+    with open_pool(executor, jobs, address) as pool, tqdm(
+        total=total, unit="robot-step", unit_scale=True, desc="bench",
+        disable=True if quiet else None,
+    ) as bar, _kept_alive(bar):  # fmt: skip
+        rows = run_bench(work, resolved, overwrite, pool, throughput, bar.update)
     if record is not None:
         with np.errstate(all="ignore"):
             record_run(record, first_run(work), cfg.robot)

@@ -1,10 +1,10 @@
-"""Run a bench: units of work over processes, each finished unit saved at once (resumable).
+"""Run a bench: units of work over a pool, each finished unit saved at once (resumable).
 
 Finished units go to the bench's store (bench/store.py: SQLite, one transaction per unit, locked
 against a second process). Started again with the same arguments and code, a bench loads them
 and computes only the others. When every unit is done the outputs are written to a temporary
-sibling, moved into place, and the store is removed. The worker processes are those of
-parallel.py (they stop with the parent).
+sibling, moved into place, and the store is removed. The pool (executors.py) is this process,
+parallel.py's worker processes (they stop with the parent) or a Dask cluster.
 """
 
 from __future__ import annotations
@@ -36,9 +36,10 @@ from nnpid.bench.throughput import measure
 from nnpid.budget import BUDGET
 from nnpid.config import Config
 from nnpid.controllers.registry import make_controller
+from nnpid.executors import Pool
 from nnpid.interrupts import raise_if_interrupted
 from nnpid.outdir import staged
-from nnpid.parallel import worker_pool
+from nnpid.parallel import POLL_S
 from nnpid.plants.base import Plant, PlantFailure
 from nnpid.sim import Run, simulate
 from nnpid.trajectory.reference import Reference
@@ -159,8 +160,9 @@ def first_run(bench: Bench) -> Run:
 Tick = Callable[[int], None]
 
 
-def execute(bench: Bench, store: Store, jobs: int, tick: Tick | None = None) -> list[UnitResult]:
-    """Every unit's result in bench order: loaded from `store` if done, else computed and saved.
+def execute(bench: Bench, store: Store, pool: Pool, tick: Tick | None = None) -> list[UnitResult]:
+    """Every unit's result in bench order: loaded from `store` if done, else computed in `pool`
+    and saved.
 
     tick(n) is called with the robot-steps of each unit as it finishes (loaded ones included).
     """
@@ -172,7 +174,7 @@ def execute(bench: Bench, store: Store, jobs: int, tick: Tick | None = None) -> 
         for unit in todo:
             if unit.key in results:
                 tick(results[unit.key].robot_steps)
-    for unit, result in _compute(bench, pending, refs, jobs):
+    for unit, result in compute(bench, pending, refs, pool):
         store.save(unit.key, result.rows, result.seconds, result.robot_steps)
         results[unit.key] = result
         if tick is not None:
@@ -180,33 +182,32 @@ def execute(bench: Bench, store: Store, jobs: int, tick: Tick | None = None) -> 
     return [results[unit.key] for unit in todo]
 
 
-def _compute(
-    bench: Bench, pending: list[Unit], refs: dict[str, Reference], jobs: int
+def compute(
+    bench: Bench, pending: list[Unit], refs: dict[str, Reference], pool: Pool
 ) -> Iterator[tuple[Unit, UnitResult]]:
-    if jobs == 1:
+    """Each unit of `pending` with its result, in the order they finish (in `pool`)."""
+    if pool.executor is None:
         for unit in pending:
             yield unit, run_unit(bench, unit, refs[unit.path])
             raise_if_interrupted()
         return
-    with worker_pool(jobs) as pool:
-        futures: dict[Future[UnitResult], Unit] = {}
-        queue = iter(pending)
-        # Keep a few units per worker in flight: finished units are saved as they arrive.
-        for unit in queue:
-            futures[pool.submit(run_unit, bench, unit, refs[unit.path])] = unit
-            if len(futures) >= 2 * jobs:
-                break
-        while futures:
-            done, _ = wait(futures, return_when=FIRST_COMPLETED)
-            raise_if_interrupted()
-            for future in done:
-                unit = futures.pop(future)
-                yield unit, future.result()
-                following = next(queue, None)
-                if following is not None:
-                    futures[pool.submit(run_unit, bench, following, refs[following.path])] = (
-                        following
-                    )
+    futures: dict[Future[UnitResult], Unit] = {}
+    queue = iter(pending)
+    # Keep a few units per worker in flight: finished units are saved as they arrive.
+    for unit in queue:
+        futures[pool.executor.submit(run_unit, bench, unit, refs[unit.path])] = unit
+        if len(futures) >= 2 * pool.workers:
+            break
+    while futures:
+        done, _ = wait(futures, timeout=POLL_S, return_when=FIRST_COMPLETED)
+        raise_if_interrupted()
+        for future in done:
+            unit = futures.pop(future)
+            yield unit, future.result()
+            following = next(queue, None)
+            if following is not None:
+                submitted = pool.executor.submit(run_unit, bench, following, refs[following.path])
+                futures[submitted] = following
 
 
 def per_step_us(bench: Bench, results: list[UnitResult]) -> dict[str, float]:
@@ -223,32 +224,34 @@ def run_bench(
     bench: Bench,
     out: Path,
     overwrite: bool,
-    jobs: int,
+    pool: Pool,
     throughput: bool,
     tick: Tick | None = None,
 ) -> list[dict[str, Any]]:
-    """Run (or finish) `bench` and write its outputs into `out`; returns the rows of results.csv.
+    """Run (or finish) `bench` in `pool` and write its outputs into `out`; returns the rows of
+    results.csv.
 
     The caller has checked that `out` may be written (outdir.check_out_dir, which returns it
     resolved). `overwrite` allows replacing an earlier nnpid output folder there, and starting
     afresh when the store holds a bench with another manifest or is damaged (else StoreError).
     """
     with Store(out, bench.manifest(), overwrite) as store:
-        results = execute(bench, store, jobs, tick)
+        results = execute(bench, store, pool, tick)
         rows = [row for result in results for row in result.rows]
-        _write(bench, rows, results, store, out, overwrite, jobs, throughput)
+        _write(bench, rows, results, store, out, overwrite, pool, throughput)
         store.remove()
     return rows
 
 
 def _write(bench: Bench, rows: list[dict[str, Any]], results: list[UnitResult], store: Store,
-           out: Path, overwrite: bool, jobs: int, throughput: bool) -> None:  # fmt: skip
+           out: Path, overwrite: bool, pool: Pool, throughput: bool) -> None:  # fmt: skip
     """results.csv, summary.md, the box plots and bench.json, all at once into `out`."""
     suite = bench.suite
     document: dict[str, Any] = {
         "suite": suite.name,
         "suite_version": suite.version,
-        "jobs": jobs,
+        "jobs": pool.workers,
+        "executor": pool.where,
         "cpu_count": os.cpu_count(),
         "per_step_us": per_step_us(bench, results),
     }
