@@ -119,3 +119,13 @@ def test_bad_executor_arguments_exit_2(
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_tune_on_dask_asks_and_scores_the_same_trials(tmp_path: Path, scheduler: str) -> None:
+    tiny = ["--controller", "pid_tv", "--paths", "circle", "--disturbances", "nominal",
+            "--runs", "2", "--trials", "3", "--batch", "2", "--quiet"]  # fmt: skip
+    assert main(["tune", "--out", str(tmp_path / "local"), *tiny]) == 0
+    assert main(["tune", "--out", str(tmp_path / "dask"), *tiny, "--executor", "dask",
+                 "--address", scheduler]) == 0  # fmt: skip
+    trials = [(tmp_path / name / "trials.csv").read_bytes() for name in ("local", "dask")]
+    assert trials[0] == trials[1]

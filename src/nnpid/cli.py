@@ -26,6 +26,7 @@ from nnpid.names import (
     EXPORT_FORMATS,
     EXPORT_PRECISIONS,
     PHYSICS_SCENARIO_NAMES,
+    TUNABLE,
 )
 
 DESCRIPTION = """\
@@ -48,6 +49,11 @@ EXAMPLES = {
     "recording": "example:\n  nnpid recording run.mcap\n"
     "  nnpid recording robot.db3 --topic odom=/robot/odom --topic cmd_vel=/robot/cmd_vel",
     "doctor": "example:\n  nnpid doctor\n  nnpid doctor --warm",
+    "tune": "example:\n  nnpid tune --out tuned/ --controller pid_tv --trials 100\n"
+    "  nnpid bench --out check/ --config tuned/best.toml --paths paper --disturbances combined "
+    "--runs 200 --seed 1000\n"
+    "  nnpid tune --out t2/ --controller nn_pid --trials 60 --storage "
+    "postgresql://user@host/db --study shared",
     "export": "example:\n  nnpid export --model model/model.json --format c --out c/\n"
     "  nnpid export --model model/model.json --format onnx --precision single --out onnx/",
 }
@@ -229,6 +235,81 @@ def _parser() -> argparse.ArgumentParser:
         help="also measure the engine's throughput into bench.json (about 10 s more)",
     )  # fmt: skip
     bench.add_argument("--no-throughput", action="store_true", help=argparse.SUPPRESS)  # default
+    tune = command(
+        "tune", "tune a controller's gains with optuna on bench cells (docs/tuning.md)", []
+    )
+    tune.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="output folder: best.toml, report.html, trials.csv, the study",
+    )
+    tune.add_argument(
+        "--controller",
+        required=True,
+        metavar="NAME",
+        help=f"the controller to tune: one of {', '.join(TUNABLE)}",
+    )
+    tune.add_argument(
+        "--trials",
+        type=_at_least(1),
+        required=True,
+        help="finished trials the study is to have (a resumed one goes on)",
+    )
+    tune.add_argument(
+        "--storage",
+        metavar="URL",
+        help="optuna storage, any SQLAlchemy URL, e.g. postgresql://user:pw@host/db to share a "
+        "study between machines (default: sqlite in --out)",
+    )
+    tune.add_argument("--study", metavar="NAME", help="the study's name (default: the controller)")
+    tune.add_argument(
+        "--paths",
+        metavar="NAMES",
+        default="paper",
+        help="comma list of the bench's paths (default: paper)",
+    )
+    tune.add_argument(
+        "--disturbances",
+        metavar="NAMES",
+        default="combined",
+        help="comma list of the bench's disturbances (default: combined)",
+    )
+    tune.add_argument(
+        "--runs", type=_at_least(1), default=30, help="seeded runs per cell and trial (default: 30)"
+    )
+    tune.add_argument(
+        "--batch",
+        type=_at_least(1),
+        default=4,
+        help="trials evaluated at once (default: 4); with the same sampler seed the "
+        "same batch gives the same trials",
+    )
+    tune.add_argument(
+        "--executor",
+        choices=EXECUTORS,
+        default="local",
+        help="where the runs are simulated (as for bench)",
+    )
+    tune.add_argument("--address", metavar="ADDR", help="--executor dask: the scheduler")
+    tune.add_argument("--jobs", type=_at_least(1), help="worker processes (as for bench)")
+    tune.add_argument(
+        "--seed",
+        type=_at_least(0),
+        help="the bench seed of the trials' runs, and the sampler's (default: 0)",
+    )
+    tune.add_argument(
+        "--sampler-seed",
+        type=_at_least(0),
+        help="the TPE sampler's seed (default: --seed); give each machine sharing a study its own",
+    )
+    tune.add_argument("--config", type=Path, help="TOML file of the values not tuned")
+    tune.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="start the study in --out afresh (a --storage study is never deleted)",
+    )
+    tune.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     doctor = command("doctor", "where the compiled engine is cached and whether it is warm", [])
     doctor.add_argument("--warm", action="store_true", help="compile the engine now, once")
     return parser

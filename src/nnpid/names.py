@@ -42,3 +42,6 @@ EXPORT_PRECISIONS: tuple[str, ...] = ("double", "single")
 
 EXECUTORS: tuple[str, ...] = ("local", "dask")
 """Where a bench's or a tune's units run (executors.py): local processes or Dask distributed."""
+
+TUNABLE: tuple[str, ...] = ("pid_tv", "nn_pid")
+"""The controllers `nnpid tune` has a search space for (tuning/space.py's SPACES)."""

@@ -17,7 +17,7 @@ from contextlib import AbstractContextManager, contextmanager
 from dataclasses import replace
 from functools import partial, wraps
 from pathlib import Path
-from typing import Literal, ParamSpec, TypeVar
+from typing import TYPE_CHECKING, Literal, ParamSpec, TypeVar
 
 import numpy as np
 from tqdm import tqdm
@@ -48,6 +48,11 @@ from nnpid.sim import Diverged
 from nnpid.trajectory.paths import path_points
 from nnpid.trajectory.points import Waypoints, drop_stops
 from nnpid.validation import one_line
+
+if TYPE_CHECKING:
+    import optuna
+
+    from nnpid.tuning.study import Tuning
 
 SUMMARY_KEYS = (
     ("max δ [mm]", "max_position_error_m", 1e3),
@@ -501,3 +506,99 @@ def export(
     if not quiet:
         print(f"wrote {out}/ ({', '.join(names)}; docs/deploy.md)")
     return names
+
+
+@_failures
+def tune(
+    out: Path,
+    *,
+    controller: str,
+    trials: int,
+    storage: str | None = None,
+    study: str | None = None,
+    paths: str | None = "paper",
+    disturbances: str | None = "combined",
+    runs: int = 30,
+    batch: int = 4,
+    executor: str = "local",
+    address: str | None = None,
+    jobs: int | None = None,
+    seed: int | None = None,
+    sampler_seed: int | None = None,
+    config: Path | None = None,
+    overwrite: bool = False,
+    quiet: bool = False,
+) -> Path:
+    """`nnpid tune`: `controller`'s gains tuned by optuna until the study has `trials` trials,
+    each a bench of the comma lists `paths` × `disturbances`, `runs` runs per cell (bench seed
+    `seed`), `batch` trials at a time on `executor`; the study in `storage` (default:
+    `out`/study.db) under the name `study` (default: the controller's) goes on if it exists. The
+    sampler's seed is `sampler_seed` (default: the bench seed). Writes best.toml (a fragment
+    --config reads), trials.csv, history.png and report.html into `out`; returns best.toml's
+    path (docs/tuning.md)."""
+    from nnpid.tuning import folder
+    from nnpid.tuning.space import space
+    from nnpid.tuning.study import Tuning, finished, open_study, run_trials
+
+    for option, value in (("--trials", trials), ("--runs", runs), ("--batch", batch),
+                          ("--jobs", jobs)):  # fmt: skip
+        if value is not None and value < 1:
+            raise BadInput(f"{option} must be >= 1, got {value}")
+    if sampler_seed is not None and sampler_seed < 0:
+        raise BadInput(f"--sampler-seed must be >= 0, got {sampler_seed}")
+    params = space(controller)
+    cfg = configure(config, seed)
+    chosen = SUITES["standard"]
+    named = {n: tuple(map(tuple, path_points(n))) for n in _names("--paths", paths, chosen.paths)}
+    bench = Bench(suite=chosen, runs=runs, seed=cfg.seed, paths=named,
+                  disturbances=_names("--disturbances", disturbances, chosen.disturbances),
+                  controllers=(controller,), config=cfg)  # fmt: skip
+    work = Tuning(bench, params)
+    with _input():
+        resolved = folder.check_folder(out, overwrite)
+        bench.references()  # timing errors and the work budget, before any work
+    name, seeded = study or controller, cfg.seed if sampler_seed is None else sampler_seed
+    url = storage or f"sqlite:///{resolved / folder.STUDY}"
+    if storage is not None:  # a storage that cannot be used fails before the folder is made
+        open_study(work, url, name, seeded)
+    with open_pool(executor, jobs, address) as pool:
+        folder.prepare(resolved, overwrite)
+        found = open_study(work, url, name, seeded)
+        done = len(finished(found))
+        with tqdm(total=max(trials, done), initial=done, unit="trial", desc="tune",
+                  disable=True if quiet else None) as bar, _kept_alive(bar):  # fmt: skip
+            run_trials(work, found, trials, pool, batch, lambda _: bar.update(1))
+    line = _tune_outputs(work, found, resolved)
+    if not quiet:
+        print(f"tune {controller}: {line}; wrote {out}/ (best.toml, report.html, trials.csv)")
+    return out / "best.toml"
+
+
+def _tune_outputs(work: Tuning, found: optuna.Study, where: Path) -> str:
+    """best.toml (if a trial had no failure), trials.csv, history.png and report.html, each
+    written at once; returns the summary line."""
+    from nnpid.tuning import folder
+    from nnpid.tuning import report as write
+    from nnpid.tuning.study import baseline, best, finished
+
+    trials, top, default = finished(found), best(found), baseline(found)
+    bench = work.bench
+    cells = [f"{p}/{d}" for p in bench.paths for d in bench.disturbances]
+    lines = write.summary(work.controller, top, default, len(trials), cells, bench.runs,
+                          bench.seed)  # fmt: skip
+    figure = where / "history.png"
+    folder.replace_file(
+        figure, lambda tmp: write.write_history(trials, default.value if default else None, tmp)
+    )
+    folder.replace_file(where / "trials.csv",
+                        lambda tmp: write.write_trials(trials, work.params, tmp))  # fmt: skip
+    folder.replace_file(
+        where / "report.html",
+        lambda tmp: write.write_report(lines, top, default, work.params, figure, tmp),
+    )
+    if top is not None:
+        header = f"nnpid tune --controller {work.controller}: {lines[-1]}\non {lines[2]}"
+        folder.replace_file(
+            where / "best.toml", lambda tmp: write.write_best(top, work.params, header, tmp)
+        )
+    return lines[-1]
