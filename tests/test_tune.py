@@ -57,7 +57,7 @@ def test_a_trials_values_set_the_config_and_best_toml_reads_back_the_same(
 ) -> None:
     config = apply(Config(), values)
     assert defaults(space("nn_pid"), config) == values
-    assert config.nn_pid.teacher == config.pid_tv  # the network imitates the tuned PID-TV
+    assert config.taught("nn_pid").teacher == config.pid_tv  # it imitates the tuned PID-TV
     import tomli_w
 
     path = tmp_path_factory.mktemp("toml") / "best.toml"

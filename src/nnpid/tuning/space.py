@@ -72,7 +72,7 @@ def defaults(params: tuple[Param, ...], config: Config) -> dict[str, float]:
 
 
 def apply(config: Config, values: dict[str, float]) -> Config:
-    """`config` with `values` (name -> value) set; the networks' teacher follows [pid_tv]."""
+    """`config` with `values` (name -> value) set (the networks are taught by its [pid_tv])."""
     changes: dict[str, dict[str, Any]] = {}
     for name, value in values.items():
         section, key, index = _parts(name)
@@ -84,8 +84,7 @@ def apply(config: Config, values: dict[str, float]) -> Config:
             entries[index] = value
             fields[key] = tuple(entries)
     pid_tv = replace(config.pid_tv, **changes.pop("pid_tv", {}))
-    sections = {name: replace(getattr(config, name), teacher=pid_tv, **fields)
-                for name, fields in changes.items()}  # fmt: skip
+    sections = {name: replace(getattr(config, name), **fields) for name, fields in changes.items()}
     return replace(config, pid_tv=pid_tv, **sections)
 
 
