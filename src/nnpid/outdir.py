@@ -206,14 +206,18 @@ def staged(out: Path, overwrite: bool, command: str) -> Iterator[Path]:
     `out` is checked again (a file may have appeared in it meanwhile) and replaced only if it is
     still missing, empty, or an unchanged nnpid folder and `overwrite` allows it.
     """
+    tmp: Path | None = None
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        sweep_stale(out)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=_PARTIAL, dir=out.parent))
-        (tmp / _OWNER).write_text(f"{os.getpid()} {_started(os.getpid())}\n")
-    except OSError as exc:
-        raise OutputError(exc.filename or out.parent, exc) from None
-    try:
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            sweep_stale(out)
+            with _signals_held():  # a signal now would leave the folder before tmp names it
+                tmp = Path(
+                    tempfile.mkdtemp(prefix=f".{out.name}.", suffix=_PARTIAL, dir=out.parent)
+                )
+                (tmp / _OWNER).write_text(f"{os.getpid()} {_started(os.getpid())}\n")
+        except OSError as exc:
+            raise OutputError(exc.filename or out.parent, exc) from None
         try:
             yield tmp
             raise_if_interrupted()  # a signal Python swallowed: the work is not to be kept
@@ -228,7 +232,8 @@ def staged(out: Path, overwrite: bool, command: str) -> Iterator[Path]:
             _move_into_place(tmp, out, overwrite)
             shutil.rmtree(tmp, ignore_errors=True)  # the old folder, or nothing
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _started(pid: int) -> str | None:
