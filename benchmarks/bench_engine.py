@@ -67,7 +67,7 @@ class _OracleFrozen(NnFrozen):
 
 
 def _model(config: Config) -> Model:
-    """A stand-in for a model of `nnpid train` with the default's architecture (11-16-16-2)."""
+    """A stand-in for a model of `nnpid train`: 11-16-16-2 (the default trains 11-32-32-2)."""
     network = Mlp((len(INPUTS), 16, 16, 2), ("tanh", "tanh", "linear"))
     weights, biases = network.init(np.random.default_rng(0), 1)
     return Model(network=network, weights=tuple(w[0] for w in weights),
@@ -156,7 +156,8 @@ def main() -> None:
                 compiled = loop.compile_controller(controller, m)
                 found = loop.compile_plant(plant)
                 assert compiled is not None and found is not None
-                loop.run(compiled, found, ref.pose, ref.v, ref.omega, ref.dt, telemetry=False)
+                loop.run(compiled, found, ref.pose, ref.v, ref.omega, ref.dt, ref.s,
+                         telemetry=False)
 
             job()  # compile or load
             seconds = best(2 if m * n < 2e6 else 1, job)

@@ -169,6 +169,26 @@ def test_bad_input_is_one_line_exit_2_nothing_written(
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize(
+    ("controller", "section"), [("pid_tv", "[pid_tv]\nt_i = false"),
+                                ("nn_pid", "[nn_pid]\ntrust_region = false")],
+)  # fmt: skip
+def test_a_tuned_key_switched_off_is_one_line_exit_2_nothing_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], controller: str, section: str
+) -> None:
+    """A key the search varies cannot be `false` (off): it was a traceback, exit 70, with the
+    folder and a study already made."""
+    config = tmp_path / "off.toml"
+    config.write_text(section + "\n")
+    out = tmp_path / "never"
+    argv = ["tune", "--out", str(out), "--trials", "1", *TINY, "--controller", controller,
+            "--config", str(config)]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {config}: ") and "is off (false)" in err and "\n" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["off.toml"]
+
+
 def test_fewer_than_one_trial_is_refused(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

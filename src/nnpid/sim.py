@@ -152,7 +152,7 @@ def simulate(
     compiled_plant = loop.compile_plant(plant) if compiled is not None else None
     if compiled is not None and compiled_plant is not None:
         # the compiled path: the built-in laws and plants (engine/loop.py says which)
-        signals = loop.run(compiled, compiled_plant, ref.pose, ref.v, ref.omega, ref.dt, s_d=ref.s)
+        signals = loop.run(compiled, compiled_plant, ref.pose, ref.v, ref.omega, ref.dt, ref.s)
         pose, cmd, wheel, extra = signals.pose, signals.command, signals.wheel, signals.extra
         if progress is not None:
             for k in range(ref.n_samples):

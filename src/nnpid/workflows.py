@@ -536,8 +536,15 @@ def tune(
     sampler's seed is `sampler_seed` (default: the bench seed). Writes best.toml (a fragment
     --config reads), trials.csv, history.png and report.html into `out`; returns best.toml's
     path (docs/tuning.md)."""
+    try:
+        import optuna  # noqa: F401
+        import sqlalchemy  # noqa: F401
+    except ImportError as exc:
+        raise BadInput(
+            f"nnpid tune needs the tune extra: pip install 'nnpid[tune]' ({exc})"
+        ) from None
     from nnpid.tuning import folder
-    from nnpid.tuning.space import space
+    from nnpid.tuning.space import defaults, space
     from nnpid.tuning.study import Tuning, finished, open_study, run_trials
 
     for option, value in (("--trials", trials), ("--runs", runs), ("--batch", batch),
@@ -554,6 +561,8 @@ def tune(
                   disturbances=_names("--disturbances", disturbances, chosen.disturbances),
                   controllers=(controller,), config=cfg)  # fmt: skip
     work = Tuning(bench, params)
+    with _input(str(config) if config else None):
+        defaults(params, cfg)  # a tuned key switched off in --config
     with _input():
         resolved = folder.check_folder(out, overwrite)
         bench.references()  # timing errors and the work budget, before any work

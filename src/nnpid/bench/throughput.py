@@ -42,7 +42,7 @@ def engine_run(config: NnPidConfig, ref: Reference, robot: Robot, n_robots: int,
     plant.reset(ref.pose[[0] * n_robots], seed=seed)
     compiled, found = loop.compile_controller(controller, n_robots), loop.compile_plant(plant)
     assert compiled is not None and found is not None  # NnPid on KinematicPlant always is
-    loop.run(compiled, found, ref.pose, ref.v, ref.omega, ref.dt, telemetry=False)
+    loop.run(compiled, found, ref.pose, ref.v, ref.omega, ref.dt, ref.s, telemetry=False)
 
 
 def measure(config: Config, sizes: tuple[int, ...] = BATCH_SIZES, seed: int = 0

@@ -492,12 +492,13 @@ def _robot(
                     for j in range(_U(len(p))):
                         p[j] -= scale * grad[j]
                 if record:
-                    for j in range(n_in):
-                        x_rec[i, k, j] = raw[0, j]
                     un_rec[i, k, 0], un_rec[i, k, 1] = un0, un1
                     u_rec[i, k, 0], u_rec[i, k, 1] = u0, u1
                     cost_rec[i, k] = 0.5 * ((um0 - un0) ** 2 + (um1 - un1) ** 2)
                     clip_rec[i, k] = clipped
+                if record and par_rec.shape[1] > 0:  # a learning network's inputs and weights
+                    for j in range(n_in):
+                        x_rec[i, k, j] = raw[0, j]
                     row = par_rec[i, k]
                     for j in range(_U(len(p))):
                         row[j] = p[j]

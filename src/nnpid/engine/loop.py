@@ -252,8 +252,8 @@ def run(
     v_d: np.ndarray,
     omega_d: np.ndarray,
     dt: float,
+    s_d: np.ndarray,
     *,
-    s_d: np.ndarray | None = None,
     telemetry: bool = True,
 ) -> Signals:
     """Every robot through every sample of the reference, in the compiled kernels.
@@ -262,13 +262,13 @@ def run(
     commands and wheels only (a large batch's memory).
     """
     m, n = len(plant.start), len(pose_d)
-    s_d = np.zeros(n) if s_d is None else s_d
     pose_d, v_d, omega_d, s_d = (np.ascontiguousarray(a, dtype=float)
                                  for a in (pose_d, v_d, omega_d, s_d))  # fmt: skip
     noise, slip, periods = _draws(plant, n, dt)
     nn = controller.kind == K.NN_PID
     kt = n if telemetry and controller.kind in (K.PID_TV, K.NN_PID, K.RPP) else 0
     kn = kt if nn else 0
+    kp = kn if isinstance(controller.controller, NnPid) else 0  # a frozen network's never change
     kr = kt if controller.kind == K.RPP else 0
     n_in = int(controller.sizes[0]) if nn else 0
     ints = controller.ints
@@ -278,10 +278,10 @@ def run(
     pose = np.ascontiguousarray(plant.start, dtype=float)
     rec = {
         "pose": np.zeros((m, n, 3)), "cmd": np.zeros((m, n, 2)), "wheel": np.zeros((m, n, 2)),
-        "u_m": np.zeros((m, kt, 2)), "x": np.zeros((m, kn, n_in)), "u_n": np.zeros((m, kn, 2)),
+        "u_m": np.zeros((m, kt, 2)), "x": np.zeros((m, kp, n_in)), "u_n": np.zeros((m, kn, 2)),
         "u": np.zeros((m, kn, 2)), "cost": np.zeros((m, kn)),
         "clipped": np.zeros((m, kn or kr), dtype=np.bool_),
-        "params": np.zeros((m, kn, controller.params.shape[1])),
+        "params": np.zeros((m, kp, controller.params.shape[1])),
         "index": np.zeros((m, kr), np.int64), "rpp": np.zeros((m, kr, 5)),
     }  # fmt: skip
     state = (pose, np.zeros((m, 2)), np.zeros((m, 2)), _controller_state(ctl, m), controller.params)

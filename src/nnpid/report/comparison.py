@@ -148,12 +148,17 @@ def differences(repro: Reproduction) -> str:
         literal = ref.with_paper_feedforward()  # what the exact feedforward (ref's) differs by
         gap_v, gap_omega = (float(np.abs(a - b).max()) for a, b in
                             ((ref.v, literal.v), (ref.omega, literal.omega)))  # fmt: skip
+        needs = (
+            f", and a robot that tracks the path exactly needs V − V_d of up to "
+            f"{fixed(gap_v * 1e3)} mm/s and Ω − Ω_d of up to {fixed(gap_omega * 1e3)} mrad/s "
+            "against it"
+            if gap_omega > 0  # 0: the configured reference is the literal one already
+            else ""
+        )
         lines.append(
             "- **The paper's literal feedforward** (V_d = chord/Δt, eq. 13; Ω_d = V_d κ, "
             "eqs. 14–15) is not what the exact step needs: alone it drifts to "
-            f"{_mm(ffp.max_position_error_m)}, and a robot that tracks the path exactly needs "
-            f"V − V_d of up to {fixed(gap_v * 1e3)} mm/s and Ω − Ω_d of up to "
-            f"{fixed(gap_omega * 1e3)} mrad/s against it. `nn_pid_paper` is run on it."
+            f"{_mm(ffp.max_position_error_m)}{needs}. `nn_pid_paper` is run on it."
         )
     if "pid_tv" in ev:
         lines.append(

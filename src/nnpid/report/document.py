@@ -185,7 +185,11 @@ def captions(repro: Reproduction, paper: bool) -> dict[str, str]:
     n_marks = len(repro.reference.direction_changes()) + 2
     network = next((n for n in ("nn_pid", "nn_pid_paper") if n in repro.runs), None)
     params = f"of `{network}` over {_laps(repro)}" if network else "(no network run)"
-    history = ", from the initial weights (drawn at t = −Δt) on, so the first update shows"
+    history = (
+        ", from the initial weights (drawn at t = −Δt) on, so the first update shows"
+        if network in repro.initial_parameters
+        else ""
+    )
     delta = MISSING
     if primary in repro.evaluations:
         delta = _mm(repro.evaluations[primary].metrics.max_position_error_m)

@@ -67,6 +67,9 @@ def defaults(params: tuple[Param, ...], config: Config) -> dict[str, float]:
     for param in params:
         section, key, index = _parts(param.name)
         value = getattr(config.section(section), key)
+        if value is None:
+            raise ValueError(f"[{section}] {key}: is off (false); nnpid tune searches it as a "
+                             "number: remove the `false` from the configuration")  # fmt: skip
         found[param.name] = float(value if index is None else value[index])
     return found
 
