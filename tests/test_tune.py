@@ -136,6 +136,16 @@ def test_the_same_seed_gives_the_same_trials_and_a_study_goes_on(
     assert len(set(params)) == 3  # not the first run's start-up points again
 
 
+def test_an_explicit_storage_asks_the_same_trials_as_the_default_one(
+    tuned: Path, tmp_path: Path
+) -> None:
+    """--storage runs a check that opens the study first (and enqueues its baseline): that
+    enqueued trial must not count as a study going on, which reseeds the sampler."""
+    out, url = tmp_path / "explicit", f"sqlite:///{tmp_path / 'shared.db'}"
+    assert main(["tune", "--out", str(out), "--trials", "2", "--storage", url, *TINY]) == 0
+    assert _trials(out) == _trials(tuned)[:2]
+
+
 def test_a_study_with_other_arguments_is_refused_naming_them(
     tuned: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -117,7 +117,8 @@ def open_study(tuning: Tuning, storage: str, name: str, seed: int) -> optuna.Stu
             + "; ".join(differences(stored, manifest))
             + "); rerun with the same ones to go on, or name a new --study"
         )
-    started = len(study.get_trials(deepcopy=False))
+    ran = (TrialState.COMPLETE, TrialState.FAIL, TrialState.PRUNED, TrialState.RUNNING)
+    started = len(study.get_trials(deepcopy=False, states=ran))  # not the enqueued baseline
     if started:  # going on: a new stream, not the start-up points of the first run again
         study.sampler = sampler(int(np.random.SeedSequence([seed, started]).generate_state(1)[0]))
     states = (TrialState.COMPLETE, TrialState.WAITING, TrialState.RUNNING)
