@@ -313,3 +313,20 @@ def test_rpp_without_its_options_equals_the_oracle_and_so_does_its_state_after_a
     assert set(fast.telemetry()) == set(slow.telemetry())
     for key, value in slow.telemetry().items():
         np.testing.assert_allclose(fast.telemetry()[key], value, rtol=0, atol=1e-10)
+
+
+def test_a_frozen_model_records_no_weights_per_step() -> None:
+    """Its weights never change: a copy of them at every step (M, K, P) was allocated, filled
+    and thrown away (1.4 GB per bench batch of 100 robots with the default model)."""
+    import tracemalloc
+
+    m, k, p = 4, REF.n_samples, MODEL.network.n_parameters()
+    controller = NnFrozen(MODEL)
+    simulate(controller, KinematicPlant(), REF, n_robots=m, seed=1)  # compiled, warm
+    tracemalloc.start()
+    try:
+        simulate(controller, KinematicPlant(), REF, n_robots=m, seed=1)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < m * k * p * 8  # below one (M, K, P) float array

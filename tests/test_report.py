@@ -436,3 +436,14 @@ def test_the_literal_feedforwards_gap_is_measured_on_the_references(repro: Repro
     gap = float(np.abs(repro.reference.omega - literal.omega).max())
     assert gap > 1e-4
     assert f"Ω − Ω_d of up to {tables.fixed(gap * 1e3)} mrad/s" in text
+    # [reference] feedforward = "paper": the configured reference is the literal one, no gap
+    literal_repro = replace(repro, evaluations=evaluations, reference=literal)
+    assert "tracks the path exactly needs" not in comparison.differences(literal_repro)
+
+
+def test_parameter_captions_name_the_initial_weights_only_when_drawn(repro: Reproduction) -> None:
+    run = repro.runs["nn_pid"]
+    drawn = replace(repro, initial_parameters={"nn_pid": run.extra["params"][0]})
+    for case, expected in ((repro, False), (drawn, True)):
+        caption = document.captions(case, False)["fig05_biases"]
+        assert ("from the initial weights" in caption) is expected
