@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import faulthandler
 import os
+import signal
+import sys
+import time
+import traceback
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -119,3 +125,47 @@ def assert_gradients_match_central_differences(
             p[idx] = old
             numeric[idx] = (up - down) / (2 * h)
         np.testing.assert_allclose(g, numeric, rtol=rtol, atol=atol)
+
+
+CHILD_DEADLINE_S = 120.0  # a safety net against a hung forked child, never a measured duration
+
+
+def fork_child(work: Callable[[], int], log: Path) -> int:
+    """Fork a child that runs work() with stdout and stderr to `log` and exits with its result;
+    its pid. The child never returns into pytest: an exception is printed to `log` and exits 99.
+    On SIGUSR1 the child writes every thread's stack to `log` (see wait_child)."""
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child
+        code = 99
+        try:
+            stream = log.open("w", buffering=1)
+            os.dup2(stream.fileno(), 1)
+            os.dup2(stream.fileno(), 2)
+            sys.stdout = sys.stderr = stream
+            faulthandler.register(signal.SIGUSR1, file=stream, all_threads=True)
+            code = work()
+        except BaseException:
+            traceback.print_exc()
+        finally:
+            sys.stderr.flush()
+            os._exit(code)
+    return pid
+
+
+def wait_child(pid: int, log: Path | None = None, deadline_s: float = CHILD_DEADLINE_S) -> int:
+    """The exit status of forked child `pid` (negative: the signal that killed it). A child still
+    running after `deadline_s` is asked for its stacks (SIGUSR1), killed, and the test fails
+    with its log: a hung child is a failure, never a hung suite."""
+    deadline = time.monotonic() + deadline_s
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            return os.waitstatus_to_exitcode(status)
+        if time.monotonic() > deadline:
+            os.kill(pid, signal.SIGUSR1)
+            time.sleep(1.0)
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            text = log.read_text(errors="replace") if log is not None and log.exists() else ""
+            raise AssertionError(f"child {pid} still running after {deadline_s} s; log:\n{text}")
+        time.sleep(0.01)

@@ -23,6 +23,7 @@ from nnpid.controllers.pid_tv import PidTv, PidTvGains
 from nnpid.controllers.pure_pursuit import RegulatedPurePursuit, RppParams
 from nnpid.engine import cache, loop
 from nnpid.learning.model import INPUTS, Model
+from nnpid.parallel import run_tasks
 from nnpid.plants.disturbances import (
     DISTURBANCES,
     InitialOffset,
@@ -185,6 +186,26 @@ def test_the_parallel_driver_equals_the_serial_one(monkeypatch: pytest.MonkeyPat
                         n_robots=5, seed=7)  # fmt: skip
     for field in ("pose", "v", "omega", "wheel"):
         np.testing.assert_array_equal(getattr(parallel, field), getattr(serial, field))
+
+
+def _paper_network_pose(shared: object, tick: object) -> np.ndarray:
+    """A task: the poses of 5 robots of the paper's network on the combined disturbance."""
+    run = simulate(NnPid(paper_variant()), make_plant("combined", ROBOT), REF, robot=ROBOT,
+                   n_robots=5, seed=7)  # fmt: skip
+    return run.pose
+
+
+def test_workers_forked_after_the_parallel_kernel_ran_keep_to_the_serial_one(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """numba's GNU OpenMP layer is not fork-safe: a worker forked from a process that ran the
+    parallel kernel is terminated when it runs that kernel itself (the pool then breaks). The
+    workers run the serial kernel, with the same results."""
+    monkeypatch.setattr(loop, "PARALLEL_FROM", 2)  # 5 robots take the parallel kernel here...
+    here = _paper_network_pose(None, None)
+    there = run_tasks([_paper_network_pose] * 2, jobs=2)  # ... and would in the forked workers
+    for pose in there:
+        np.testing.assert_array_equal(pose, here)
 
 
 def test_learned_state_and_plant_state_are_the_oracles_after_a_run() -> None:

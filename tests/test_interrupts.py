@@ -12,12 +12,12 @@ import os
 import signal
 import sys
 import time
-import traceback
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import fork_child, wait_child
 
 import nnpid.bench.runner as runner
 from nnpid.bench.suite import STANDARD
@@ -36,27 +36,12 @@ DEADLINE_S = 120.0  # a safety net against a hung child, never a measured durati
 
 def _start(argv: list[str], log: Path) -> int:
     """Fork a child that runs `nnpid argv` with stdout and stderr to `log`; its pid."""
-    pid = os.fork()
-    if pid == 0:  # pragma: no cover - the child
-        code = 99
-        try:
-            stream = log.open("w", buffering=1)
-            os.dup2(stream.fileno(), 1)
-            os.dup2(stream.fileno(), 2)
-            sys.stdout = sys.stderr = stream
-            code = main(argv)
-        except BaseException:
-            traceback.print_exc()
-        finally:
-            sys.stderr.flush()
-            os._exit(code)
-    return pid
+    return fork_child(lambda: main(argv), log)
 
 
 def _status(pid: int) -> int:
     """The exit status of child `pid` (negative: the signal that killed it)."""
-    _, status = os.waitpid(pid, 0)
-    return os.waitstatus_to_exitcode(status)
+    return wait_child(pid)
 
 
 def _until(condition: object, what: str) -> None:

@@ -14,6 +14,7 @@ import stat
 from pathlib import Path
 
 import pytest
+from conftest import fork_child, wait_child
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -375,12 +376,15 @@ def test_a_killed_runs_staging_folder_is_swept_by_the_next_run_and_nothing_else(
     """SIGKILL inside staged() leaves .out.XXXXXXXX.partial; the next run on the same --out
     deletes it (its owner is dead), and keeps every look-alike that is not provably stale."""
     out = tmp_path / "out"
-    child = os.fork()
-    if child == 0:  # a run killed while writing its outputs: no cleanup runs
+
+    def killed_while_writing() -> int:  # a run killed while writing its outputs: no cleanup runs
         with staged(out, False, "track") as tmp:
             (tmp / "run.csv").write_text("half")
             os.kill(os.getpid(), signal.SIGKILL)
-    os.waitpid(child, 0)
+        return 0
+
+    log = tmp_path.parent / f"{tmp_path.name}.log"  # beside, not in, the folder checked below
+    assert wait_child(fork_child(killed_while_writing, log), log) == -signal.SIGKILL
     (stale,) = [p.name for p in tmp_path.iterdir()]
     assert stale.startswith(".out.") and stale.endswith(".partial")
     keep = {

@@ -86,6 +86,13 @@ def run_tasks(
 
 
 _WORKER: tuple[Any, Any] = (None, None)  # in a worker: the progress slots and the shared data
+_IN_WORKER = False
+
+
+def in_worker() -> bool:
+    """Whether this process is a worker of :func:`worker_pool` (it then runs one task at a time
+    on its own core: the engine keeps to its serial kernel there)."""
+    return _IN_WORKER
 
 
 def _call(index: int, task: Task[T]) -> T:
@@ -122,8 +129,8 @@ WATCHDOG_PERIOD_S = 1.0
 
 def _worker_init(parent: int, data: tuple[Any, Any]) -> None:
     """In each worker: leave SIGINT to the parent, and die with the parent."""
-    global _WORKER
-    _WORKER = data
+    global _WORKER, _IN_WORKER
+    _WORKER, _IN_WORKER = data, True
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if sys.platform == "linux":

@@ -32,6 +32,7 @@ from nnpid.controllers.pure_pursuit import RegulatedPurePursuit
 from nnpid.engine import kernels as K
 from nnpid.engine.cache import announce
 from nnpid.learning.model import INPUTS
+from nnpid.parallel import in_worker
 from nnpid.plants.base import Plant
 from nnpid.plants.disturbances import (
     COMBINED_ORDER,
@@ -56,6 +57,9 @@ _ACTIVATIONS = {"bipolar": K.BIPOLAR, "logistic": K.LOGISTIC, "linear": K.LINEAR
 _INPUTS = {"paper": K.PAPER, "robot": K.ROBOT, "robot_ff": K.ROBOT_FF, "model": K.MODEL}
 _MODES = {"online": K.ONLINE, "teacher": K.TEACHER, "frozen": K.FROZEN}
 PARALLEL_FROM = 256  # robots from which the kernel spreads them over the cores
+# ... except in a worker process of nnpid.parallel: each has its core already, and a worker forked
+# from a process that ran the parallel kernel must not run it (numba's GNU OpenMP layer is not
+# fork-safe: it terminates such a child, or with a Python SIGTERM handler skips the loop).
 _EXCITATION_NUMBERS = 4_000_000  # pre-drawn excitation normals per kernel call, at most
 
 
@@ -287,7 +291,7 @@ def run(
     state = (pose, np.zeros((m, 2)), np.zeros((m, 2)), _controller_state(ctl, m), controller.params)
     n_updates = ctl.n_updates_ if isinstance(ctl, NnPid) else 0
     chunk = n if n_exc == 0 else max(1, _EXCITATION_NUMBERS // (m * n_exc * 9))
-    advance = K.advance_parallel if m >= PARALLEL_FROM else K.advance_serial
+    advance = K.advance_parallel if m >= PARALLEL_FROM and not in_worker() else K.advance_serial
     announce(advance)
     for k0 in range(0, n, chunk):
         k1 = min(n, k0 + chunk)
