@@ -22,30 +22,20 @@ from typing import TYPE_CHECKING, Literal, ParamSpec, TypeVar
 import numpy as np
 from tqdm import tqdm
 
-from nnpid.bench.runner import Bench, first_run, run_bench
-from nnpid.bench.store import unfinished
-from nnpid.bench.suite import SUITES
-from nnpid.budget import over_budget
 from nnpid.config import Config, PlantConfig, load_config
 from nnpid.controllers.registry import controller_names, model_controllers
-from nnpid.executors import open_pool
 from nnpid.experiment import Reproduction, robot_laps, run_experiment
-from nnpid.export.files import write_export
 from nnpid.failures import BadInput, RunFailed
 from nnpid.learning.model import load_model
-from nnpid.learning.report import write_report as write_training_report
-from nnpid.learning.train import train as train_model
 from nnpid.outdir import check_out_dir, resolve_out, staged
 from nnpid.paper import is_paper_path
 from nnpid.parallel import available_cores
 from nnpid.plants.base import PlantFailure
 from nnpid.provenance import config_toml, provenance
 from nnpid.recording import Topics, check_target, read_path, read_recording, record_run
-from nnpid.recording.pairs import recorded_pairs
 from nnpid.recording.recording import describe
 from nnpid.report.outputs import write_outputs
 from nnpid.sim import Diverged
-from nnpid.trajectory.paths import path_points
 from nnpid.trajectory.points import Waypoints, drop_stops
 from nnpid.validation import one_line
 
@@ -361,6 +351,13 @@ def bench(
     local cluster of `jobs` processes, default every core, or the scheduler at `address`).
     throughput: also measure the engine's throughput (no_throughput, the default, is kept for
     old command lines)."""
+    from nnpid.bench.runner import Bench, first_run, run_bench  # only the bench needs these
+    from nnpid.bench.store import unfinished
+    from nnpid.bench.suite import SUITES
+    from nnpid.budget import over_budget
+    from nnpid.executors import open_pool
+    from nnpid.trajectory.paths import path_points
+
     cfg = configure(config, seed, plant, None, odometry, model)
     chosen = SUITES[suite]
     for option, value in (("--runs", runs), ("--jobs", jobs)):
@@ -441,6 +438,10 @@ def train(
 ) -> Path:
     """`nnpid train`: the stand-alone network, on simulations of the PID-TV or only on the
     `recordings`, written as `out`/model.json with its report; returns model.json's path."""
+    from nnpid.learning.report import write_report as write_training_report
+    from nnpid.learning.train import train as train_model
+    from nnpid.recording.pairs import recorded_pairs
+
     with _input():
         cfg = load_config(config)
         recorded = None
@@ -496,6 +497,8 @@ def export(
 ) -> list[str]:
     """`nnpid export`: the model file `model` as `format` (json, onnx, c) into `out`; returns the
     names of the files written."""
+    from nnpid.export.files import write_export
+
     with _input():
         cfg = load_config(config)
         trained = load_model(model)
@@ -543,6 +546,10 @@ def tune(
         raise BadInput(
             f"nnpid tune needs the tune extra: pip install 'nnpid[tune]' ({exc})"
         ) from None
+    from nnpid.bench.runner import Bench
+    from nnpid.bench.suite import SUITES
+    from nnpid.executors import open_pool
+    from nnpid.trajectory.paths import path_points
     from nnpid.tuning import folder
     from nnpid.tuning.space import defaults, space
     from nnpid.tuning.study import Tuning, finished, open_study, run_trials

@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 
 from nnpid.outdir import OutputError
-from nnpid.recording.bag import read_bag, read_bag_path, write_bag
 from nnpid.recording.recording import Recording, from_run
 from nnpid.recording.table import format_csv, read_csv
 from nnpid.recording.topics import Topics
@@ -29,6 +28,8 @@ def read_recording(path: Path, topics: Topics | None = None) -> Recording:
         raise ValueError(f"{path}: no such file")
     if path.suffix.lower() == ".csv":
         return read_csv(path)
+    from nnpid.recording.bag import read_bag  # rosbags, only for a bag
+
     return read_bag(path, topics or Topics())
 
 
@@ -40,6 +41,8 @@ def read_path(path: Path, topic: str | None = None) -> Waypoints:
     if path.suffix.lower() == ".csv":
         return read_csv_path(path)
     if path.is_dir() or path.suffix.lower() in (".mcap", ".db3"):
+        from nnpid.recording.bag import read_bag_path
+
         return read_bag_path(path, topic)
     raise ValueError(f"{path}: a path is a .csv, .mcap or .db3 file or a rosbag2 folder")
 
@@ -65,6 +68,8 @@ def write_recording(
             written = tmp / path.name
             written.write_text(format_csv(rec), encoding="utf-8")
         else:
+            from nnpid.recording.bag import write_bag
+
             written = write_bag(tmp / "bag", rec, topics or Topics(), twist)
         try:
             os.link(written, path)  # atomic and never replaces: fails if path appeared meanwhile

@@ -2,9 +2,10 @@
 
 Every figure of a report is made by :func:`new_figure` (a ``Figure`` with its Agg canvas: the
 backend is chosen here, once) and written by :func:`save_png`, which lays the figure out once
-and draws it once (``savefig`` on a figure with a layout engine draws it twice: once to lay it
-out, once to render), with no metadata, so the same data gives byte-identical files;
-:func:`png_bytes` gives the same PNG in memory.
+and draws it once (``savefig`` on a figure with a layout engine, even the placeholder that
+``set_layout_engine("none")`` leaves, draws it twice: once to lay it out, once to render), with
+no metadata, so the same data gives byte-identical files; :func:`png_bytes` gives the same PNG
+in memory.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+from matplotlib import rc_context
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -30,7 +32,9 @@ def png_bytes(fig: Figure) -> bytes:
     engine = fig.get_layout_engine()
     if engine is not None:
         engine.execute(fig)
-        fig.set_layout_engine("none")
+        # no engine at all, whatever the rc says
+        with rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+            fig.set_layout_engine(None)
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=fig.dpi, metadata={"Software": None})
     return buffer.getvalue()

@@ -82,12 +82,33 @@ def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[object
     return path
 
 
+def _column_cells(values: np.ndarray) -> list[str] | None:
+    """format_cell of every value of a bool, integer or float array, a column at a time (None
+    for any other dtype): a CSV cell of these never needs quoting."""
+    kind = values.dtype.kind
+    if kind == "b":
+        return ["1" if v else "0" for v in values.tolist()]
+    if kind in "iu":
+        return list(map(str, values.tolist()))
+    if kind == "f":
+        return list(map(repr, values.tolist()))  # float.__repr__, as format_cell
+    return None
+
+
 def _write_columns(path: Path, columns: Sequence[tuple[str, np.ndarray]]) -> Path:
-    """One CSV row per sample from named 1-D arrays of equal length."""
+    """One CSV row per sample from named 1-D arrays of equal length; the same bytes as
+    _write_csv of the rows, written a column at a time."""
     header = [name for name, _ in columns]
     arrays = [np.asarray(values) for _, values in columns]
-    rows = zip(*(a.tolist() for a in arrays), strict=True)
-    return _write_csv(path, header, rows)
+    cells = [c for c in map(_column_cells, arrays) if c is not None]
+    if len(cells) < len(arrays):
+        return _write_csv(path, header, zip(*(a.tolist() for a in arrays), strict=True))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="", encoding="utf-8") as f:
+        csv.writer(f, lineterminator="\n").writerow(header)
+        f.writelines(",".join(row) + "\n" for row in zip(*cells, strict=True))
+    return path
 
 
 # --- Table 3 -------------------------------------------------------------------------------------
