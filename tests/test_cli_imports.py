@@ -24,7 +24,7 @@ print(json.dumps(sorted({{m.split(".")[0] for m in sys.modules}})))
 def _imported(*args: str) -> set[str]:
     code = SHOW.format(args=list(args))
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=True)  # fmt: skip
+                          check=True, timeout=120)  # fmt: skip
     return set(json.loads(proc.stdout.splitlines()[-1]))
 
 
@@ -40,3 +40,17 @@ def test_help_imports_no_heavy_module(args: list[str]) -> None:
 def test_the_check_sees_a_heavy_import() -> None:
     """The check can fail: a command that does work imports numpy."""
     assert "numpy" in _imported("recording", "/nonexistent.csv")
+
+
+def test_workflows_import_no_other_commands_modules() -> None:
+    """reproduce and track (nnpid.workflows) do not import the bench, train, export or tune
+    modules, nor rosbags (only a bag needs it)."""
+    code = ("import json, sys, nnpid.workflows; "
+            "print(json.dumps(sorted(sys.modules)))")  # fmt: skip
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True, timeout=120)  # fmt: skip
+    loaded = set(json.loads(proc.stdout.splitlines()[-1]))
+    others = ("nnpid.bench.runner", "nnpid.learning.train", "nnpid.export.files",
+              "nnpid.tuning", "rosbags", "nnpid.recording.bag")  # fmt: skip
+    assert not loaded & set(others)
+    assert "nnpid.recording.files" in loaded  # the check can fail: it sees what is imported

@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import csv
+import io
 import re
 import struct
 from dataclasses import replace
 from pathlib import Path
+from tempfile import TemporaryDirectory
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from matplotlib.artist import Artist
 from matplotlib.figure import Figure
 from matplotlib.image import imread
 
@@ -18,6 +23,7 @@ from nnpid.controllers.mlp import parameter_names
 from nnpid.errors import global_error, to_robot_frame, wrap_angle
 from nnpid.experiment import Reproduction, evaluate, nn_stats
 from nnpid.report import comparison, document, figures, html, tables
+from nnpid.report.plotting import new_figure, png_bytes
 from nnpid.robot import Robot
 from nnpid.sim import Run
 from nnpid.trajectory.reference import Reference, from_samples
@@ -249,6 +255,34 @@ def test_timeseries_csv_without_telemetry_and_batches(repro: Reproduction, tmp_p
         tables.write_timeseries_csv(batch, tmp_path / "batch.csv")
 
 
+@settings(max_examples=30, deadline=None)
+@given(
+    floats=st.lists(st.floats(-1e3, 1e3, allow_subnormal=False) | st.just(float("nan")),
+                    max_size=20),
+    data=st.data(),
+)  # fmt: skip
+def test_columns_csv_is_the_rows_csv(floats: list[float], data: st.DataObject) -> None:
+    """The column-at-a-time writer gives the bytes of csv.writer over format_cell of each row
+    (the oracle), for float, int, bool and float32 columns, and falls back for text."""
+    n = len(floats)
+    ints = data.draw(st.lists(st.integers(-(2**40), 2**40), min_size=n, max_size=n))
+    flags = data.draw(st.lists(st.booleans(), min_size=n, max_size=n))
+    columns = [("x_m", np.array(floats)), ("lap", np.array(ints, dtype=np.int64)),
+               ("clipped", np.array(flags, dtype=bool)),
+               ("f32", np.array(floats, dtype=np.float32)),
+               ("name", np.array(["a,b"] * n))]  # fmt: skip
+    with TemporaryDirectory() as tmp:
+        fast = tables._write_columns(Path(tmp) / "fast.csv", columns).read_bytes()
+        rows = zip(*(values.tolist() for _, values in columns), strict=True)
+        oracle = tables._write_csv(Path(tmp) / "rows.csv", [n for n, _ in columns], rows)
+        assert fast == oracle.read_bytes()
+        numeric = columns[:4]
+        fast = tables._write_columns(Path(tmp) / "fast.csv", numeric).read_bytes()
+        rows = zip(*(values.tolist() for _, values in numeric), strict=True)
+        oracle = tables._write_csv(Path(tmp) / "rows.csv", [n for n, _ in numeric], rows)
+        assert fast == oracle.read_bytes()
+
+
 def test_trajectory_csv_round_trips_exactly(repro: Reproduction, tmp_path: Path) -> None:
     ref = repro.reference
     header, body = _read_csv(tables.write_trajectory_csv(ref, tmp_path / "trajectory.csv"))
@@ -278,6 +312,31 @@ def test_write_figures_writes_eleven_valid_pngs(figure_dirs: list[Path]) -> None
 def test_write_figures_is_byte_identical(figure_dirs: list[Path]) -> None:
     for path in figure_dirs[0].iterdir():
         assert path.read_bytes() == (figure_dirs[1] / path.name).read_bytes(), path.name
+
+
+class _Draws(Artist):
+    """An artist that counts how often its figure is drawn."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.count = 0
+
+    def draw(self, renderer: object) -> None:
+        self.count += 1
+
+
+def test_png_bytes_lays_out_and_draws_a_figure_once() -> None:
+    """png_bytes draws once; savefig with the placeholder of set_layout_engine("none") drew
+    twice (a disabled draw first), which is what png_bytes used to leave behind."""
+    fig = new_figure((3.0, 2.0))
+    fig.subplots().plot([0.0, 1.0], [0.0, 1.0])
+    counter = fig.add_artist(_Draws())
+    assert png_bytes(fig).startswith(b"\x89PNG")
+    assert counter.count == 1 and fig.get_layout_engine() is None
+    fig.set_layout_engine("constrained")
+    fig.set_layout_engine("none")
+    fig.savefig(io.BytesIO(), format="png")
+    assert counter.count == 3  # the check can fail: that way draws twice
 
 
 def test_fig03_labels_a_repeated_closing_point_once(repro: Reproduction) -> None:
