@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import struct
+import sys
+from concurrent.futures.process import BrokenProcessPool
 from functools import partial
 
 import pytest
@@ -34,3 +39,22 @@ def test_a_tasks_exception_is_raised_in_the_caller(jobs: int) -> None:
     tasks = [partial(_power, 1), partial(_fail, "task 2 broke"), partial(_power, 2)]
     with pytest.raises(ValueError, match="task 2 broke"):
         run_tasks(tasks, jobs, shared=2)
+
+
+def _killed_halfway_through_its_result(_: object, tick: Tick) -> None:
+    """A worker killed (by the system, or by the pool's own terminate) in the middle of sending
+    its result: the first bytes of a message are in the pipe, the rest never comes."""
+    frame = sys._getframe()
+    while frame.f_code.co_name != "_process_worker":  # the executor's loop in this worker
+        frame = frame.f_back  # type: ignore[assignment]
+    writer = frame.f_locals["result_queue"]._writer
+    os.write(writer.fileno(), struct.pack("!i", 1 << 20) + b"the first bytes")
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+@pytest.mark.timeout(60)  # it hung for good before the fix
+def test_workers_killed_halfway_through_their_results_break_the_pool_not_hang_it() -> None:
+    """The executor reads a result to its end: while this process kept a copy of the pipe's
+    write end, the message never ended and the pool hung (stop 16's CI ran into a hang)."""
+    with pytest.raises(BrokenProcessPool):
+        run_tasks([_killed_halfway_through_its_result] * 2, jobs=2)

@@ -17,7 +17,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
@@ -104,12 +104,27 @@ def _call(index: int, task: Task[T]) -> T:
     return task(shared, tick)
 
 
+class _Pool(ProcessPoolExecutor):
+    """Forked workers all start at the first submit; from then on the results pipe's write end
+    is theirs alone. This process never writes there, and its copy kept a message that a worker
+    killed while sending it (by the system, or by worker_pool) from ever ending: the executor
+    read on for good and the pool hung (CPython's concurrent.futures.process). Without it, the
+    workers gone, the read ends and the pool is broken."""
+
+    def submit(self, fn: Callable[..., T], /, *args: Any, **kwargs: Any) -> Future[T]:
+        future = super().submit(fn, *args, **kwargs)
+        writer = self._result_queue._writer  # type: ignore[attr-defined]
+        if _CONTEXT is not None and not writer.closed:
+            writer.close()
+        return future
+
+
 @contextmanager
 def worker_pool(jobs: int, data: tuple[Any, Any] = (None, None)) -> Iterator[ProcessPoolExecutor]:
     """Worker processes that end with the block: at once if it is left by an exception.
     `data` is kept by each worker for run_tasks' tasks."""
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=_CONTEXT, initializer=_worker_init,
-                               initargs=(os.getpid(), data))  # fmt: skip
+    pool = _Pool(max_workers=jobs, mp_context=_CONTEXT, initializer=_worker_init,
+                 initargs=(os.getpid(), data))  # fmt: skip
     try:
         yield pool
     except BaseException:
