@@ -17,7 +17,7 @@ import tomllib
 import types
 from dataclasses import field, fields, replace
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal, TypeVar
 
 import numpy as np
 from pydantic import Field, TypeAdapter, ValidationError
@@ -32,8 +32,9 @@ from nnpid.controllers.pid_tv import PidTvGains
 from nnpid.controllers.pure_pursuit import RppParams
 from nnpid.controllers.registry import REGISTRY, extra_sections
 from nnpid.learning.settings import TrainSettings
+from nnpid.names import DISTURBANCES
 from nnpid.plants.base import Plant
-from nnpid.plants.disturbances import DISTURBANCES, make_plant
+from nnpid.plants.disturbances import make_plant
 from nnpid.plants.mjcf import PhysicsParams
 from nnpid.robot import Robot
 from nnpid.trajectory.approximation import approximate
@@ -51,12 +52,16 @@ from nnpid.trajectory.reference import Reference
 from nnpid.trajectory.timing import TooLong, paper_timing, profile_timing, recorded_timing
 from nnpid.validation import OFF, STRICT, NonNegativeInt, Positive, describe
 
+if TYPE_CHECKING:  # needs the physics extra at run time: imported by _mujoco()
+    from nnpid.plants.mujoco import MujocoPlant
+
 TAUGHT = ("nn_pid", "nn_pid_paper", "nn_pid_adaptive")  # the networks taught by [pid_tv]
 OVERSHOOT = 1.5  # a chord-length curve longer than this x its way-points' polygon gets a note
 # Config's fields under another name in a file, and those a file cannot set
 TOML_NAMES = {"reference_config": "reference"}
 NOT_KEYS = ("sections", "teacher")
 VARIANTS = {"nn_pid": online_variant, "nn_pid_paper": paper_variant}  # a table's base
+T = TypeVar("T")
 
 
 @dataclass(frozen=True, config=STRICT)
@@ -249,7 +254,9 @@ class Config:
             )
         if self.plant.kind == "kinematic":
             return make_plant(name, self.robot)
-        plant = _mujoco().make_mujoco_plant(name, self.robot, self.physics, self.plant.odometry)
+        plant: MujocoPlant = _mujoco().make_mujoco_plant(
+            name, self.robot, self.physics, self.plant.odometry
+        )
         try:
             plant.substeps(self.timing.dt)
         except ValueError as exc:
@@ -345,7 +352,7 @@ def from_table(table: dict[str, Any]) -> Config:
     their variant's defaults (online_variant, paper_variant), a registered controller's own
     section fills `sections`, and no table sets a network's `teacher` ([pid_tv] teaches)."""
     table = dict(table)
-    sections = {}
+    sections: dict[str, object] = {}
     for key, params in extra_sections().items():
         if key in table:
             sections[key] = _validate(params, table.pop(key), key)
@@ -372,7 +379,7 @@ def _keys() -> list[str]:
     return sorted([*names, *extra_sections()])
 
 
-def _validate(cls: Any, value: Any, prefix: str, also: tuple[str, ...] = ()) -> Any:
+def _validate(cls: type[T], value: Any, prefix: str, also: tuple[str, ...] = ()) -> T:
     """`value` (from TOML) as an instance of the dataclass `cls`; errors as describe's line."""
     try:
         return TypeAdapter(cls).validate_json(json.dumps(value, default=str))

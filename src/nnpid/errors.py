@@ -13,7 +13,7 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
 
 def global_error(pose_d: np.ndarray, pose: np.ndarray) -> np.ndarray:
     """Eq. (3): e = q_d - q_f = [e_x, e_y, e_θ] in the global frame, e_θ wrapped."""
-    e = np.asarray(pose_d, dtype=float) - np.asarray(pose, dtype=float)
+    e: np.ndarray = np.asarray(pose_d, dtype=float) - np.asarray(pose, dtype=float)
     e[..., 2] = wrap_angle(e[..., 2])
     return e
 

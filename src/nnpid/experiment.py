@@ -111,7 +111,8 @@ class Reproduction:
     def real_time_factor(self, name: str) -> float:
         """Simulated seconds per wall-clock second of controller `name`'s closed loop."""
         run = self.runs[name]
-        return (run.t[-1] - run.t[0] + self.reference.dt) / self.wall_s[name]
+        factor: float = (run.t[-1] - run.t[0] + self.reference.dt) / self.wall_s[name]
+        return factor
 
 
 def teacher_share(run: Run) -> np.ndarray:

@@ -28,7 +28,8 @@ class Metrics:
 
 def position_error(run: Run) -> np.ndarray:
     """δ_k = sqrt(e_x² + e_y²) in metres."""
-    return np.hypot(run.e[..., 0], run.e[..., 1])
+    delta: np.ndarray = np.hypot(run.e[..., 0], run.e[..., 1])
+    return delta
 
 
 def core_metrics(run: Run) -> dict[str, np.ndarray]:

@@ -167,7 +167,7 @@ def _shown(value: object) -> str:
 def _suggest(cls: Any, key: str, valid: list[str]) -> str:
     """A class's own word on a key it lacks (UNKNOWN_KEYS: RPP's Nav2 names), or the nearest
     valid key (difflib), or every valid one."""
-    own = getattr(cls, "UNKNOWN_KEYS", {}).get(key)
+    own: str | None = getattr(cls, "UNKNOWN_KEYS", {}).get(key)
     if own:
         return own
     near = difflib.get_close_matches(key, valid, n=1, cutoff=0.6)

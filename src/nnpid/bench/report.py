@@ -62,8 +62,10 @@ def _mm(x: float) -> str:
     return fixed(x * 1e3)
 
 
-def _group(rows: Sequence[dict[str, Any]]) -> dict[tuple[str, str], dict[str, list]]:
-    groups: dict[tuple[str, str], dict[str, list]] = {}
+def _group(
+    rows: Sequence[dict[str, Any]],
+) -> dict[tuple[str, str], dict[str, list[dict[str, Any]]]]:
+    groups: dict[tuple[str, str], dict[str, list[dict[str, Any]]]] = {}
     for row in rows:
         scenario = groups.setdefault((row["path"], row["disturbance"]), {})
         scenario.setdefault(row["controller"], []).append(row)
@@ -78,7 +80,7 @@ LEADERBOARD = (
 )  # fmt: skip
 
 
-def _leaderboard(by_controller: dict[str, list]) -> list[str]:
+def _leaderboard(by_controller: dict[str, list[dict[str, Any]]]) -> list[str]:
     """Rows sorted by failures, then by p95 of the final lap's max δ (steady tracking)."""
     stats = []
     for name, rows in by_controller.items():
@@ -105,7 +107,7 @@ def _leaderboard(by_controller: dict[str, list]) -> list[str]:
     return lines
 
 
-def _target(groups: dict[tuple[str, str], dict[str, list]]) -> list[str]:
+def _target(groups: dict[tuple[str, str], dict[str, list[dict[str, Any]]]]) -> list[str]:
     cell = groups.get(TARGET)
     if cell is None or "nn_pid" not in cell or "pid_tv" not in cell:
         return ["The target scenario (paper/combined with nn_pid and pid_tv) was not run."]
@@ -130,7 +132,7 @@ def _target(groups: dict[tuple[str, str], dict[str, list]]) -> list[str]:
     return lines
 
 
-def _wins(groups: dict[tuple[str, str], dict[str, list]]) -> list[str]:
+def _wins(groups: dict[tuple[str, str], dict[str, list[dict[str, Any]]]]) -> list[str]:
     """For each controller: scenarios it wins (fewest failures, best p95 final max δ) and loses."""
     wins: dict[str, list[str]] = {}
     losses: dict[str, list[str]] = {}

@@ -84,7 +84,8 @@ def score(run: Run, robot: Robot, suite: Suite) -> tuple[dict[str, np.ndarray], 
 def final_window(lap: np.ndarray) -> np.ndarray:
     """The samples of the last lap (several laps), else of the second half of the run."""
     if lap.max() > lap.min():
-        return lap == lap.max()
+        last_lap: np.ndarray = lap == lap.max()
+        return last_lap
     return np.arange(len(lap)) >= len(lap) // 2
 
 

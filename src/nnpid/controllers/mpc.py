@@ -218,7 +218,10 @@ class _Layout:
 
     def values_from(self, model: np.ndarray) -> np.ndarray:
         """Values of the constraint matrix in CSC order for the (N, 12) :func:`model_values`."""
-        return np.concatenate([self.fixed, model[:, :7].ravel(), model[:, 7:].ravel()])[self.order]
+        values: np.ndarray = np.concatenate(
+            [self.fixed, model[:, :7].ravel(), model[:, 7:].ravel()]
+        )[self.order]
+        return values
 
     def matrix_values(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Values of the constraint matrix in CSC order for the models (A_j, B_j)."""
@@ -377,11 +380,13 @@ class LtvMpc:
         if solution is not None:
             self._plans[i] = solution[lay.n_e :].reshape(-1, 2)
             self._plan_age[i], self._source[i] = 0, FALLBACK_NONE
-            return self._plans[i, 0]
+            command: np.ndarray = self._plans[i, 0]
+            return command
         self._plan_age[i] += 1
         if self._plan_age[i] < self.params.horizon:
             self._source[i] = FALLBACK_PLAN
-            return self._plans[i, self._plan_age[i]]
+            command = self._plans[i, self._plan_age[i]]
+            return command
         self._source[i] = FALLBACK_PID
         kx, ky, kth = self._fallback.scheduled(ff[0], ff[1])
         return -np.array([kx * e[0], ky * e[1] + kth * e[2]])
@@ -430,4 +435,5 @@ class LtvMpc:
                 np.maximum(lo, last - self._rate_step(dt)),
                 np.minimum(hi, last + self._rate_step(dt)),
             )
-        return np.clip(cmd, lo, hi)
+        clipped: np.ndarray = np.clip(cmd, lo, hi)
+        return clipped

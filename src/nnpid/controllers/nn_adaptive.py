@@ -131,7 +131,8 @@ def steering(gains: PidTvGains, v_d: float, omega_d: float) -> np.ndarray:
 
 def tracking_error(e: np.ndarray, transform: np.ndarray) -> np.ndarray:
     """The loss's error z = T e (M, 3) of robot-frame errors e (M, 3)."""
-    return e @ transform.T
+    z: np.ndarray = e @ transform.T
+    return z
 
 
 def loss(
@@ -152,7 +153,10 @@ def loss(
     w = np.asarray(config.error_weights)
     imitation = 0.5 * config.imitation * np.sum(r**2, axis=1)
     c2 = config.robust_scale**2
-    return imitation + 0.5 * config.tracking * c2 * np.log1p(np.sum(w * z**2, axis=1) / c2)
+    total: np.ndarray = imitation + 0.5 * config.tracking * c2 * np.log1p(
+        np.sum(w * z**2, axis=1) / c2
+    )
+    return total
 
 
 def command_gradient(

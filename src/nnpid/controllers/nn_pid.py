@@ -248,9 +248,11 @@ class NnPid:
         global and robot-frame errors e, e_r (M, 3); "model" inputs are learning/model.py's
         `features` of the teacher's states (see :meth:`command`)."""
         c = self.config
+        scale = np.asarray(c.input_scale)
         if c.inputs == "paper":
-            return e / np.asarray(c.input_scale)
-        x = e_r / np.asarray(c.input_scale)
+            scaled: np.ndarray = e / scale
+            return scaled
+        x: np.ndarray = e_r / scale
         if c.inputs == "robot_ff":
             ff = np.broadcast_to([v_d / c.v_scale, omega_d / c.omega_scale], (len(x), 2))
             x = np.concatenate([x, ff], axis=1)
@@ -311,7 +313,9 @@ class NnPid:
     def predict(self, x: np.ndarray) -> np.ndarray:
         """u_n of eq. (8)-(9) in physical units (m/s, rad/s) for inputs x (M, n_inputs) (raw for
         "model" inputs, then anchored and clipped to the teacher's u_max)."""
-        u_n = self._outputs(self._normalised(x))[0] * np.asarray(self.config.output_scale)
+        u_n: np.ndarray = self._outputs(self._normalised(x))[0] * np.asarray(
+            self.config.output_scale
+        )
         if self.config.inputs == "model":
             u_max = np.asarray(self.config.teacher_gains.u_max)
             u_n = np.clip(u_n, -u_max, u_max)

@@ -117,7 +117,7 @@ class PidTv:
         states.advance(e_r, dt)
         u = pid_law(self.gains, e_r, states.derivative, states.integral, v_d, omega_d)
         u_max = np.asarray(self.gains.u_max)
-        clipped = np.clip(u, -u_max, u_max)
+        clipped: np.ndarray = np.clip(u, -u_max, u_max)
         states.integrate(e_r, dt, np.all(clipped == u, axis=1, keepdims=True))
         self._last_u = clipped
         return clipped

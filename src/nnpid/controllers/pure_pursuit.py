@@ -116,8 +116,9 @@ class RppParams:
         """ℓ for the measured speeds |V| (Nav2's getLookAheadDistance)."""
         if not self.use_velocity_scaled_lookahead_dist:
             return np.full(np.shape(speed), self.lookahead_dist)
-        return np.clip(np.abs(speed) * self.lookahead_time, self.min_lookahead_dist,
-                       self.max_lookahead_dist)  # fmt: skip
+        scaled = np.abs(speed) * self.lookahead_time
+        lookahead: np.ndarray = np.clip(scaled, self.min_lookahead_dist, self.max_lookahead_dist)
+        return lookahead
 
 
 def regulated_speed(
@@ -127,7 +128,8 @@ def regulated_speed(
     at min_speed and never above raw."""
     radius = 1.0 / np.maximum(np.abs(curvature), 1e-12)
     scaled = np.where(radius < min_radius, raw * radius / min_radius, raw)
-    return np.minimum(np.maximum(scaled, min_speed), raw)
+    speed: np.ndarray = np.minimum(np.maximum(scaled, min_speed), raw)
+    return speed
 
 
 def arc_curvature(carrot_robot: np.ndarray) -> np.ndarray:
@@ -141,7 +143,8 @@ def circle_exit(start: np.ndarray, direction: np.ndarray, radius: np.ndarray) ->
     a = np.maximum(np.sum(direction**2, axis=-1), 1e-300)
     b = np.sum(start * direction, axis=-1)
     c = np.sum(start**2, axis=-1) - radius**2
-    return np.maximum((-b + np.sqrt(np.maximum(b**2 - a * c, 0.0))) / a, 0.0)
+    t: np.ndarray = np.maximum((-b + np.sqrt(np.maximum(b**2 - a * c, 0.0))) / a, 0.0)
+    return t
 
 
 class RegulatedPurePursuit:
@@ -204,7 +207,8 @@ class RegulatedPurePursuit:
         """Closest path sample to each robot, searched forward from the last one."""
         window = self._window(self._index, ref)
         d2 = np.sum((ref.pose[window, :2] - pose[:, None, :2]) ** 2, axis=-1)
-        return window[np.arange(len(pose)), np.argmin(d2, axis=1)]
+        closest: np.ndarray = window[np.arange(len(pose)), np.argmin(d2, axis=1)]
+        return closest
 
     def _carrot(self, pose: np.ndarray, ref: Reference, lookahead: np.ndarray) -> np.ndarray:
         """The first point at distance ℓ from the robot on the path ahead of its closest sample.
@@ -226,11 +230,13 @@ class RegulatedPurePursuit:
         direction = np.where(found[:, None], segment, ray)
         t = circle_exit(start - pose[:, :2], direction, lookahead)
         t = np.where(found, np.where(first > 0, np.minimum(t, 1.0), 1.0), t)
-        return start + t[:, None] * direction
+        carrot: np.ndarray = start + t[:, None] * direction
+        return carrot
 
     def _along_track_error(self, k: int, pose: np.ndarray, ref: Reference) -> np.ndarray:
         """e_s = s_d,k - s: arc length from the robot's projection to the desired point at k."""
         near = ref.pose[self._index]
         tangent = np.column_stack([np.cos(near[:, 2]), np.sin(near[:, 2])])
         s_robot = ref.s[self._index] + np.sum((pose[:, :2] - near[:, :2]) * tangent, axis=1)
-        return ref.s[k] - s_robot
+        along: np.ndarray = ref.s[k] - s_robot
+        return along

@@ -73,7 +73,8 @@ class Model:
     info: dict[str, Any] = field(default_factory=dict)
 
     def normalise(self, raw: np.ndarray) -> np.ndarray:
-        return (raw - self.input_offset) / self.input_scale
+        normalised: np.ndarray = (raw - self.input_offset) / self.input_scale
+        return normalised
 
     def anchored(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The normalised inputs x and their anchors x₀ (zero error, rate and integral)."""
@@ -83,7 +84,8 @@ class Model:
         """u_n (M, 2) in m/s and rad/s for raw inputs (M, 11), before any clipping."""
         x, x0 = self.anchored(raw)
         out = self.network.forward_shared(self.weights, self.biases, np.vstack([x, x0]))[-1]
-        return (out[: len(raw)] - out[len(raw) :]) * self.output_scale
+        u_n: np.ndarray = (out[: len(raw)] - out[len(raw) :]) * self.output_scale
+        return u_n
 
     def document(self) -> dict[str, Any]:
         """The JSON document of model.json (insertion-ordered, deterministic)."""

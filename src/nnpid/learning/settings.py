@@ -8,7 +8,7 @@ from pydantic import Field
 from pydantic.dataclasses import dataclass
 
 from nnpid.controllers.mlp import check_layers
-from nnpid.plants.disturbances import DISTURBANCES
+from nnpid.names import DISTURBANCES
 from nnpid.trajectory.paths import PATHS
 from nnpid.validation import STRICT, Count, Fraction, NonNegative, NonNegativeInt, Positive
 

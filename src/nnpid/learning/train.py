@@ -38,7 +38,8 @@ class History:
 
 
 def weights_of(u_m: np.ndarray, scale: np.ndarray, floor: float) -> np.ndarray:
-    return 1.0 / (np.linalg.norm(u_m / scale, axis=1) + floor) ** 2
+    weights: np.ndarray = 1.0 / (np.linalg.norm(u_m / scale, axis=1) + floor) ** 2
+    return weights
 
 
 def loss_and_gradients(

@@ -152,7 +152,9 @@ def lag_substep(
     """
     change = (target - wheels) * -np.expm1(-h / tau)
     limit = max_accel * h
-    return wheels + np.minimum(np.maximum(change, -limit), limit)  # np.clip, but 3× faster
+    # np.minimum(np.maximum(...)): np.clip, but 3× faster
+    lagged: np.ndarray = wheels + np.minimum(np.maximum(change, -limit), limit)
+    return lagged
 
 
 def jittered_period(dt: float, sigma: float, rng: np.random.Generator) -> float:
@@ -269,7 +271,8 @@ class OdometryNoise(_Wrapper):
         self._noise = scale * self._streams.next()
 
     def pose(self) -> np.ndarray:
-        return self.inner.pose() + self._noise
+        noisy: np.ndarray = self.inner.pose() + self._noise
+        return noisy
 
 
 class ParameterMismatch(_Wrapper):

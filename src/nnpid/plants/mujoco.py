@@ -100,7 +100,8 @@ def wheel_slip(
     arc = (along[:, None] - side * robot.track_width * np.sin(half)[:, None]) / np.sinc(
         half / np.pi
     )[:, None]
-    return (robot.wheel_radius * turns - arc) / dt
+    slip: np.ndarray = (robot.wheel_radius * turns - arc) / dt
+    return slip
 
 
 class MujocoPlant:

@@ -35,7 +35,8 @@ _WHEEL_WIDTH = 0.3  # of the wheel radius, for the drawn wheels only
 def _rotate(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
     """Robot-frame points (N, 2) placed at pose (x, y, θ)."""
     c, s = np.cos(pose[2]), np.sin(pose[2])
-    return points @ np.array([[c, s], [-s, c]]) + pose[:2]
+    placed: np.ndarray = points @ np.array([[c, s], [-s, c]]) + pose[:2]
+    return placed
 
 
 def _outlines(robot: Robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -106,7 +106,8 @@ def _groups(xy: np.ndarray) -> list[tuple[np.ndarray, list[int]]]:
 
 
 def _lap_starts(run: Run) -> np.ndarray:
-    return run.t[1:][np.diff(run.lap) != 0]
+    starts: np.ndarray = run.t[1:][np.diff(run.lap) != 0]
+    return starts
 
 
 def _mark_laps(ax: Axes, run: Run) -> None:
@@ -116,7 +117,8 @@ def _mark_laps(ax: Axes, run: Run) -> None:
 
 def _lap_time(run: Run) -> np.ndarray:
     """Time into the reported lap (s): the evaluation's first sample is t = 0."""
-    return run.t - run.t[0]
+    elapsed: np.ndarray = run.t - run.t[0]
+    return elapsed
 
 
 def _mark_points(axes: Sequence[Axes], ev: Evaluation) -> None:

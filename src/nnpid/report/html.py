@@ -63,7 +63,8 @@ def _renderer(media: Mapping[str, str]) -> MarkdownIt:
 def markdown_to_html(text: str, media: Mapping[str, str] | None = None) -> str:
     """`text` (CommonMark with pipe tables) as HTML; `media` maps an image's src to the data URI
     embedded in its place (images elsewhere become their alt text)."""
-    return _renderer(media or {}).render(text)
+    html: str = _renderer(media or {}).render(text)
+    return html
 
 
 def write_html(markdown: str, title: str, media: Mapping[str, Path | bytes], path: Path) -> Path:

@@ -51,7 +51,8 @@ def thin(points: FloatArray, spacing: float) -> FloatArray:
             keep.append(i)
             last = points[i]
     keep.append(len(points) - 1)
-    return points[np.array(keep)]
+    thinned: FloatArray = points[np.array(keep)]
+    return thinned
 
 
 def approximate(points: FloatArray, tolerance: float, degree: int = 3) -> Nurbs:

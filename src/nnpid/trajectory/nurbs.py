@@ -101,7 +101,8 @@ class Nurbs:
 
     def point(self, u: npt.ArrayLike) -> FloatArray:
         """C(u), shape ``(*u.shape, 2)``; a scalar u gives shape ``(2,)``."""
-        return self.derivatives(u, order=0)[0]
+        point: FloatArray = self.derivatives(u, order=0)[0]
+        return point
 
     def derivatives(self, u: npt.ArrayLike, order: int = 2) -> FloatArray:
         """C(u) and its derivatives w.r.t. u up to `order`, shape ``(order+1, *u.shape, 2)``.
@@ -127,7 +128,7 @@ class Nurbs:
         weighted = self.control_points[index] * w[..., None]
         a_ders = np.einsum("dkj,kjc->dkc", ders, weighted)
         w_ders = np.einsum("dkj,kj->dk", ders, w)
-        out = np.empty_like(a_ders)
+        out: FloatArray = np.empty_like(a_ders)
         for k in range(order + 1):
             v = a_ders[k].copy()
             for i in range(1, k + 1):

@@ -87,7 +87,8 @@ class Waypoints:
 def drop_stops(points: np.ndarray) -> np.ndarray:
     """The points without consecutive repeats (a timed path's stops): the curve's way-points."""
     same = np.all(np.diff(points, axis=0) == 0, axis=1)
-    return points[np.append(True, ~same)]
+    kept: np.ndarray = points[np.append(True, ~same)]
+    return kept
 
 
 X_NAMES = ("x", "x_m")  # exact column names; else a name ending in ".position.x" (ROS-style)

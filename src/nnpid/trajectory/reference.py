@@ -61,7 +61,7 @@ class Reference:
         """Indices where the path changes turning direction (sign change of κ, Table 3)."""
         sign = np.sign(self.kappa)
         nz = np.flatnonzero(sign != 0)
-        flips = nz[1:][sign[nz[1:]] != sign[nz[:-1]]]
+        flips: np.ndarray = nz[1:][sign[nz[1:]] != sign[nz[:-1]]]
         return flips
 
     def with_paper_feedforward(self) -> Reference:
