@@ -147,6 +147,34 @@ def test_a_plant_failure_is_recorded_not_raised(monkeypatch: pytest.MonkeyPatch)
     assert result.rows[0]["failure_reason"] == "PlantFailure: physics step unstable at t = 1.2 s"
 
 
+def test_a_robot_a_batch_plant_stopped_fails_with_its_reason(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The run's failures (a FailingPlant's, plants/base.py) flag their robots' rows only."""
+
+    class StopsRobotOne:
+        def __init__(self, inner: KinematicPlant) -> None:
+            self.inner = inner
+
+        def __getattr__(self, name: str) -> object:
+            return getattr(self.inner, name)
+
+        def reset(self, pose: np.ndarray, *, seed: int | None = None) -> None:
+            self.inner.reset(pose, seed=seed)
+            self.failures = {1: "MuJoCo plant, robot 1, tipped over"}
+
+    def stops(self: Config, scenario: str | None = None) -> StopsRobotOne:
+        return StopsRobotOne(KinematicPlant(self.robot))
+
+    monkeypatch.setattr(Config, "make_plant", stops)
+    bench = runner.Bench(STANDARD, 2, 0, {"circle": ((1.0, 0.0),)}, ("nominal",), ("pid_tv",),
+                         Config())  # fmt: skip
+    ref = Config().reference(path_curve("circle")).laps(2)
+    result = runner.run_unit(bench, bench.units()[0], ref)
+    assert [r["failed"] for r in result.rows] == [False, True]
+    assert [r["failure_reason"] for r in result.rows] == ["", "MuJoCo plant, robot 1, tipped over"]
+
+
 def _rows(path: Path) -> list[dict[str, str]]:
     with path.open() as f:
         return list(csv.DictReader(f))

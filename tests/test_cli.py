@@ -258,3 +258,12 @@ def test_reports_have_the_feedforward_baseline_and_the_discriminating_scenario(
     # from 0.1 m, 0.2 rad off the path with disturbances, feedforward alone loses the path
     hard = doc["discriminating"]["runs"]
     assert hard["feedforward"]["max_position_error_m"] > 10 * hard["pid_tv"]["max_position_error_m"]
+
+
+def test_run_to_csv_is_the_file_reproduce_writes(reproduced: Path, tmp_path: Path) -> None:
+    """Run.to_csv of the library's pid_tv run writes `nnpid reproduce`'s run_pid_tv.csv, byte
+    for byte (the same run: each controller's is independent of the others')."""
+    run = run_experiment(Config(), ("pid_tv",), discriminating=False).runs["pid_tv"]
+    written = run.to_csv(tmp_path / "again.csv")
+    assert written == tmp_path / "again.csv"
+    assert written.read_bytes() == (reproduced / "run_pid_tv.csv").read_bytes()

@@ -7,6 +7,7 @@ robot and desired motions against their closed forms, and a batch against single
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -306,3 +307,63 @@ def test_a_run_with_mismatched_shapes_is_refused_naming_the_field(circle) -> Non
     with pytest.raises(ValueError, match=r"wheel has shape"):
         replace(batch, wheel=batch.wheel[0])
     assert replace(batch, extra={"cost": np.zeros((2, len(circle.t)))}).n_robots == 2
+
+
+class _StopsRobotOne:
+    """A batch plant that stops robot 1 at its first step and goes on with the others (a
+    FailingPlant, plants/base.py), like the MuJoCo plant on an unphysical state."""
+
+    def __init__(self) -> None:
+        self.inner = KinematicPlant()
+
+    def reset(self, pose: np.ndarray, *, seed: int | None = None) -> None:
+        self.inner.reset(pose, seed=seed)
+        self.failures: dict[int, str] = {}
+
+    def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> None:
+        self.inner.step(v, omega, dt)
+        self.failures.setdefault(1, "robot 1 stopped")
+
+    def pose(self) -> np.ndarray:
+        return self.inner.pose()
+
+    def wheel_speeds(self) -> np.ndarray:
+        return self.inner.wheel_speeds()
+
+
+def test_a_plants_stopped_robots_are_the_runs_failures(circle) -> None:
+    """Issue 11 §3: the failures reach the Run, not the reader through the plant."""
+    run = simulate(Feedforward(), _StopsRobotOne(), circle, n_robots=3)
+    assert run.failures == {1: "robot 1 stopped"}
+    assert run.robot(1).failures == {0: "robot 1 stopped"}
+    assert run.robot(0).failures == {} == run.robot(2).failures
+    assert run.select(circle.lap == 0).failures == run.failures
+    assert simulate(Feedforward(), KinematicPlant(), circle, n_robots=3).failures == {}
+    with pytest.raises(ValueError, match=r"failures names robot 3, not one of the run's 3"):
+        replace(run, failures={3: "no such robot"})
+    one = run.robot(1)
+    assert concat_runs([run.robot(0), one]).failures == {0: "robot 1 stopped"}
+
+
+def test_to_pandas_without_pandas_says_how_to_install_it(circle, monkeypatch) -> None:
+    run = simulate(Feedforward(), KinematicPlant(), circle)
+    monkeypatch.setitem(sys.modules, "pandas", None)  # import pandas now raises ImportError
+    with pytest.raises(ImportError, match=r"^Run.to_pandas needs pandas: pip install pandas$"):
+        run.to_pandas()
+
+
+def test_to_pandas_has_the_csv_columns(circle, tmp_path) -> None:
+    pandas = pytest.importorskip("pandas")
+    run = simulate(PidTv(), KinematicPlant(), circle)
+    frame = run.to_pandas()
+    from_csv = pandas.read_csv(run.to_csv(tmp_path / "run.csv"))
+    assert list(frame.columns) == list(from_csv.columns)
+    np.testing.assert_allclose(frame.to_numpy(), from_csv.to_numpy(), rtol=1e-15)
+
+
+def test_a_batch_is_exported_one_robot_at_a_time(circle, tmp_path) -> None:
+    batch = simulate(Feedforward(), KinematicPlant(), circle, n_robots=2)
+    with pytest.raises(ValueError, match="is a batch of 2 robots; pick one"):
+        batch.to_csv(tmp_path / "run.csv")
+    assert not (tmp_path / "run.csv").exists()
+    assert batch.robot(1).to_csv(tmp_path / "run.csv").exists()

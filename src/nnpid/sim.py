@@ -10,14 +10,19 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from nnpid.controllers.base import Controller
 from nnpid.errors import global_error, to_robot_frame
-from nnpid.plants.base import Plant, true_pose_source
+from nnpid.plants.base import Plant, failures_of, true_pose_source
 from nnpid.robot import Robot
 from nnpid.trajectory.reference import Reference
+
+if TYPE_CHECKING:
+    import pandas
 
 
 @dataclass(frozen=True)
@@ -26,7 +31,9 @@ class Run:
 
     pose, pose_d: actual and desired (x, y, θ); e, e_r: error in the global (eq. 3) and robot
     (eq. 4) frames; v, omega: commanded; v_d, omega_d: feedforward; wheel_d: wheel speeds of the
-    feedforward; wheel: realised wheel speeds; extra: controller telemetry (NN cost, weights, ...).
+    feedforward; wheel: realised wheel speeds; extra: controller telemetry (NN cost, weights, ...);
+    failures: the robots the plant stopped (index in the batch -> why; plants/base.py), their
+    poses NaN from then on.
     """
 
     name: str
@@ -44,11 +51,12 @@ class Run:
     wheel_d: np.ndarray
     kappa: np.ndarray
     extra: dict[str, np.ndarray] = field(default_factory=dict)
+    failures: dict[int, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         """Every array has K = len(t) samples, with (M,) in front of the per-robot ones (pose,
-        e, e_r, v, omega, wheel, extra) for a batch: ValueError naming the first field that
-        has not."""
+        e, e_r, v, omega, wheel, extra) for a batch, and failures names robots of the run:
+        ValueError naming the first field that has not."""
         k = len(self.t)
         lead = np.shape(self.pose)[:-2]
         expected = {"t": (k,), "lap": (k,), "pose_d": (k, 3), "v_d": (k,), "omega_d": (k,),
@@ -71,6 +79,11 @@ class Run:
                     f"Run {self.name!r}: extra[{key!r}] has shape {got}, expected "
                     f"{(*lead, k)} in front"
                 )
+        robots = range(lead[0] if lead else 1)
+        for i in self.failures:
+            if i not in robots:
+                raise ValueError(f"Run {self.name!r}: failures names robot {i!r}, not one of "
+                                 f"the run's {len(robots)}")  # fmt: skip
 
     @property
     def n_robots(self) -> int:
@@ -85,6 +98,7 @@ class Run:
         per_robot = {"pose", "e", "e_r", "v", "omega", "wheel"}
         changes: dict[str, object] = {n: getattr(self, n)[i] for n in per_robot}
         changes["extra"] = {k: v[i] for k, v in self.extra.items()}
+        changes["failures"] = {0: self.failures[i]} if i in self.failures else {}
         return replace(self, **changes)  # type: ignore[arg-type]
 
     def select(self, mask: np.ndarray, name: str | None = None) -> Run:
@@ -100,6 +114,26 @@ class Run:
         changes["extra"] = {k: np.compress(mask, v, axis=axis_k) for k, v in self.extra.items()}
         changes["name"] = name or self.name
         return replace(self, **changes)  # type: ignore[arg-type]
+
+    def to_csv(self, path: Path) -> Path:
+        """Write this single-robot run as `path`: the CSV `nnpid reproduce` and `nnpid track`
+        write as run_NAME.csv, by the same writer (report.tables.write_timeseries_csv; the
+        columns are docs/outputs.md's). A batch: ValueError (pick one with :meth:`robot`)."""
+        from nnpid.report.tables import write_timeseries_csv
+
+        return write_timeseries_csv(self, Path(path))
+
+    def to_pandas(self) -> pandas.DataFrame:
+        """This single-robot run as a pandas DataFrame, one row per sample, with the columns of
+        :meth:`to_csv` (unrounded but for t_s). pandas is not a dependency of nnpid: ImportError
+        saying how to install it when it is missing."""
+        try:
+            import pandas
+        except ImportError:
+            raise ImportError("Run.to_pandas needs pandas: pip install pandas") from None
+        from nnpid.report.tables import timeseries_columns
+
+        return pandas.DataFrame(dict(timeseries_columns(self)))
 
 
 class Diverged(RuntimeError):
@@ -179,6 +213,7 @@ def simulate(
         wheel_d=robot.wheel_speeds(ref.v, ref.omega),
         kappa=ref.kappa,
         extra=extra,
+        failures=failures_of(plant),
     )
     return run.robot(0) if n_robots == 1 else run
 
@@ -216,7 +251,8 @@ def concat_runs(runs: list[Run]) -> Run:
     changes: dict[str, object] = {
         f.name: np.concatenate([getattr(r, f.name) for r in runs])
         for f in fields(first)
-        if f.name not in ("name", "extra")
+        if f.name not in ("name", "extra", "failures")
     }
     changes["extra"] = {k: np.concatenate([r.extra[k] for r in runs]) for k in first.extra}
+    changes["failures"] = next(({0: r.failures[0]} for r in runs if r.failures), {})
     return replace(first, **changes)  # type: ignore[arg-type]

@@ -115,7 +115,7 @@ def run_unit(bench: Bench, unit: Unit, ref: Reference) -> UnitResult:
         with np.errstate(all="ignore"):
             run = _simulate(bench, unit, ref, plant)
         metrics, reasons = score(run, config.robot, bench.suite)
-        for i, why in getattr(plant, "failures", {}).items():  # robots a batch plant stopped
+        for i, why in run.failures.items():  # robots a batch plant stopped
             reasons[i] = why
     except PlantFailure as exc:
         message = f"{type(exc).__name__}: {exc}".splitlines()[0]

@@ -32,6 +32,20 @@ class Plant(Protocol):
 
 
 @runtime_checkable
+class FailingPlant(Plant, Protocol):
+    """A batch plant that can stop single robots and go on with the others (the MuJoCo plant):
+    ``failures`` maps each stopped robot's index to why, cleared by ``reset``; it raises
+    PlantFailure only when no robot is left."""
+
+    failures: dict[int, str]
+
+
+def failures_of(plant: Plant) -> dict[int, str]:
+    """A copy of `plant`'s ``failures`` (a FailingPlant), else none: every robot went on."""
+    return dict(plant.failures) if isinstance(plant, FailingPlant) else {}
+
+
+@runtime_checkable
 class _Observed(Protocol):
     def true_pose(self) -> np.ndarray: ...
 
