@@ -11,6 +11,7 @@ import pytest
 from pydantic.dataclasses import dataclass
 
 import nnpid
+from nnpid.cli import main
 from nnpid.config import Config, load_config
 from nnpid.controllers import registry
 from nnpid.controllers.nn_pid import NnPidConfig
@@ -108,3 +109,40 @@ def test_the_teacher_is_pid_tv_and_another_one_is_refused_not_replaced() -> None
     for teacher in (PidTvGains(), replace(gains, g=20.0)):
         with pytest.raises(ValueError, match=r"nn_pid\.teacher: got gains other than pid_tv"):
             Config(pid_tv=gains, nn_pid=replace(NnPidConfig(), teacher=teacher))
+
+
+PATH_CSV = "x,y\n0,0\n1,1\n2,0\n3,1\n"
+# A bad controller or plant name or parameter on its way from the command line to the registry
+# and the factories: (arguments after the subcommand's own, TOML, what stderr names).
+BAD_NAMES = {
+    "controller": (["track", "--controller", "lqr"], "", "--controller: unknown lqr (one of"),
+    "scenario": (["track", "--controller", "pid_tv", "--scenario", "bogus"], "",
+                 "--plant/--scenario: plant.scenario: unknown 'bogus' for the kinematic plant"),
+    "toml_scenario": (["track", "--controller", "pid_tv"], "[plant]\nscenario = 'bogus'\n",
+                      "c.toml or --plant/--scenario: plant.scenario: unknown 'bogus'"),
+    "parameter": (["track", "--controller", "mpc"], "[mpc]\nhorizon = 0\n",
+                  "c.toml: [mpc] horizon: got 0; expected an integer >= 1"),
+    "no_model": (["track", "--controller", "nn_pid_frozen"], "",
+                 "error: nn_pid_frozen needs a trained model (--model FILE from nnpid train)"),
+    "bench_no_model": (["bench", "--controllers", "pid_tv,nn_pid_frozen"], "",
+                       "--controllers: nn_pid_frozen needs a trained model (--model FILE"),
+    "bench_controller": (["bench", "--controllers", "lqr"], "", "--controllers: unknown lqr"),
+    "bench_disturbance": (["bench", "--controllers", "pid_tv", "--disturbances", "bogus"], "",
+                          "--disturbances: unknown bogus (one of nominal, offset"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", BAD_NAMES)
+def test_a_bad_name_or_parameter_from_the_command_line_is_one_line_exit_2(
+    case: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args, toml, message = BAD_NAMES[case]
+    (tmp_path / "p.csv").write_text(PATH_CSV)
+    extra = ["--points", str(tmp_path / "p.csv")] if args[0] == "track" else ["--paths", "circle"]
+    if toml:
+        (tmp_path / "c.toml").write_text(toml)
+        extra += ["--config", str(tmp_path / "c.toml")]
+    assert main([*args, *extra, "--out", str(tmp_path / "o"), "--quiet", "--jobs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and message in err, err
+    assert not (tmp_path / "o").exists()

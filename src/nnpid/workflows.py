@@ -211,6 +211,19 @@ def _names(option: str, text: str | None, valid: Sequence[str]) -> tuple[str, ..
     return names
 
 
+def _bench_controllers(text: str | None, suite: Sequence[str], config: Config) -> tuple[str, ...]:
+    """--controllers of a bench: the suite's, and with --model those that need a trained model
+    (without it, naming one is refused as it is by nnpid track: it needs --model)."""
+    if config.model is None:
+        named = {n.strip() for n in (text or "").split(",")}
+        for name in model_controllers():
+            if name in named:
+                raise BadInput(f"--controllers: {name} needs a trained model (--model FILE from "
+                               "nnpid train)")  # fmt: skip
+        return _names("--controllers", text, suite)
+    return _names("--controllers", text, (*suite, *model_controllers()))
+
+
 def reproduce(
     out: Path,
     *,
@@ -386,11 +399,7 @@ def bench(
         seed=cfg.seed,
         paths=named,
         disturbances=_names("--disturbances", disturbances, scenarios),
-        controllers=_names(
-            "--controllers",
-            controllers,
-            chosen.controllers + (model_controllers() if cfg.model else ()),
-        ),
+        controllers=_bench_controllers(controllers, chosen.controllers, cfg),
         config=cfg,
     )
     with _input():
