@@ -17,6 +17,9 @@ from scipy.integrate import solve_ivp
 from nnpid.controllers.feedforward import Feedforward
 from nnpid.controllers.kanayama import Kanayama
 from nnpid.controllers.pid_tv import PidTv
+from nnpid.metrics import summarize
+from nnpid.plants.base import robot_of
+from nnpid.plants.disturbances import make_plant
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.robot import Robot
 from nnpid.sim import Run, concat_runs, simulate
@@ -367,3 +370,28 @@ def test_a_batch_is_exported_one_robot_at_a_time(circle, tmp_path) -> None:
         batch.to_csv(tmp_path / "run.csv")
     assert not (tmp_path / "run.csv").exists()
     assert batch.robot(1).to_csv(tmp_path / "run.csv").exists()
+
+
+def test_the_robot_is_the_plants_by_default(circle) -> None:
+    """Issue 11 §3: without robot=, simulate records wheel speeds with the plant's robot (eq. 1),
+    so perfect tracking by a robot of other r and L records no wheel-speed error (with the
+    paper's Robot(), used before: 0.57 rad/s here)."""
+    robot = Robot(wheel_radius=0.05, track_width=0.4)
+    run = simulate(Feedforward(), KinematicPlant(robot), circle)
+    np.testing.assert_allclose(run.wheel_d, robot.wheel_speeds(circle.v, circle.omega))
+    assert summarize(run).max_wheel_speed_error_radps < 1e-9
+    other = simulate(Feedforward(), KinematicPlant(robot), circle, robot=Robot())
+    assert summarize(other).max_wheel_speed_error_radps > 0.1  # an explicit robot is still taken
+
+
+def test_a_mismatched_plants_robot_is_the_nominal_one(circle) -> None:
+    """The mismatch disturbance drives a true robot of other r and L than the controller's
+    nominal one; the robot simulate takes from it is the nominal one, so that runs given the
+    nominal robot (the bench's, the experiment's) are unchanged, signal for signal."""
+    nominal = Robot(wheel_radius=0.05)
+    plant = make_plant("mismatch", nominal)
+    assert robot_of(plant) == nominal
+    given = simulate(PidTv(), plant, circle, robot=nominal, n_robots=2, seed=3)
+    taken = simulate(PidTv(), make_plant("mismatch", nominal), circle, n_robots=2, seed=3)
+    for f in ("pose", "v", "omega", "wheel", "wheel_d"):
+        np.testing.assert_array_equal(getattr(taken, f), getattr(given, f), err_msg=f)

@@ -17,7 +17,7 @@ import numpy as np
 
 from nnpid.controllers.base import Controller
 from nnpid.errors import global_error, to_robot_frame
-from nnpid.plants.base import Plant, failures_of, true_pose_source
+from nnpid.plants.base import Plant, failures_of, robot_of, true_pose_source
 from nnpid.robot import Robot
 from nnpid.trajectory.reference import Reference
 
@@ -170,12 +170,14 @@ def simulate(
 ) -> Run:
     """Run the closed loop over every sample of `ref` for `n_robots` robots.
 
+    robot: the robot of eq. (1) for the recorded wheel speeds (wheel_d, and the last sample's
+    wheel); default the plant's (plants/base.py robot_of: for a disturbed plant its nominal robot).
     initial_pose: (3,) or (M, 3); default the first desired pose (the robot starts on the path).
     The run is a new episode of the controller (controllers/base.py): reset for n_robots with
     `seed`; keep_learned: a learning controller continues from what it has learned so far.
     Returns a Run with (K, ...) arrays when n_robots == 1, (M, K, ...) otherwise.
     """
-    robot = robot or Robot()
+    robot = robot_of(plant) if robot is None else robot
     start = ref.pose[0] if initial_pose is None else np.asarray(initial_pose, dtype=float)
     start = np.broadcast_to(start, (n_robots, 3)).copy()
     controller.reset(n_robots, seed=seed, keep_learned=keep_learned)

@@ -7,6 +7,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from nnpid.robot import Robot
+
 
 class PlantFailure(RuntimeError):
     """The plant cannot go on (NaN state, unstable physics step): the run has failed."""
@@ -43,6 +45,18 @@ class FailingPlant(Plant, Protocol):
 def failures_of(plant: Plant) -> dict[int, str]:
     """A copy of `plant`'s ``failures`` (a FailingPlant), else none: every robot went on."""
     return dict(plant.failures) if isinstance(plant, FailingPlant) else {}
+
+
+@runtime_checkable
+class _Embodied(Protocol):
+    robot: Robot
+
+
+def robot_of(plant: Plant) -> Robot:
+    """The robot `plant` turns commands into wheel speeds with (eq. 1): its ``robot`` (for a
+    disturbed plant the nominal one, which a mismatch's true r and L differ from), else the
+    paper's ``Robot()``."""
+    return plant.robot if isinstance(plant, _Embodied) else Robot()
 
 
 @runtime_checkable
