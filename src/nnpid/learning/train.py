@@ -23,6 +23,7 @@ from nnpid.learning.model import INPUTS, Model
 from nnpid.learning.settings import TrainSettings
 from nnpid.parallel import available_cores
 
+FIT_DTYPE = np.float64  # the fit's forward and back-propagation (Adam steps in float64)
 Progress = Callable[[str, float, int], None]  # (what, done, total), as experiment.Progress
 
 
@@ -42,19 +43,53 @@ def weights_of(u_m: np.ndarray, scale: np.ndarray, floor: float) -> np.ndarray:
     return weights
 
 
+@dataclass(frozen=True)
+class Batch:
+    """Samples as the loss sees them: normalised inputs x, their anchors x₀ (zero error, rate
+    and integral), the labels u_m / u_max and the unnormalised loss weights w."""
+
+    x: np.ndarray
+    x0: np.ndarray
+    target: np.ndarray
+    w: np.ndarray
+
+    @classmethod
+    def of(
+        cls, model: Model, raw: np.ndarray, u_m: np.ndarray, w: np.ndarray,
+        dtype: type[np.floating[Any]] = np.float64,
+    ) -> Batch:  # fmt: skip
+        x, x0 = model.anchored(raw)
+        arrays = (x, x0, u_m / model.output_scale, w)
+        return cls(*(np.ascontiguousarray(a, dtype=dtype) for a in arrays))
+
+    def take(self, rows: np.ndarray | slice) -> Batch:
+        return Batch(self.x[rows], self.x0[rows], self.target[rows], self.w[rows])
+
+
+def _loss(model: Model, batch: Batch, gradients: bool) -> tuple[float, list[np.ndarray]]:
+    """The weighted loss of the module docstring and, if `gradients`, its gradient for every
+    W_m then every b_m (eq. 10, through both terms of the anchored output)."""
+    n = len(batch.x)
+    acts = model.network.forward_shared(model.weights, model.biases,
+                                        np.concatenate([batch.x, batch.x0]))  # fmt: skip
+    residual = acts[-1][:n] - acts[-1][n:] - batch.target
+    w = batch.w / batch.w.sum()
+    loss = float(0.5 * np.sum(w[:, None] * residual**2))
+    if not gradients:
+        return loss, []
+    grad = w[:, None] * residual
+    grad_w, grad_b = model.network.backward_shared(model.weights, acts,
+                                                   np.concatenate([grad, -grad]))  # fmt: skip
+    return loss, grad_w + grad_b
+
+
 def loss_and_gradients(
     model: Model, raw: np.ndarray, u_m: np.ndarray, w: np.ndarray
 ) -> tuple[float, list[np.ndarray], list[np.ndarray]]:
     """The weighted loss of the module docstring and its gradient for every W_m and b_m."""
-    x, x0 = model.anchored(raw)
-    n = len(raw)
-    acts = model.network.forward_shared(model.weights, model.biases, np.vstack([x, x0]))
-    residual = acts[-1][:n] - acts[-1][n:] - u_m / model.output_scale
-    w = w / w.sum()
-    loss = float(0.5 * np.sum(w[:, None] * residual**2))
-    grad = w[:, None] * residual
-    grad_w, grad_b = model.network.backward_shared(model.weights, acts, np.vstack([grad, -grad]))
-    return loss, grad_w, grad_b
+    loss, grads = _loss(model, Batch.of(model, raw, u_m, w), gradients=True)
+    n_layers = len(model.weights)
+    return loss, grads[:n_layers], grads[n_layers:]
 
 
 def r_squared(model: Model, data: DataSet) -> list[float]:
@@ -66,23 +101,28 @@ def r_squared(model: Model, data: DataSet) -> list[float]:
 
 
 class Adam:
-    """Adam (Kingma & Ba, 2015) over a list of parameter arrays, updated in place."""
+    """Adam (Kingma & Ba, 2015) over one flat parameter vector, updated in place."""
 
-    def __init__(self, params: list[np.ndarray], lr: float, b1: float = 0.9, b2: float = 0.999):
+    def __init__(self, size: int, lr: float, b1: float = 0.9, b2: float = 0.999):
         self.lr, self.b1, self.b2, self.eps = lr, b1, b2, 1e-8
-        self.m = [np.zeros_like(p) for p in params]
-        self.v = [np.zeros_like(p) for p in params]
+        self.m, self.v = np.zeros(size), np.zeros(size)
         self.t = 0
 
-    def step(self, params: list[np.ndarray], grads: list[np.ndarray]) -> None:
+    def step(self, params: np.ndarray, grads: np.ndarray) -> None:
+        """p -= lr · (m / c1) / (√(v / c2) + ε), element by element."""
         self.t += 1
         c1, c2 = 1 - self.b1**self.t, 1 - self.b2**self.t
-        for p, g, m, v in zip(params, grads, self.m, self.v, strict=True):
-            m *= self.b1
-            m += (1 - self.b1) * g
-            v *= self.b2
-            v += (1 - self.b2) * g * g
-            p -= self.lr * (m / c1) / (np.sqrt(v / c2) + self.eps)
+        m, v = self.m, self.v
+        m *= self.b1
+        m += (1 - self.b1) * grads
+        v *= self.b2
+        v += (1 - self.b2) * grads * grads
+        step = self.lr * (m / c1)
+        root = v / c2
+        np.sqrt(root, out=root)
+        root += self.eps
+        step /= root
+        params -= step
 
 
 def split(data: DataSet, fraction: float, rng: np.random.Generator) -> tuple[DataSet, DataSet]:
@@ -94,32 +134,55 @@ def split(data: DataSet, fraction: float, rng: np.random.Generator) -> tuple[Dat
     return pick[0], pick[1]
 
 
+def _unflat(model: Model, flat: np.ndarray) -> Model:
+    """`model` with its weights and biases taken in order from the vector `flat`."""
+    arrays, start = [], 0
+    for a in [*model.weights, *model.biases]:
+        arrays.append(flat[start : start + a.size].reshape(a.shape).copy())
+        start += a.size
+    n_layers = len(model.weights)
+    return replace(model, weights=tuple(arrays[:n_layers]), biases=tuple(arrays[n_layers:]))
+
+
+def _flat(model: Model, dtype: type[np.floating[Any]]) -> tuple[np.ndarray, Model]:
+    """All of `model`'s weights then biases copied into one vector of `dtype`, and the model
+    whose weights and biases are views of it."""
+    arrays = [*model.weights, *model.biases]
+    flat = np.concatenate([a.ravel() for a in arrays]).astype(dtype)
+    views, start = [], 0
+    for a in arrays:
+        views.append(flat[start : start + a.size].reshape(a.shape))
+        start += a.size
+    n_layers = len(model.weights)
+    return flat, replace(model, weights=tuple(views[:n_layers]), biases=tuple(views[n_layers:]))
+
+
 def fit(
     model: Model, train: DataSet, valid: DataSet, settings: TrainSettings,
     rng: np.random.Generator, history: History, round_: int, progress: Progress | None = None,
 ) -> Model:  # fmt: skip
     """Mini-batch Adam from `model`'s weights with early stopping; returns the best model.
-    progress: called after every epoch with (f"fit {round_}", epoch, settings.epochs)."""
-    params = [w.copy() for w in model.weights] + [b.copy() for b in model.biases]
-    n_layers = len(model.weights)
-    current = replace(model, weights=tuple(params[:n_layers]), biases=tuple(params[n_layers:]))
+    progress: called after every epoch with (f"fit {round_}", epoch, settings.epochs).
+    Inputs are normalised once per fit, the validation loss needs no gradient."""
+    params, _ = _flat(model, np.float64)  # Adam's state and steps: double precision
+    single, current = _flat(model, FIT_DTYPE)
     scale, floor = model.output_scale, settings.relative_floor
-    w_train = weights_of(train.u_m, scale, floor)
-    w_valid = weights_of(valid.u_m, scale, floor)
-    adam = Adam(params, settings.learning_rate / 3**round_)  # later rounds refine
-    best = loss_and_gradients(current, valid.x, valid.u_m, w_valid)[0]
-    best_params = [p.copy() for p in params]
+    samples = Batch.of(model, train.x, train.u_m, weights_of(train.u_m, scale, floor), FIT_DTYPE)
+    held = Batch.of(model, valid.x, valid.u_m, weights_of(valid.u_m, scale, floor), FIT_DTYPE)
+    adam = Adam(len(params), settings.learning_rate / 3**round_)  # later rounds refine
+    best = _loss(current, held, gradients=False)[0]
+    best_params = params.copy()
     stale = 0
     for epoch in range(settings.epochs):
-        order = rng.permutation(len(train))
+        shuffled = samples.take(rng.permutation(len(train)))
         total = 0.0
-        for start in range(0, len(order), settings.batch_size):
-            batch = order[start : start + settings.batch_size]
-            loss, gw, gb = loss_and_gradients(current, train.x[batch], train.u_m[batch],
-                                              w_train[batch])  # fmt: skip
-            adam.step(params, gw + gb)
-            total += loss * len(batch)
-        val = loss_and_gradients(current, valid.x, valid.u_m, w_valid)[0]
+        for start in range(0, len(train), settings.batch_size):
+            batch = shuffled.take(slice(start, start + settings.batch_size))
+            loss, grads = _loss(current, batch, gradients=True)
+            adam.step(params, np.concatenate([g.ravel() for g in grads], dtype=np.float64))
+            single[:] = params
+            total += loss * len(batch.x)
+        val = _loss(current, held, gradients=False)[0]
         history.round.append(round_)
         history.train_loss.append(total / len(train))
         history.validation_loss.append(val)
@@ -127,14 +190,13 @@ def fit(
             progress(f"fit {round_}", epoch + 1, settings.epochs)
         if val < best:
             best = val
-            best_params = [p.copy() for p in params]
+            best_params = params.copy()
             stale = 0
         else:
             stale += 1
             if stale >= settings.patience:
                 break
-    return replace(model, weights=tuple(best_params[:n_layers]),
-                   biases=tuple(best_params[n_layers:]))  # fmt: skip
+    return _unflat(model, best_params)
 
 
 def initial_model(config: Config, settings: TrainSettings, data: DataSet, seed: int) -> Model:
