@@ -18,7 +18,7 @@ from nnpid.controllers.nn_pid import NnPid, NnPidConfig, warm_config
 from nnpid.learning.dataset import rollouts
 from nnpid.learning.model import INPUTS, Model, load_model
 from nnpid.learning.settings import TrainSettings
-from nnpid.learning.train import loss_and_gradients, train
+from nnpid.learning.train import FIT_DTYPE, Batch, _flat, _loss, loss_and_gradients, train
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.sim import simulate
 from nnpid.trajectory.paths import circle as circle_points
@@ -65,6 +65,24 @@ def test_training_loss_gradient_matches_central_differences() -> None:
         [*model.weights, *model.biases], [*grad_w, *grad_b],
         lambda idx: loss_and_gradients(model, raw, u_m, w)[0], rtol=1e-5, atol=1e-9,
     )  # fmt: skip
+
+
+def test_single_precision_fit_gradient_is_the_double_precision_one() -> None:
+    """The fit back-propagates in FIT_DTYPE (float32): its loss and gradient are the float64
+    ones to single-precision accuracy, on the model's own float64 weights cast down."""
+    rng = np.random.default_rng(3)
+    model = _random_model(rng, hidden=(32, 32))
+    raw = rng.normal(scale=0.1, size=(64, len(INPUTS)))
+    u_m = rng.normal(scale=0.1, size=(64, 2))
+    w = rng.uniform(0.5, 2.0, size=64)
+    loss, grad_w, grad_b = loss_and_gradients(model, raw, u_m, w)
+    _, single = _flat(model, FIT_DTYPE)
+    loss_32, grads_32 = _loss(single, Batch.of(model, raw, u_m, w, FIT_DTYPE), gradients=True)
+    assert single.weights[0].dtype == np.float32 and grads_32[0].dtype == np.float32
+    assert loss_32 == pytest.approx(loss, rel=1e-5)
+    largest = max(np.abs(g).max() for g in grad_w + grad_b)  # the output bias's is 0
+    for g32, g64 in zip(grads_32, grad_w + grad_b, strict=True):
+        np.testing.assert_allclose(g32, g64, rtol=1e-3, atol=1e-5 * largest)
 
 
 def test_batch_backpropagation_is_the_sum_of_the_per_network_eq10() -> None:

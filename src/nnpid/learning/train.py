@@ -23,7 +23,7 @@ from nnpid.learning.model import INPUTS, Model
 from nnpid.learning.settings import TrainSettings
 from nnpid.parallel import available_cores
 
-FIT_DTYPE = np.float64  # the fit's forward and back-propagation (Adam steps in float64)
+FIT_DTYPE = np.float32  # the simulated fit's forward and back-propagation (Adam: float64)
 Progress = Callable[[str, float, int], None]  # (what, done, total), as experiment.Progress
 
 
@@ -160,15 +160,17 @@ def _flat(model: Model, dtype: type[np.floating[Any]]) -> tuple[np.ndarray, Mode
 def fit(
     model: Model, train: DataSet, valid: DataSet, settings: TrainSettings,
     rng: np.random.Generator, history: History, round_: int, progress: Progress | None = None,
+    dtype: type[np.floating[Any]] = FIT_DTYPE,
 ) -> Model:  # fmt: skip
     """Mini-batch Adam from `model`'s weights with early stopping; returns the best model.
     progress: called after every epoch with (f"fit {round_}", epoch, settings.epochs).
-    Inputs are normalised once per fit, the validation loss needs no gradient."""
+    Inputs are normalised once per fit, the validation loss needs no gradient. dtype: the
+    forward and back-propagation's (Adam's moments and steps, and the result: float64)."""
     params, _ = _flat(model, np.float64)  # Adam's state and steps: double precision
-    single, current = _flat(model, FIT_DTYPE)
+    single, current = _flat(model, dtype)
     scale, floor = model.output_scale, settings.relative_floor
-    samples = Batch.of(model, train.x, train.u_m, weights_of(train.u_m, scale, floor), FIT_DTYPE)
-    held = Batch.of(model, valid.x, valid.u_m, weights_of(valid.u_m, scale, floor), FIT_DTYPE)
+    samples = Batch.of(model, train.x, train.u_m, weights_of(train.u_m, scale, floor), dtype)
+    held = Batch.of(model, valid.x, valid.u_m, weights_of(valid.u_m, scale, floor), dtype)
     adam = Adam(len(params), settings.learning_rate / 3**round_)  # later rounds refine
     best = _loss(current, held, gradients=False)[0]
     best_params = params.copy()
@@ -256,7 +258,9 @@ def _train(
     train_set, valid = split(data, settings.validation_fraction, rng)
     history.samples.append(len(data))
     model = initial_model(config, settings, train_set, int(seeds[0].generate_state(2)[1]))
-    model = fit(model, train_set, valid, settings, rng, history, 0, progress)
+    # From recordings the fit stays in float64: docs/recording.md's figure was measured so.
+    dtype = FIT_DTYPE if recorded is None else np.float64
+    model = fit(model, train_set, valid, settings, rng, history, 0, progress, dtype)
     for round_ in range(1, (settings.dagger_rounds if recorded is None else 0) + 1):
         more = rollouts(config, settings, int(seeds[round_].generate_state(1)[0]), model,
                         progress, round_, jobs)  # fmt: skip
