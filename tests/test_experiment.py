@@ -5,9 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from nnpid import experiment
 from nnpid.config import Config, PathConfig
 from nnpid.controllers.nn_pid import NnPid
-from nnpid.experiment import _episode, _Scenario, _simulate, make_controller
+from nnpid.experiment import (
+    _episode,
+    _laps,
+    _Scenario,
+    _simulate,
+    controller_config,
+    make_controller,
+    run_experiment,
+)
 from nnpid.sim import simulate
 from nnpid.trajectory.paths import s_curve
 
@@ -35,7 +44,8 @@ def test_a_network_episode_records_its_weights_before_the_first_update() -> None
     points = s_curve(length=1.5, n=6)
     config = Config(path=PathConfig(points=tuple(map(tuple, points.tolist()))))
     lap = config.reference(config.curve())
-    online = _episode("nn_pid_paper", config, points, _Scenario(config.make_plant), _ignore)
+    own = controller_config("nn_pid_paper", config).reference(config.curve())  # its own lap
+    online = _episode("nn_pid_paper", config, own, _Scenario(config.make_plant), _ignore)
     controller = make_controller("nn_pid_paper", config)
     assert isinstance(controller, NnPid)
     controller.reset(1, seed=config.seed)
@@ -49,3 +59,44 @@ def test_a_network_episode_records_its_weights_before_the_first_update() -> None
 
 def _ignore(_: float) -> None:
     pass
+
+
+def test_every_controller_gets_its_own_lap_sampled_once() -> None:
+    """run_experiment samples each distinct [reference] once: nn_pid_paper (and
+    feedforward_paper) on the paper's literal feedforward, the others on the configured one."""
+    config = Config()
+    curve = config.curve()
+    lap, laps = _laps(config, curve, ["pid_tv", "nn_pid_paper", "feedforward_paper", "nn_pid"])
+    assert laps["pid_tv"] is lap and laps["nn_pid"] is lap
+    assert laps["nn_pid_paper"] is laps["feedforward_paper"] and laps["nn_pid_paper"] is not lap
+    literal = controller_config("nn_pid_paper", config).reference(curve)
+    np.testing.assert_array_equal(laps["nn_pid_paper"].v, literal.v)
+    np.testing.assert_array_equal(laps["nn_pid_paper"].omega, literal.omega)
+    assert not np.array_equal(literal.omega, lap.omega)  # the check can fail: they differ
+
+
+def test_results_do_not_depend_on_the_order_tasks_are_run_in(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """With jobs > 1 the costliest tasks are handed out first (the Python path's MPC before the
+    compiled PID-TV); the results come back in run_experiment's order, equal to running them in
+    order in one process. (The tasks run here in the order handed out, without a pool.)"""
+    points = s_curve(length=1.0, n=5)
+    config = Config(path=PathConfig(points=tuple(map(tuple, points.tolist()))))
+    one = run_experiment(config, ("pid_tv", "mpc"), jobs=1)
+    handed: list[str] = []
+
+    def in_order(tasks: list, jobs: int, progress: object = None) -> list:
+        handed.extend(task.args[0].args[0] for task in tasks)  # _timed(partial(run, name, ...))
+        return [task(None, lambda _: None) for task in tasks]
+
+    monkeypatch.setattr(experiment, "run_tasks", in_order)
+    two = run_experiment(config, ("pid_tv", "mpc"), jobs=2)
+    assert handed[:2] == ["mpc", "mpc"] and handed[2:] == ["pid_tv"] * 2
+    assert list(one.evaluations) == list(two.evaluations) and list(one.runs) == list(two.runs)
+    for ours, theirs in ((one.evaluations, two.evaluations),
+                         (one.discriminating, two.discriminating)):  # fmt: skip
+        assert list(ours) == list(theirs)
+        for name, ev in ours.items():
+            np.testing.assert_array_equal(ev.run.pose, theirs[name].run.pose, err_msg=name)
+            np.testing.assert_array_equal(ev.run.omega, theirs[name].run.omega, err_msg=name)

@@ -31,6 +31,7 @@ from nnpid.parallel import Task, Tick, run_tasks
 from nnpid.plants.base import Plant
 from nnpid.plants.disturbances import make_plant
 from nnpid.sim import Run, check_finite, concat_runs, simulate
+from nnpid.trajectory.nurbs import Nurbs
 from nnpid.trajectory.reference import Reference
 
 # The discriminating start: (lateral m, heading rad) off the path's first pose.
@@ -207,24 +208,31 @@ def run_experiment(
     pts = config.points() if points is None else points
     for name in controllers:
         make_controller(name, config)  # unknown names fail before any work is done
-    lap = config.reference(config.curve(pts))
-    changes = lap.direction_changes()
     names = _with_paper_feedforward(controllers)
+    curve = config.curve(pts)
+    lap, laps = _laps(config, curve, names)
+    changes = lap.direction_changes()
+    tasks: list[Task[_Outcome]] = []
+    costs: list[float] = []
+
+    def add(run: Callable[..., _Outcome], name: str, scenario: _Scenario, **kw: bool) -> None:
+        tasks.append(partial(_timed, partial(run, name, config, laps[name], scenario, **kw)))
+        costs.append(_cost(name, config, laps[name], len(SEEDS) if run is _spread else 1))
+
     ideal = _Scenario(config.make_plant)
-    tasks: list[Task[_Outcome]] = [
-        partial(_timed, partial(_episode, name, config, pts, ideal)) for name in names
-    ]
+    for name in names:
+        add(_episode, name, ideal)
     # spreads run 10 robots at once: on the kinematic plants only (MuJoCo would take minutes)
     networks = [name for name in names if isinstance(_controller(name, config), NnPid)]
     spread_names = networks if config.plant.kind == "kinematic" else []
-    tasks += [partial(_timed, partial(_spread, name, config, pts, ideal)) for name in spread_names]
+    for name in spread_names:
+        add(_spread, name, ideal)
     hard_names = [name for name in names if name != "feedforward_paper"] if discriminating else []
     scenario = _discriminating(config)
     for name in hard_names:
-        task = _episode if name in SINGLE_CONTROLLERS else _spread
-        tasks.append(partial(_timed, partial(task, name, config, pts, scenario, frozen=False)))
+        add(_episode if name in SINGLE_CONTROLLERS else _spread, name, scenario, frozen=False)
     tick = None if progress is None else partial(progress, "simulating")
-    results = iter(run_tasks(tasks, jobs, tick))
+    results = iter(_costliest_first(tasks, costs, jobs, tick))
     runs: dict[str, Run] = {}
     evaluations: dict[str, Evaluation] = {}
     wall_s: dict[str, float] = {}
@@ -249,6 +257,51 @@ def run_experiment(
     return Reproduction(
         pts, lap, runs, evaluations, params, config.plant, wall_s, hard, spreads, initial
     )
+
+
+PYTHON_PATH_COST = 100  # a robot-step on simulate's Python path, in compiled robot-steps
+
+
+def _cost(name: str, config: Config, lap: Reference, robots: int) -> float:
+    """A task's estimated work: its robot-steps, those of simulate's Python path weighted."""
+    from nnpid.engine.loop import compiles  # numba: only once there is work
+
+    own = controller_config(name, config)
+    fast = config.plant.kind == "kinematic" and compiles(_controller(name, own))
+    return robots * lap.n_samples * own.laps * (1 if fast else PYTHON_PATH_COST)
+
+
+def _costliest_first(
+    tasks: list[Task[_Outcome]],
+    costs: list[float],
+    jobs: int,
+    progress: Callable[[float, int], None] | None,
+) -> list[_Outcome]:
+    """run_tasks' results in the order of `tasks`; in worker processes, the costliest are
+    submitted first, so that the workers finish together rather than one of them on a long
+    task the others wait for (the results do not depend on the order)."""
+    if jobs <= 1:
+        return run_tasks(tasks, jobs, progress)
+    order = sorted(range(len(tasks)), key=lambda i: -costs[i])
+    done = run_tasks([tasks[i] for i in order], jobs, progress)
+    results = list(done)
+    for i, outcome in zip(order, done, strict=True):
+        results[i] = outcome
+    return results
+
+
+def _laps(config: Config, curve: Nurbs, names: list[str]) -> tuple[Reference, dict[str, Reference]]:
+    """The configured lap of `curve`, and each controller's on its own [reference]
+    (controller_config): each distinct one sampled once (a tenth of a second each; once per
+    task, reproduce's 19 tasks spent 2 s of CPU on it)."""
+    sampled = {config.reference_config: config.reference(curve)}
+    laps = {}
+    for name in names:
+        own = controller_config(name, config)
+        if own.reference_config not in sampled:
+            sampled[own.reference_config] = own.reference(curve)
+        laps[name] = sampled[own.reference_config]
+    return sampled[config.reference_config], laps
 
 
 def _with_paper_feedforward(controllers: tuple[str, ...]) -> list[str]:
@@ -323,15 +376,15 @@ def _controller(name: str, config: Config, n_robots: int = 1) -> Controller:
 def _episode(
     name: str,
     config: Config,
-    points: np.ndarray,
+    lap: Reference,
     scenario: _Scenario,
     tick: Tick,
     frozen: bool = True,
 ) -> _Outcome:
-    """One controller's run over every lap, and its reported slices with their NN statistics
-    (and, with `frozen`, a network's lap with its learned weights frozen)."""
+    """One controller's run over every lap of `lap` (its own, _laps), and its reported slices
+    with their NN statistics (and, with `frozen`, a network's lap with its learned weights
+    frozen)."""
     own = controller_config(name, config)
-    lap = own.reference(own.curve(points))
     controller = _controller(name, own)
     initial = None
     if isinstance(controller, NnPid):  # the weights simulate's reset gives it (same seed)
@@ -367,15 +420,15 @@ def _episode(
 def _spread(
     name: str,
     config: Config,
-    points: np.ndarray,
+    lap: Reference,
     scenario: _Scenario,
     tick: Tick,
     frozen: bool = False,
 ) -> _Outcome:
-    """NAME_first_lap and NAME over SEEDS as one batch: robot 0's slices (with their NN
-    statistics) and every metric's spread. (`frozen` is _episode's; a spread has no frozen lap.)"""
+    """NAME_first_lap and NAME over SEEDS as one batch on `lap`: robot 0's slices (with their
+    NN statistics) and every metric's spread. (`frozen` is _episode's; a spread has no frozen
+    lap.)"""
     own = controller_config(name, config)
-    lap = own.reference(own.curve(points))
     ref = lap.laps(own.laps) if lap.closed else lap
     controller = _controller(name, own, len(SEEDS))
     batch = simulate(controller, scenario.make_plant(), ref, robot=own.robot,

@@ -158,10 +158,20 @@ def _gains(g: PidTvGains) -> np.ndarray:
     return np.array([g.zeta, g.g, g.a_min, g.t_i or 0.0, g.t_d, g.tau_d, *g.u_max, g.i_max])
 
 
+COMPILED = (Feedforward, PidTv, Kanayama, NnPid, NnFrozen, RegulatedPurePursuit)
+
+
+def compiles(controller: object) -> bool:
+    """Whether the kernels implement `controller`'s class (exactly: not a subclass)."""
+    return type(controller) in COMPILED
+
+
 def compile_controller(controller: object, n_robots: int) -> CompiledController | None:
     """`controller` (already reset) as the kernels' arrays, or None if they do not implement
     it (any other class, a subclass included, runs on simulate's Python path)."""
     empty, none = np.zeros(1), np.zeros(1, np.int64)
+    if not compiles(controller):
+        return None
     if type(controller) is Feedforward:
         return CompiledController(controller, K.FEEDFORWARD, np.zeros(9), np.zeros(5, np.int64),
                                   np.zeros(9), none, none, empty, empty,
@@ -180,8 +190,7 @@ def compile_controller(controller: object, n_robots: int) -> CompiledController 
         return _frozen(controller, n_robots)
     if type(controller) is RegulatedPurePursuit:
         return _rpp(controller, n_robots)
-    if type(controller) is not NnPid:
-        return None
+    assert isinstance(controller, NnPid)
     c = controller.config
     ints = np.array([len(c.hidden) + 1, _MODES[c.mode], _INPUTS[c.inputs],
                      c.excitation_samples, c.trust_region is not None], np.int64)  # fmt: skip
