@@ -8,7 +8,7 @@ import signal
 import sys
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -128,6 +128,7 @@ def assert_gradients_match_central_differences(
 
 
 CHILD_DEADLINE_S = 120.0  # a safety net against a hung forked child, never a measured duration
+_FORKED: dict[int, Path] = {}  # fork_child's children not yet waited for, and their logs
 
 
 def fork_child(work: Callable[[], int], log: Path) -> int:
@@ -149,6 +150,7 @@ def fork_child(work: Callable[[], int], log: Path) -> int:
         finally:
             sys.stderr.flush()
             os._exit(code)
+    _FORKED[pid] = log
     return pid
 
 
@@ -156,6 +158,8 @@ def wait_child(pid: int, log: Path | None = None, deadline_s: float = CHILD_DEAD
     """The exit status of forked child `pid` (negative: the signal that killed it). A child still
     running after `deadline_s` is asked for its stacks (SIGUSR1), killed, and the test fails
     with its log: a hung child is a failure, never a hung suite."""
+    log = _FORKED.pop(pid, log) if log is None else log
+    _FORKED.pop(pid, None)
     deadline = time.monotonic() + deadline_s
     while True:
         done, status = os.waitpid(pid, os.WNOHANG)
@@ -169,3 +173,17 @@ def wait_child(pid: int, log: Path | None = None, deadline_s: float = CHILD_DEAD
             text = log.read_text(errors="replace") if log is not None and log.exists() else ""
             raise AssertionError(f"child {pid} still running after {deadline_s} s; log:\n{text}")
         time.sleep(0.01)
+
+
+@pytest.fixture(autouse=True)
+def _no_forked_child_left() -> Iterator[None]:
+    """A test that failed before waiting for its fork_child children: they are killed and
+    reaped, never left running past it."""
+    yield
+    for pid in list(_FORKED):
+        del _FORKED[pid]
+        try:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        except (ProcessLookupError, ChildProcessError):
+            pass

@@ -371,7 +371,7 @@ def test_no_file_of_the_user_is_ever_changed(
 
 
 def test_a_killed_runs_staging_folder_is_swept_by_the_next_run_and_nothing_else(
-    tmp_path: Path,
+    tmp_path: Path, tmp_path_factory: pytest.TempPathFactory
 ) -> None:
     """SIGKILL inside staged() leaves .out.XXXXXXXX.partial; the next run on the same --out
     deletes it (its owner is dead), and keeps every look-alike that is not provably stale."""
@@ -383,7 +383,7 @@ def test_a_killed_runs_staging_folder_is_swept_by_the_next_run_and_nothing_else(
             os.kill(os.getpid(), signal.SIGKILL)
         return 0
 
-    log = tmp_path.parent / f"{tmp_path.name}.log"  # beside, not in, the folder checked below
+    log = tmp_path_factory.mktemp("log") / "child.log"  # not in the folder checked below
     assert wait_child(fork_child(killed_while_writing, log), log) == -signal.SIGKILL
     (stale,) = [p.name for p in tmp_path.iterdir()]
     assert stale.startswith(".out.") and stale.endswith(".partial")

@@ -6,12 +6,13 @@ import os
 import signal
 import struct
 import sys
+import time
 from concurrent.futures.process import BrokenProcessPool
 from functools import partial
 
 import pytest
 
-from nnpid.parallel import Tick, run_tasks
+from nnpid.parallel import Task, Tick, run_tasks
 
 
 def _power(exponent: int, base: int, tick: Tick) -> int:
@@ -52,9 +53,18 @@ def _killed_halfway_through_its_result(_: object, tick: Tick) -> None:
     os.kill(os.getpid(), signal.SIGKILL)
 
 
-@pytest.mark.timeout(60)  # it hung for good before the fix
-def test_workers_killed_halfway_through_their_results_break_the_pool_not_hang_it() -> None:
-    """The executor reads a result to its end: while this process kept a copy of the pipe's
-    write end, the message never ended and the pool hung (stop 16's CI ran into a hang)."""
+def _after(seconds: float, _: object, tick: Tick) -> float:
+    time.sleep(seconds)
+    return seconds
+
+
+# These hung for good before the fix, in the pool's shutdown too: the thread method ends them.
+@pytest.mark.timeout(60, method="thread")
+@pytest.mark.parametrize("other", [_killed_halfway_through_its_result, partial(_after, 0.5)])
+def test_a_worker_killed_halfway_through_its_result_breaks_the_pool_not_hangs_it(
+    other: Task[object],
+) -> None:
+    """The executor reads a result to its end: while this process or a living worker kept a
+    copy of the pipe's write end, the message never ended and the pool hung."""
     with pytest.raises(BrokenProcessPool):
-        run_tasks([_killed_halfway_through_its_result] * 2, jobs=2)
+        run_tasks([_killed_halfway_through_its_result, other], jobs=2)

@@ -108,15 +108,40 @@ class _Pool(ProcessPoolExecutor):
     """Forked workers all start at the first submit; from then on the results pipe's write end
     is theirs alone. This process never writes there, and its copy kept a message that a worker
     killed while sending it (by the system, or by worker_pool) from ever ending: the executor
-    read on for good and the pool hung (CPython's concurrent.futures.process). Without it, the
-    workers gone, the read ends and the pool is broken."""
+    read on for good and the pool hung (CPython's concurrent.futures.process). The living
+    workers' copies would keep it going too, so a watcher thread terminates every worker as soon
+    as one has died: the read then ends, and the pool is broken (BrokenProcessPool)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._closing = threading.Event()
+        self._watcher: threading.Thread | None = None
 
     def submit(self, fn: Callable[..., T], /, *args: Any, **kwargs: Any) -> Future[T]:
         future = super().submit(fn, *args, **kwargs)
         writer = self._result_queue._writer  # type: ignore[attr-defined]
         if _CONTEXT is not None and not writer.closed:
+            workers = list(self._processes.values())
+            assert len(workers) == self._max_workers  # type: ignore[attr-defined]  # all forked
             writer.close()
+            self._watcher = threading.Thread(target=self._watch, args=(workers,),
+                                             name="nnpid-pool-watch", daemon=True)  # fmt: skip
+            self._watcher.start()
         return future
+
+    def _watch(self, workers: list[multiprocessing.process.BaseProcess]) -> None:
+        """Until shutdown: once a worker has died, terminate the others."""
+        while not self._closing.wait(WATCHDOG_PERIOD_S / 10):
+            if any(worker.exitcode is not None for worker in workers):
+                for worker in workers:
+                    worker.terminate()
+                return
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._closing.set()  # the workers now end on their own
+        super().shutdown(wait=wait, cancel_futures=cancel_futures)
+        if wait and self._watcher is not None:
+            self._watcher.join()
 
 
 @contextmanager
