@@ -5,8 +5,10 @@ from __future__ import annotations
 import csv
 import json
 import sqlite3
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -124,27 +126,38 @@ def test_every_controller_of_a_cell_meets_the_same_draws_and_cells_differ(
     assert len(seeds_all) == 8
 
 
-def test_a_plant_failure_is_recorded_not_raised(monkeypatch: pytest.MonkeyPatch) -> None:
-    class Unstable:
-        def __init__(self, inner: KinematicPlant) -> None:
-            self.inner = inner
+def _circle_rows_on(
+    monkeypatch: pytest.MonkeyPatch, wrap: Callable[[KinematicPlant], object]
+) -> list[dict[str, Any]]:
+    """The rows of a 2-robot pid_tv unit on the circle, its plant `wrap`ped around the
+    kinematic one."""
 
-        def __getattr__(self, name: str) -> object:
-            return getattr(self.inner, name)
+    def make_plant(self: Config, scenario: str | None = None) -> object:
+        return wrap(KinematicPlant(self.robot))
 
-        def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> None:
-            raise PlantFailure("physics step unstable at t = 1.2 s")
-
-    def unstable(self: Config, scenario: str | None = None) -> Unstable:
-        return Unstable(KinematicPlant(self.robot))
-
-    monkeypatch.setattr(Config, "make_plant", unstable)
+    monkeypatch.setattr(Config, "make_plant", make_plant)
     bench = runner.Bench(STANDARD, 2, 0, {"circle": ((1.0, 0.0),)}, ("nominal",), ("pid_tv",),
                          Config())  # fmt: skip
     ref = Config().reference(path_curve("circle")).laps(2)
-    result = runner.run_unit(bench, bench.units()[0], ref)
-    assert [r["failed"] for r in result.rows] == [True, True]
-    assert result.rows[0]["failure_reason"] == "PlantFailure: physics step unstable at t = 1.2 s"
+    return runner.run_unit(bench, bench.units()[0], ref).rows
+
+
+class _Wrapped:
+    def __init__(self, inner: KinematicPlant) -> None:
+        self.inner = inner
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.inner, name)
+
+
+def test_a_plant_failure_is_recorded_not_raised(monkeypatch: pytest.MonkeyPatch) -> None:
+    class Unstable(_Wrapped):
+        def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> None:
+            raise PlantFailure("physics step unstable at t = 1.2 s")
+
+    rows = _circle_rows_on(monkeypatch, Unstable)
+    assert [r["failed"] for r in rows] == [True, True]
+    assert rows[0]["failure_reason"] == "PlantFailure: physics step unstable at t = 1.2 s"
 
 
 def test_a_robot_a_batch_plant_stopped_fails_with_its_reason(
@@ -152,27 +165,14 @@ def test_a_robot_a_batch_plant_stopped_fails_with_its_reason(
 ) -> None:
     """The run's failures (a FailingPlant's, plants/base.py) flag their robots' rows only."""
 
-    class StopsRobotOne:
-        def __init__(self, inner: KinematicPlant) -> None:
-            self.inner = inner
-
-        def __getattr__(self, name: str) -> object:
-            return getattr(self.inner, name)
-
+    class StopsRobotOne(_Wrapped):
         def reset(self, pose: np.ndarray, *, seed: int | None = None) -> None:
             self.inner.reset(pose, seed=seed)
             self.failures = {1: "MuJoCo plant, robot 1, tipped over"}
 
-    def stops(self: Config, scenario: str | None = None) -> StopsRobotOne:
-        return StopsRobotOne(KinematicPlant(self.robot))
-
-    monkeypatch.setattr(Config, "make_plant", stops)
-    bench = runner.Bench(STANDARD, 2, 0, {"circle": ((1.0, 0.0),)}, ("nominal",), ("pid_tv",),
-                         Config())  # fmt: skip
-    ref = Config().reference(path_curve("circle")).laps(2)
-    result = runner.run_unit(bench, bench.units()[0], ref)
-    assert [r["failed"] for r in result.rows] == [False, True]
-    assert [r["failure_reason"] for r in result.rows] == ["", "MuJoCo plant, robot 1, tipped over"]
+    rows = _circle_rows_on(monkeypatch, StopsRobotOne)
+    assert [r["failed"] for r in rows] == [False, True]
+    assert [r["failure_reason"] for r in rows] == ["", "MuJoCo plant, robot 1, tipped over"]
 
 
 def _rows(path: Path) -> list[dict[str, str]]:
