@@ -127,6 +127,12 @@ BAD_NAMES = {
     "bench_no_model": (["bench", "--controllers", "pid_tv,nn_pid_frozen"], "",
                        "--controllers: nn_pid_frozen needs a trained model (--model FILE"),
     "bench_controller": (["bench", "--controllers", "lqr"], "", "--controllers: unknown lqr"),
+    "empty_entry": (["track", "--controller", "pid_tv,,kanayama"], "",
+                    "--controller: empty name in 'pid_tv,,kanayama'"),
+    "repeated_entry": (["bench", "--controllers", "pid_tv,pid_tv"], "",
+                       "--controllers: pid_tv named twice in 'pid_tv,pid_tv'"),
+    "empty_disturbances": (["bench", "--controllers", "pid_tv", "--disturbances", ""], "",
+                           "--disturbances: empty name in ''"),
     "bench_disturbance": (["bench", "--controllers", "pid_tv", "--disturbances", "bogus"], "",
                           "--disturbances: unknown bogus (one of nominal, offset"),
 }  # fmt: skip

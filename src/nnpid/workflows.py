@@ -199,15 +199,19 @@ def configure(
 
 
 def _names(option: str, text: str | None, valid: Sequence[str]) -> tuple[str, ...]:
-    """A comma list of names checked against `valid` (None: all of them)."""
+    """A comma list of names checked against `valid` (None: all of them); an empty or repeated
+    entry is refused, not dropped."""
     if text is None:
         return tuple(valid)
-    names = tuple(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
+    names = tuple(n.strip() for n in text.split(","))
+    if not all(names):
+        raise BadInput(f"{option}: empty name in {text!r} (a comma list of {', '.join(valid)})")
+    repeated = [n for i, n in enumerate(names) if n in names[:i]]
+    if repeated:
+        raise BadInput(f"{option}: {', '.join(dict.fromkeys(repeated))} named twice in {text!r}")
     unknown = [n for n in names if n not in valid]
-    if unknown or not names:
-        raise BadInput(
-            f"{option}: unknown {', '.join(unknown) or 'empty list'} (one of {', '.join(valid)})"
-        )
+    if unknown:
+        raise BadInput(f"{option}: unknown {', '.join(unknown)} (one of {', '.join(valid)})")
     return names
 
 
