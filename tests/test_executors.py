@@ -13,6 +13,7 @@ from distributed import LocalCluster
 
 import nnpid.bench.runner as runner
 import nnpid.executors as executors
+import nnpid.parallel as parallel
 from nnpid.cli import main
 
 SMALL = ["--runs", "3", "--paths", "circle", "--disturbances", "nominal,offset",
@@ -129,3 +130,12 @@ def test_a_tune_on_dask_asks_and_scores_the_same_trials(tmp_path: Path, schedule
                  "--address", scheduler]) == 0  # fmt: skip
     trials = [(tmp_path / name / "trials.csv").read_bytes() for name in ("local", "dask")]
     assert trials[0] == trials[1]
+
+
+def test_a_task_on_dask_runs_as_a_worker_so_the_engine_keeps_to_its_serial_kernel(
+    scheduler: str,
+) -> None:
+    with executors.open_pool("dask", address=scheduler) as pool:
+        assert pool.executor is not None
+        assert pool.executor.submit(parallel.in_worker).result() is True
+    assert not parallel.in_worker()  # only while the task ran (these workers are threads here)

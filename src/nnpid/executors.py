@@ -11,15 +11,15 @@ Dask is imported only when it is asked for (it is the `distributed` extra).
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
-from concurrent.futures import Executor
+from collections.abc import Callable, Iterator
+from concurrent.futures import Executor, Future
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
 from nnpid.failures import BadInput, RunFailed
 from nnpid.names import EXECUTORS
-from nnpid.parallel import available_cores, worker_pool
+from nnpid.parallel import as_worker, available_cores, worker_pool
 
 CONNECT_TIMEOUT_S = 10.0  # how long to try to reach a scheduler at --address
 WORKERS_TIMEOUT_S = 10.0  # how long to wait for a reached scheduler to have a worker
@@ -93,7 +93,7 @@ def _dask(jobs: int | None, address: str | None) -> Iterator[Pool]:
             _check_workers(client, address)
         workers = sum(client.nthreads().values())
         try:
-            yield Pool(client.get_executor(pure=False), workers, where)
+            yield Pool(_AsWorker(client.get_executor(pure=False)), workers, where)
         except (CommClosedError, KilledWorker) as exc:
             raise RunFailed(
                 f"{where}: lost during the work ({_line(exc)}); run the same command again "
@@ -103,6 +103,21 @@ def _dask(jobs: int | None, address: str | None) -> Iterator[Pool]:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+class _AsWorker(Executor):
+    """Dask's executor, each task run as a pool worker's (:func:`nnpid.parallel.as_worker`): a
+    Dask worker here has one thread, so the engine keeps to its serial kernel there instead of
+    spreading every task over every core of the machine."""
+
+    def __init__(self, dask: Executor) -> None:
+        self._dask = dask
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        return self._dask.submit(as_worker, fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._dask.shutdown(wait=wait)
 
 
 def _check_workers(client: Any, address: str) -> None:

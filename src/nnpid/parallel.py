@@ -95,6 +95,17 @@ def in_worker() -> bool:
     return _IN_WORKER
 
 
+def as_worker(fn: Callable[..., T], /, *args: Any, **kwargs: Any) -> T:
+    """fn(*args, **kwargs) run as a task of another engine's pool (a Dask worker): while it
+    runs, this process counts as a worker (:func:`in_worker`)."""
+    global _IN_WORKER
+    before, _IN_WORKER = _IN_WORKER, True
+    try:
+        return fn(*args, **kwargs)
+    finally:
+        _IN_WORKER = before
+
+
 def _call(index: int, task: Task[T]) -> T:
     slots, shared = _WORKER
 
