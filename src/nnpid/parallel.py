@@ -87,23 +87,28 @@ def run_tasks(
 
 _WORKER: tuple[Any, Any] = (None, None)  # in a worker: the progress slots and the shared data
 _IN_WORKER = False
+_FOREIGN_TASKS = 0  # tasks of another engine's pool running in this process (:func:`as_worker`)
+_FOREIGN_LOCK = threading.Lock()
 
 
 def in_worker() -> bool:
-    """Whether this process is a worker of :func:`worker_pool` (it then runs one task at a time
-    on its own core: the engine keeps to its serial kernel there)."""
-    return _IN_WORKER
+    """Whether this process is a worker of :func:`worker_pool` or runs a task of another
+    engine's pool (it then runs one task at a time on its own core: the engine keeps to its
+    serial kernel there)."""
+    return _IN_WORKER or _FOREIGN_TASKS > 0
 
 
 def as_worker(fn: Callable[..., T], /, *args: Any, **kwargs: Any) -> T:
     """fn(*args, **kwargs) run as a task of another engine's pool (a Dask worker): while it
     runs, this process counts as a worker (:func:`in_worker`)."""
-    global _IN_WORKER
-    before, _IN_WORKER = _IN_WORKER, True
+    global _FOREIGN_TASKS
+    with _FOREIGN_LOCK:
+        _FOREIGN_TASKS += 1
     try:
         return fn(*args, **kwargs)
     finally:
-        _IN_WORKER = before
+        with _FOREIGN_LOCK:
+            _FOREIGN_TASKS -= 1
 
 
 def _call(index: int, task: Task[T]) -> T:
