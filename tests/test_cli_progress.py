@@ -3,10 +3,12 @@ on your own path prints no comparison with the paper."""
 
 from __future__ import annotations
 
+import io
 import threading
 from pathlib import Path
 
 import pytest
+from tqdm import tqdm
 
 from nnpid import workflows
 from nnpid.cli import main
@@ -49,3 +51,31 @@ def test_only_table_2_is_the_papers_path() -> None:
     assert is_paper_path(PAPER_POINTS.copy())
     assert not is_paper_path(PAPER_POINTS[:-1].copy())
     assert not is_paper_path(PAPER_POINTS + 0.01)
+
+
+def test_a_bench_counts_its_outputs_as_it_writes_them(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls: list[tuple[int, int, bool]] = []
+    out = tmp_path / "out"
+
+    def writing(bar: object, done: int, total: int) -> None:
+        calls.append((done, total, (out / "report.html").exists()))
+
+    monkeypatch.setattr(workflows, "_writing", writing)
+    args = ["--runs", "1", "--paths", "circle", "--disturbances", "nominal,offset",
+            "--controllers", "pid_tv", "--jobs", "1", "--quiet"]  # fmt: skip
+    assert main(["bench", "--out", str(out), *args]) == 0
+    # results.csv, summary.md, a box plot per disturbance, report.html, bench.json; all staged
+    assert calls == [(i, 6, False) for i in range(7)]
+
+
+def test_the_bench_bar_turns_into_a_count_of_files_written() -> None:
+    stream = io.StringIO()
+    bar = tqdm(total=10_000, unit="robot-step", unit_scale=True, desc="bench", file=stream)
+    bar.update(10_000)
+    for done in range(4):
+        workflows._writing(bar, done, 3)
+    assert (bar.desc, bar.n, bar.total, bar.unit) == ("writing", 3, 3, "file")
+    bar.close()
+    assert "writing" in stream.getvalue() and "3/3" in stream.getvalue()

@@ -104,6 +104,17 @@ def _kept_alive(bar: tqdm) -> Iterator[tqdm]:
         thread.join()
 
 
+def _writing(bar: tqdm, done: int, total: int) -> None:
+    """The bench's bar, once its simulation is done, counting the outputs written."""
+    if bar.disable:
+        return
+    if bar.desc != "writing":
+        bar.reset(total=total)
+        bar.set_description_str("writing", refresh=False)
+        bar.unit, bar.unit_scale = "file", False
+    bar.update(done - bar.n)
+
+
 class _Progress:
     """One progress bar per named piece of work on stderr (when it is a terminal), kept alive."""
 
@@ -424,13 +435,15 @@ def bench(
         total=total, unit="robot-step", unit_scale=True, desc="bench",
         disable=True if quiet else None,
     ) as bar, _kept_alive(bar):  # fmt: skip
-        rows = run_bench(work, resolved, overwrite, pool, throughput, bar.update)
+        rows = run_bench(work, resolved, overwrite, pool, throughput, bar.update,
+                         partial(_writing, bar))  # fmt: skip
     if record is not None:
         with np.errstate(all="ignore"):
             record_run(record, first_run(work), cfg.robot)
     if not quiet:
         failures = sum(row["failed"] for row in rows)
-        print(f"{len(rows)} runs, {failures} failed; wrote {out}/ (summary.md, results.csv)")
+        print(f"{len(rows)} runs, {failures} failed; wrote {out}/ (report.html, summary.md, "
+              "results.csv, bench.json, figures)")  # fmt: skip
         if record is not None:
             first = rows[0]
             print(f"wrote {record} (the run {first['scenario']} {first['controller']} seed "

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -203,8 +203,11 @@ BOX_COLUMNS = 2  # panels per row: a box plot stays wide enough to read on a pag
 BOX_SIZE = (6.0, 3.6)  # inches per panel
 
 
-def write_box_plots(rows: Sequence[dict[str, Any]], folder: Path) -> list[Path]:
-    """A figure per disturbance: a panel per path, a box of final-lap max δ per controller."""
+def write_box_plots(
+    rows: Sequence[dict[str, Any]], folder: Path, wrote: Callable[[], None] | None = None
+) -> list[Path]:
+    """A figure per disturbance: a panel per path, a box of final-lap max δ per controller;
+    wrote() after each."""
     groups = _group(rows)
     paths = list(dict.fromkeys(p for p, _ in groups))
     written = []
@@ -228,6 +231,8 @@ def write_box_plots(rows: Sequence[dict[str, Any]], folder: Path) -> list[Path]:
             ax.set_visible(False)
         fig.suptitle(f"disturbance: {dist}")
         written.append(save_png(fig, folder / f"box_{dist}.png"))
+        if wrote is not None:
+            wrote()
     return written
 
 

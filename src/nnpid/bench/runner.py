@@ -227,9 +227,11 @@ def run_bench(
     pool: Pool,
     throughput: bool,
     tick: Tick | None = None,
+    writing: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Run (or finish) `bench` in `pool` and write its outputs into `out`; returns the rows of
-    results.csv.
+    results.csv. `tick(robot_steps)` reports the simulation, then `writing(done, total)` each
+    output written (the throughput measurement, when asked for, counts as one).
 
     The caller has checked that `out` may be written (outdir.check_out_dir, which returns it
     resolved). `overwrite` allows replacing an earlier nnpid output folder there, and starting
@@ -238,14 +240,25 @@ def run_bench(
     with Store(out, bench.manifest(), overwrite) as store:
         results = execute(bench, store, pool, tick)
         rows = [row for result in results for row in result.rows]
-        _write(bench, rows, results, store, out, overwrite, pool, throughput)
+        _write(bench, rows, results, store, out, overwrite, pool, throughput, writing)
         store.remove()
     return rows
 
 
 def _write(bench: Bench, rows: list[dict[str, Any]], results: list[UnitResult], store: Store,
-           out: Path, overwrite: bool, pool: Pool, throughput: bool) -> None:  # fmt: skip
-    """results.csv, summary.md, the box plots and bench.json, all at once into `out`."""
+           out: Path, overwrite: bool, pool: Pool, throughput: bool,
+           writing: Callable[[int, int], None] | None) -> None:  # fmt: skip
+    """results.csv, summary.md, the box plots, report.html and bench.json, all at once into
+    `out`; writing(done, total) after each."""
+    total = 4 + len(bench.disturbances) + throughput
+    done = 0
+
+    def wrote() -> None:
+        nonlocal done
+        done += 1
+        if writing is not None:
+            writing(done, total)
+
     suite = bench.suite
     document: dict[str, Any] = {
         "suite": suite.name,
@@ -258,13 +271,20 @@ def _write(bench: Bench, rows: list[dict[str, Any]], results: list[UnitResult], 
     header = {"suite": suite.name, "version": suite.version, "runs": bench.runs,
               "seed": bench.seed, "settle_threshold": suite.settle_threshold,
               "failure_threshold": suite.failure_threshold}  # fmt: skip
+    if writing is not None:
+        writing(0, total)
     if throughput:
         document["throughput"] = measure(bench.config)
+        wrote()
     with staged(out, overwrite, "bench") as tmp:
         store.note_staging(tmp)
         write_results(rows, tmp / "results.csv")
+        wrote()
         write_summary(rows, header, tmp / "summary.md")
+        wrote()
         (tmp / "figures").mkdir()
-        boxes = write_box_plots(rows, tmp / "figures")
+        boxes = write_box_plots(rows, tmp / "figures", wrote)
         write_report(tmp / "summary.md", boxes, tmp / "report.html")
+        wrote()
         write_bench_json(document, tmp / "bench.json")
+        wrote()
