@@ -115,9 +115,10 @@ def _pair(name: str) -> tuple[object, object]:
     return NnPid(NN_CONFIGS[name]), OracleNn(NN_CONFIGS[name])
 
 
-def _assert_equal(fast: Run, slow: Run) -> None:
+def _assert_equal(fast: Run, slow: Run, params: float = 1e-10) -> None:
     """Equal to 1e-10, absolute or relative (a network whose training runs away reaches
-    weights of 10³ and costs of 10⁷, where the last bits are 1e-12 of that)."""
+    weights of 10³ and costs of 10⁷, where the last bits are 1e-12 of that); the network's
+    weights (`params`) to `params`."""
     assert set(fast.extra) == set(slow.extra)
     for field in ("pose", "e", "e_r", "v", "omega", "wheel"):
         np.testing.assert_allclose(
@@ -125,7 +126,8 @@ def _assert_equal(fast: Run, slow: Run) -> None:
         )
     for key, value in slow.extra.items():
         assert fast.extra[key].shape == value.shape and fast.extra[key].dtype == value.dtype
-        np.testing.assert_allclose(fast.extra[key], value, rtol=1e-10, atol=1e-10)
+        tol = params if key == "params" else 1e-10
+        np.testing.assert_allclose(fast.extra[key], value, rtol=tol, atol=tol)
 
 
 def _both(name: str, disturbance: str, n_robots: int, seed: int = 7) -> tuple[Run, Run]:
@@ -158,11 +160,18 @@ def test_engine_equals_the_oracle_for_every_disturbance(name: str, disturbance: 
     _assert_equal(*_both(name, disturbance, 3))
 
 
+RUNAWAY = {"robot", "robot_ff"}
+"""NnPidConfig()'s unbounded "robot" networks, displaced: their training runs away (weights of
+10³, saturated neurons), which amplifies the two paths' different rounding of the first steps
+(1e-17) about tenfold every four steps, until the weights settle. Measured on an AMD EPYC (AVX2,
+FMA): weights 3.2e-10 (robot_ff) and 3.8e-11 (robot) apart relatively, while the closed loop
+(poses, commands, costs) stays within 4e-12, so only the weights get 1e-8."""
+
+
 @pytest.mark.parametrize("name", sorted(set(NN_CONFIGS) - {"nn_pid", "nn_pid_paper"}))
 def test_engine_equals_the_oracle_for_every_network_configuration(name: str) -> None:
-    """On the ideal plant: NnPidConfig()'s unbounded "robot" networks, displaced, learn weights
-    of 10³ whose gradients of saturated neurons turn the last bits into 1e-8 (either path)."""
-    _assert_equal(*_both(name, "nominal", 2))
+    """On the ideal plant, every network configuration (RUNAWAY: the weights to 1e-8)."""
+    _assert_equal(*_both(name, "nominal", 2), params=1e-8 if name in RUNAWAY else 1e-10)
 
 
 @pytest.mark.parametrize("n_robots", [1, 63, 64, 65])
