@@ -360,3 +360,19 @@ def test_a_frozen_model_records_no_weights_per_step() -> None:
     finally:
         tracemalloc.stop()
     assert peak < m * k * p * 8  # below one (M, K, P) float array
+
+
+def test_warming_the_engine_reports_each_entry_point_as_it_is_compiled(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import nnpid.sim
+    from nnpid.engine import cache
+
+    sizes: list[int] = []
+    monkeypatch.setattr(nnpid.sim, "simulate", lambda *a, n_robots, **k: sizes.append(n_robots))
+    calls: list[tuple[int, int]] = []
+    assert (
+        cache.warm(lambda i, n: calls.append((i, n))).warm.keys()
+        == cache.cache_status().warm.keys()
+    )
+    assert sizes == [1, loop.PARALLEL_FROM] and calls == [(1, 2), (2, 2)]

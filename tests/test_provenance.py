@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -44,3 +45,11 @@ def test_provenance_names_version_command_seed_and_a_fixed_date(monkeypatch) -> 
     assert block["seed"] == 4 and block["nnpid_version"]
     assert block["date_utc"] == "2023-11-14T22:13:20+00:00"
     json.dumps(block, allow_nan=False)  # strict JSON
+
+
+def test_a_trained_model_is_named_by_its_content(tmp_path: Path) -> None:
+    model = tmp_path / "model.json"
+    model.write_bytes(b'{"any": "bytes"}')
+    assert "model_sha256" not in provenance(Config(), [])
+    block = provenance(replace(Config(), model=str(model)), [])
+    assert block["model_sha256"] == hashlib.sha256(model.read_bytes()).hexdigest()

@@ -16,7 +16,9 @@ import platform
 import shlex
 import sys
 from datetime import UTC, datetime
+from hashlib import sha256
 from importlib.metadata import version
+from pathlib import Path
 from typing import Any
 
 import tomli_w
@@ -49,16 +51,24 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def model_sha256(path: str | Path) -> str:
+    """The SHA-256 of a model file: what identifies a trained network, wherever it lies."""
+    return sha256(Path(path).read_bytes()).hexdigest()
+
+
 def provenance(config: Config, argv: list[str] | None = None) -> dict[str, Any]:
-    """The provenance block: what ran, with what, where and when."""
+    """The provenance block: what ran, with what, where and when (with a trained model
+    (`--model`), that file's SHA-256: config.toml names it by its path only)."""
     stamp = os.environ.get("SOURCE_DATE_EPOCH")
     when = datetime.fromtimestamp(int(stamp), UTC) if stamp else datetime.now(UTC)
     args = sys.argv[1:] if argv is None else argv
+    model = {} if config.model is None else {"model_sha256": model_sha256(config.model)}
     return {
         "nnpid_version": version("nnpid"),
         "command": shlex.join(["nnpid", *args]),
         "seed": config.seed,
         "config_file": "config.toml",
+        **model,
         "python": platform.python_version(),
         "libraries": {name: version(name) for name in LIBRARIES},
         "platform": platform.platform(),

@@ -494,7 +494,12 @@ def doctor(*, warm: bool = False) -> None:
     from nnpid.engine import cache_status
     from nnpid.engine import warm as compile_engine
 
-    status = compile_engine() if warm else cache_status()
+    if warm:  # a cold cache compiles for about a minute: the bar keeps counting meanwhile
+        with _Progress(True) as progress:
+            progress("compiling", 0, 2)
+            status = compile_engine(partial(progress, "compiling"))
+    else:
+        status = cache_status()
     print(f"engine cache: {status.path}")
     for name, ready in status.warm.items():
         print(

@@ -15,7 +15,6 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import asdict, dataclass, replace
-from hashlib import sha256
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any
@@ -41,6 +40,7 @@ from nnpid.interrupts import raise_if_interrupted
 from nnpid.outdir import staged
 from nnpid.parallel import POLL_S
 from nnpid.plants.base import Plant, PlantFailure
+from nnpid.provenance import model_sha256
 from nnpid.sim import Run, simulate
 from nnpid.trajectory.reference import Reference
 
@@ -60,9 +60,7 @@ class Bench:
     def manifest(self) -> dict[str, Any]:
         """What the results depend on: code, library versions, arguments, configuration."""
         model = self.config.model  # a trained network (nn_pid_frozen) is identified by content
-        extra = (
-            {} if model is None else {"model_sha256": sha256(Path(model).read_bytes()).hexdigest()}
-        )
+        extra = {} if model is None else {"model_sha256": model_sha256(model)}
         return {
             **extra,
             "nnpid": version("nnpid"),

@@ -11,6 +11,7 @@ doctor``), :func:`warm` compiles everything ahead (``nnpid doctor --warm``).
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -65,8 +66,9 @@ def cache_status() -> CacheStatus:
     return CacheStatus(path, {name: warm for name, (_, warm) in found.items()})
 
 
-def warm() -> CacheStatus:
-    """Compile (or load) every entry point now, by one short run of each, and report."""
+def warm(done: Callable[[int, int], None] | None = None) -> CacheStatus:
+    """Compile (or load) every entry point now, by one short run of each, and report;
+    done(i, n) after the i-th of n."""
     from nnpid.config import Config
     from nnpid.controllers.nn_pid import NnPid
     from nnpid.engine import loop
@@ -79,6 +81,9 @@ def warm() -> CacheStatus:
     ref = replace(lap, t=lap.t[first], pose=lap.pose[first], v=lap.v[first],
                   omega=lap.omega[first], kappa=lap.kappa[first], s=lap.s[first],
                   lap=lap.lap[first])  # fmt: skip
-    for n_robots in (1, loop.PARALLEL_FROM):
+    sizes = (1, loop.PARALLEL_FROM)  # the serial kernel, then the parallel one
+    for i, n_robots in enumerate(sizes, 1):
         simulate(NnPid(), make_plant("combined"), ref, n_robots=n_robots, seed=0)
+        if done is not None:
+            done(i, len(sizes))
     return cache_status()
