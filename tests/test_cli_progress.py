@@ -4,6 +4,7 @@ on your own path prints no comparison with the paper."""
 from __future__ import annotations
 
 import io
+import re
 import threading
 from pathlib import Path
 
@@ -45,6 +46,10 @@ def test_track_on_your_path_prints_no_paper_comparison(
     assert lines[-1] == f"wrote {out}/ (report.html, metrics.json, figures, CSVs)"
     assert not any("paper" in line for line in lines)
     assert any(line.startswith("path: ") for line in lines)
+    head = next(line for line in lines if line.startswith("run "))
+    assert "[mrad/s]" in head and "[mm/s]" in head  # milli-units, as the report's tables
+    row = next(line for line in lines if line.startswith("pid_tv ")).split()[1:]
+    assert len(row) == 5 and all(re.fullmatch(r"\d+\.\d{3}", cell) for cell in row), row
 
 
 def test_only_table_2_is_the_papers_path() -> None:

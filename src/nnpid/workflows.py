@@ -47,10 +47,10 @@ if TYPE_CHECKING:
 SUMMARY_KEYS = (
     ("max δ [mm]", "max_position_error_m", 1e3),
     ("RMS δ [mm]", "rms_position_error_m", 1e3),
-    ("max|eθ| [rad]", "max_heading_error_rad", 1.0),
-    ("max|δV| [m/s]", "max_linear_velocity_error_mps", 1.0),
-    ("max|δΩ| [rad/s]", "max_angular_velocity_error_radps", 1.0),
-)
+    ("max|eθ| [mrad]", "max_heading_error_rad", 1e3),
+    ("max|δV| [mm/s]", "max_linear_velocity_error_mps", 1e3),
+    ("max|δΩ| [mrad/s]", "max_angular_velocity_error_radps", 1e3),
+)  # milli-units in fixed point, as the report's tables
 REDRAW_S = 0.5  # the longest a progress bar goes undrawn: its clock runs while its work is silent
 
 P = ParamSpec("P")
@@ -160,15 +160,17 @@ class _Progress:
 def summary(repro: Reproduction, paper: bool = True) -> str:
     """The table of the runs' errors, the path and the plant, as `reproduce` prints it; `paper`:
     with the paper's sample count beside the path's (only for the paper's path)."""
-    head = f"{'run':<24}" + "".join(f"{label:>17}" for label, _, _ in SUMMARY_KEYS)
+    from nnpid.paper import N_POINTS
+    from nnpid.report.tables import fixed
+
+    head = f"{'run':<28}" + "".join(f"{label:>17}" for label, _, _ in SUMMARY_KEYS)
     rows = [head, "-" * len(head)]
     for name, ev in repro.evaluations.items():
         values = ev.metrics.as_dict()
-        rows.append(
-            f"{name:<24}" + "".join(f"{values[key] * f:>17.4g}" for _, key, f in SUMMARY_KEYS)
-        )
+        cells = (fixed(values[key] * f) for _, key, f in SUMMARY_KEYS)
+        rows.append(f"{name:<28}" + "".join(f"{cell:>17}" for cell in cells))
     ref = repro.reference
-    versus = " (paper: 892)" if paper else ""
+    versus = f" (paper: {N_POINTS})" if paper else ""
     rows.append(
         f"path: {ref.n_samples} samples per lap{versus}, {ref.length:.3f} m, {ref.duration:.1f} s"
     )
