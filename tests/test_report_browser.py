@@ -9,9 +9,12 @@ test skips, unless NNPID_REQUIRE_BROWSER is set (.ci/run sets it): then it fails
 
 from __future__ import annotations
 
+import math
 import os
+import re
 import shutil
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -113,7 +116,7 @@ def test_report_renders_in_chromium(
             page.goto(url, wait_until="load")
             layout = page.evaluate(LAYOUT)
             page.screenshot(path=str(tmp_path / f"{name}_{width}.png"))
-            page.locator("th").first.click()  # the sort script runs without an error
+            orders = _sorted_by_a_click(page)
         finally:
             context.close()
     assert errors == []
@@ -121,3 +124,29 @@ def test_report_renders_in_chromium(
     assert layout["broken"] == 0 and layout["images"] >= 1, layout
     assert layout["wide"] == 0 and layout["page"] <= 0, layout
     assert (tmp_path / f"{name}_{width}.png").stat().st_size > 0
+    (up, ascending), (down, descending) = orders
+    assert (up, down) == ("ascending", "descending")
+    assert ascending == sorted(ascending) and descending == sorted(ascending, reverse=True)
+
+
+def _sorted_by_a_click(page: Any) -> list[tuple[str, list[tuple[int, float | str]]]]:
+    """Click the second column's header of the first sortable table with two rows or more,
+    twice: each time its aria-sort and the column's sort keys, in the order shown."""
+    table = page.locator("table.sortable", has=page.locator("tbody tr:nth-child(2)")).first
+    header = table.locator("thead th").nth(1)
+    orders = []
+    for _ in range(2):
+        header.click()
+        cells = table.locator("tbody tr td:nth-child(2)").all_text_contents()
+        orders.append((header.get_attribute("aria-sort") or "", [_key(c) for c in cells]))
+    return orders
+
+
+def _key(text: str) -> tuple[int, float | str]:
+    """The page's sort key of a cell (its script's parseFloat: a leading number, ∞ included)
+    with numbers before text."""
+    text = text.strip().replace("\u2212", "-").replace(",", "")
+    if text.startswith("\u221e"):
+        return (0, math.inf)
+    number = re.match(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?", text)
+    return (0, float(number.group())) if number else (1, text.lower())
