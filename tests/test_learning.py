@@ -108,6 +108,29 @@ def test_anchored_output_is_zero_on_the_path() -> None:
     np.testing.assert_array_equal(model.predict(raw), 0.0)
 
 
+def test_a_model_built_in_memory_round_trips_through_model_json(tmp_path: Path) -> None:
+    """save then load_model gives the same model: predictions bit-equal, documents equal (the
+    model is built in memory, so a lossy save, e.g. 17 → 8 digits, would fail here)."""
+    rng = np.random.default_rng(8)
+    teacher = replace(Config().pid_tv, zeta=0.77, t_i=None, u_max=(0.25, 1.5))
+    model = replace(_random_model(rng, hidden=(7, 3)), teacher=teacher,
+                    info={"training": {"seed": 8, "note": "in memory"}})  # fmt: skip
+    path = tmp_path / "model.json"
+    model.save(path)
+    loaded = load_model(path)
+    raw = rng.normal(scale=0.1, size=(40, len(INPUTS)))
+    raw[:, 9], raw[:, 10] = rng.uniform(0.0, 0.3, 40), rng.uniform(-1.0, 1.0, 40)
+    np.testing.assert_array_equal(loaded.predict(raw), model.predict(raw))
+    assert loaded.document() == model.document()
+    assert loaded.teacher == teacher and loaded.info == model.info
+    assert loaded.network.sizes == (len(INPUTS), 7, 3, 2)
+    for a, b in zip(loaded.weights + loaded.biases, model.weights + model.biases, strict=True):
+        np.testing.assert_array_equal(a, b)
+    for a, b in ((loaded.input_offset, model.input_offset), (loaded.input_scale,
+                 model.input_scale), (loaded.output_scale, model.output_scale)):  # fmt: skip
+        np.testing.assert_array_equal(a, b)
+
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("train")
@@ -179,6 +202,9 @@ def test_the_data_set_does_not_depend_on_the_worker_processes() -> None:
 
 
 def _edit(doc: dict, change: str) -> None:
+    """One defect of model.json (the trained fixture's: sizes [11, 6, 2], two layers)."""
+    arch, inputs, outputs, teacher = (doc[k] for k in ("architecture", "inputs", "outputs",
+                                                        "teacher"))  # fmt: skip
     if change == "version":
         doc["format_version"] = 2
     elif change == "shape":
@@ -186,18 +212,58 @@ def _edit(doc: dict, change: str) -> None:
     elif change == "nan":
         doc["biases"][-1][0] = float("nan")
     elif change == "sizes":
-        doc["architecture"]["sizes"][0] = 5
+        arch["sizes"][0] = 5
+    elif change == "sizes_float":
+        arch["sizes"][1] = 6.0
+    elif change == "activation":
+        arch["activations"][0] = "relu"
     elif change == "missing":
         del doc["teacher"]
     elif change == "scale":
-        doc["inputs"]["scale"][0] = 0.0
+        inputs["scale"][0] = 0.0
+    elif change == "output_scale":
+        outputs["scale"][1] = -2.0
+    elif change == "offset_shape":
+        inputs["offset"].pop()
+    elif change == "input_names":
+        inputs["names"][0] = "x"
+    elif change == "output_names":
+        outputs["names"] = ["v", "omega"]
+    elif change == "teacher_name":
+        teacher["name"] = "kanayama"
+    elif change == "gains_key":
+        teacher["gains"]["kp"] = 1.0
+    elif change == "gains_nan":
+        teacher["gains"]["zeta"] = float("nan")
+    elif change == "gains_type":
+        teacher["gains"]["zeta"] = "fast"
+    elif change == "gains_not_an_object":
+        teacher["gains"] = [0.9, 30.0]
+    elif change == "layers":
+        doc["weights"].append(doc["weights"][-1])
+    elif change == "non_numeric":
+        doc["weights"][0][0][0] = "a"
+    else:
+        raise AssertionError(change)
 
 
 @pytest.mark.parametrize(
     ("change", "message"),
     [("version", "format_version: unknown version 2"), ("shape", "weights[0] has shape"),
      ("nan", "biases[1] has a non-finite value"), ("sizes", "architecture.sizes must start"),
-     ("missing", "missing field 'teacher'"), ("scale", "inputs.scale must be positive")],
+     ("sizes_float", "architecture.sizes must be a list of integers"),
+     ("activation", "architecture.activations must be 2 names"),
+     ("missing", "missing field 'teacher'"), ("scale", "inputs.scale must be positive"),
+     ("output_scale", "outputs.scale must be positive"),
+     ("offset_shape", "inputs.offset has shape (10,), expected (11,)"),
+     ("input_names", "inputs.names must be"), ("output_names", "outputs.names must be"),
+     ("teacher_name", "teacher.name: unknown teacher 'kanayama'"),
+     ("gains_key", "[teacher.gains] kp: unknown key"),
+     ("gains_nan", "teacher.gains.zeta is not finite"),
+     ("gains_type", "[teacher.gains] zeta: got 'fast'; expected a number"),
+     ("gains_not_an_object", "teacher.gains must be an object"),
+     ("layers", "weights must be a list of 2 layers"),
+     ("non_numeric", "weights[0] is not an array of numbers")],
 )  # fmt: skip
 def test_loading_refuses_a_malformed_model_in_one_line(
     trained: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], change: str, message: str

@@ -23,9 +23,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
-from nnpid.controllers.mlp import Mlp
+from nnpid.controllers.mlp import ACTIVATIONS, Mlp
 from nnpid.controllers.pid_tv import PidTvGains
+from nnpid.validation import describe
 
 FORMAT = "nnpid-model"
 FORMAT_VERSION = 1
@@ -170,7 +172,17 @@ def _from_document(doc: Any) -> Model:
             f"architecture.sizes must start with {len(INPUTS)} inputs and end with "
             f"{len(OUTPUTS)} outputs, got {sizes}"
         )
-    network = Mlp(tuple(sizes), tuple(arch["activations"]))
+    activations = arch["activations"]
+    if (
+        not isinstance(activations, list)
+        or len(activations) != len(sizes) - 1
+        or not all(isinstance(a, str) and a in ACTIVATIONS for a in activations)
+    ):
+        raise ValueError(
+            f"architecture.activations must be {len(sizes) - 1} names from "
+            f"{sorted(ACTIVATIONS)}, got {activations!r}"
+        )
+    network = Mlp(tuple(sizes), tuple(activations))
     n_layers = len(sizes) - 1
     for key in ("weights", "biases"):
         if not isinstance(doc[key], list) or len(doc[key]) != n_layers:
@@ -190,6 +202,8 @@ def _from_document(doc: Any) -> Model:
     teacher = doc["teacher"]
     if teacher.get("name") != "pid_tv":
         raise ValueError(f"teacher.name: unknown teacher {teacher.get('name')!r}")
+    if not isinstance(teacher["gains"], dict):
+        raise ValueError(f"teacher.gains must be an object, got {teacher['gains']!r}")
     gains = dict(teacher["gains"])
     if isinstance(gains.get("u_max"), list):
         gains["u_max"] = tuple(gains["u_max"])
@@ -198,6 +212,8 @@ def _from_document(doc: Any) -> Model:
             raise ValueError(f"teacher.gains.{key} is not finite")
     try:
         gains_obj = PidTvGains(**gains)
+    except ValidationError as exc:  # pydantic's own text names the field on its second line
+        raise ValueError(describe(exc, PidTvGains, "teacher.gains")) from None
     except TypeError as exc:
         raise ValueError(f"teacher.gains: {exc}") from None
     return Model(
