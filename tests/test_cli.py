@@ -27,6 +27,18 @@ RUN_KEYS = {
     "max_linear_velocity_error_mps", "max_angular_velocity_error_radps",
     "max_wheel_speed_error_radps",
 }  # fmt: skip
+# The default nn_pid drove (not its teacher): metrics.json's median teacher share
+# ‖u − u_m‖ / ‖u_m‖ is 0 when the teacher's command is applied. Measured: reproduce 0.97 (first
+# lap) and 0.95 (last lap); track of the open path below 0.92 and 0.71; the supervisor clipped
+# 0 % of the steps in each.
+MIN_TEACHER_SHARE = 0.25
+MAX_CLIPPED = 0.05
+
+
+def assert_the_network_drove(nn: dict[str, float | None]) -> None:
+    share, clipped = nn["teacher_share_median"], nn["clipped_fraction"]
+    assert share is not None and share > MIN_TEACHER_SHARE, f"the teacher drove ({share})"
+    assert clipped is not None and clipped < MAX_CLIPPED, f"the supervisor clipped {clipped}"
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +64,12 @@ def test_reproduce_writes_every_output(reproduced: Path) -> None:
 
 
 def test_reproduce_meets_the_papers_bounds(reproduced: Path) -> None:
-    """The paper's headline: δ <= 21.7 mm, |e_θ| <= 0.021 rad, δV <= 0.004, δΩ <= 0.0007."""
-    runs = json.loads((reproduced / "metrics.json").read_text())["runs"]
+    """The paper's headline: δ <= 21.7 mm, |e_θ| <= 0.021 rad, δV <= 0.004, δΩ <= 0.0007, with
+    the network driving (not its teacher)."""
+    doc = json.loads((reproduced / "metrics.json").read_text())
+    runs = doc["runs"]
+    for name in ("nn_pid_first_lap", "nn_pid"):
+        assert_the_network_drove(doc["nn"][name])
     assert runs["nn_pid_first_lap"]["max_position_error_m"] <= 0.0217
     for name in ("nn_pid", "pid_tv"):
         assert runs[name]["max_position_error_m"] <= 0.002
@@ -107,9 +123,12 @@ def test_track_open_path_with_nn_reports_both_laps(tmp_path: Path) -> None:
     out = tmp_path / "out"
     assert main(["track", "--points", str(csv), "--controller", "nn_pid", "--out", str(out),
                  "--quiet"]) == 0  # fmt: skip
-    runs = json.loads((out / "metrics.json").read_text())["runs"]
+    doc = json.loads((out / "metrics.json").read_text())
+    runs = doc["runs"]
     assert {"nn_pid", "nn_pid_first_lap"} <= set(runs)
     assert runs["nn_pid"]["max_position_error_m"] < 0.01
+    for name in ("nn_pid_first_lap", "nn_pid"):
+        assert_the_network_drove(doc["nn"][name])
 
 
 def test_overwrite_never_replaces_a_user_folder(tmp_path: Path, capsys) -> None:

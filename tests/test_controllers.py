@@ -12,13 +12,31 @@ from nnpid.config import Config
 from nnpid.controllers.base import Controller
 from nnpid.controllers.feedforward import Feedforward
 from nnpid.controllers.kanayama import KanayamaGains
-from nnpid.controllers.nn_pid import NnPid, NnPidConfig
+from nnpid.controllers.nn_pid import NnPid, NnPidConfig, paper_variant
 from nnpid.controllers.pid_tv import PidTv, PidTvGains, pid_law
 from nnpid.controllers.registry import controller_names, make_controller
 from nnpid.errors import global_error, to_robot_frame
+from nnpid.experiment import teacher_share
 from nnpid.metrics import position_error, summarize
 from nnpid.plants.kinematic import KinematicPlant
-from nnpid.sim import simulate
+from nnpid.sim import Run, simulate
+
+# "The network drove" (issue 8: no test may pass with the teacher driving). The median teacher
+# share ‖u − u_m‖ / ‖u_m‖ (experiment.teacher_share) is exactly 0 when the teacher's command is
+# applied (mode "teacher"), and a supervisor that clips (nearly) every step is caught by the
+# clipped fraction. Measured on the paper path from fresh weights, seeds 0-3 (on path): median
+# share 0.076-0.081 for "robot" inputs (NnPidConfig()), 0.74-0.97 for the default nn_pid
+# (Config().nn_pid); the supervisor clipped 0 % of the steps; teacher mode: 0 and 0 %.
+ROBOT_INPUTS_SHARE = 0.03  # 2.5x below the smallest measured (0.076)
+DEFAULT_SHARE = 0.25  # 3x below the smallest measured (0.74)
+ON_PATH_CLIPPED = 0.05  # measured 0
+
+
+def assert_the_network_drove(run: Run, min_share: float, max_clipped: float) -> None:
+    share = float(np.nanmedian(teacher_share(run)))
+    clipped = float(np.mean(run.extra["clipped"]))
+    assert share > min_share, f"median teacher share {share:.3g}: the teacher drove"
+    assert clipped < max_clipped, f"the supervisor clipped {clipped:.1%} of the steps"
 
 
 @pytest.fixture(params=[*controller_names(), "nn_pid_teacher"])
@@ -128,30 +146,47 @@ def test_nn_pid_online_updates_every_step_and_learns(paper_reference) -> None:
     assert nn.n_updates_ == paper_reference.laps(2).n_samples  # one eq. (10) step per sample
     cost = run.extra["cost"]
     assert cost[run.lap == 1].mean() < 1e-3 * cost[:20].mean()
+    assert_the_network_drove(run, ROBOT_INPUTS_SHARE, ON_PATH_CLIPPED)  # measured 0.078, 0 %
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
-def test_fresh_default_network_never_loses_the_path(seed: int, paper_reference) -> None:
+@pytest.mark.parametrize(
+    ("config", "min_share"),
+    [(Config().nn_pid, DEFAULT_SHARE), (NnPidConfig(), ROBOT_INPUTS_SHARE)],
+    ids=["default_nn_pid", "robot_inputs"],
+)
+def test_fresh_default_network_never_loses_the_path(
+    seed: int, config: NnPidConfig, min_share: float, paper_reference
+) -> None:
     """From fresh weights, its own predictions driving, lap 1 stays within 21.7 mm (paper's δ)."""
-    run = simulate(NnPid(), KinematicPlant(), paper_reference, seed=seed)
+    run = simulate(NnPid(config), KinematicPlant(), paper_reference, seed=seed)
     assert summarize(run).max_position_error_m <= 0.0217
+    assert_the_network_drove(run, min_share, ON_PATH_CLIPPED)
 
 
 @pytest.mark.parametrize(
     "config",
-    [replace(Config().nn_pid, trust_region=None), NnPidConfig(trust_region=None)],
-    ids=["default_nn_pid", "robot_inputs"],
-)
+    [Config().nn_pid, replace(Config().nn_pid, trust_region=None), NnPidConfig(trust_region=None),
+     paper_variant()],
+    ids=["default_nn_pid", "default_nn_pid_unsupervised", "robot_inputs", "nn_pid_paper"],
+)  # fmt: skip
 def test_applied_command_is_the_prediction_made_before_the_update(
     config: NnPidConfig, paper_reference
 ) -> None:
     """The command of step k is u_n(x_k) of the weights before step k's eq. (10) update: replaying
     the recorded weights of step k-1 on step k's input gives exactly the applied command, and it
-    differs from the teacher's u_m (so the teacher is not what drives)."""
+    differs from the teacher's u_m (so the teacher is not what drives). With the supervisor (the
+    default nn_pid as configured), a clipped step applies u_m + clip(u_n - u_m, ±ε) of that same
+    prediction (step 1 here), and on the path it lets the network drive: it clips under 5 % of
+    the steps (measured 0 %) and the median teacher share is above 0.25 (measured 0.74 with seed
+    3; 0 when the teacher drives)."""
     nn = NnPid(config)
     start = paper_reference.pose[0] + np.array([0.0, 0.03, 0.05])
     run = simulate(nn, KinematicPlant(), paper_reference, seed=3, initial_pose=start)
     u_applied = np.column_stack([run.v_d - run.v, run.omega_d - run.omega])
+    if config.trust_region is not None:
+        on_path = simulate(NnPid(config), KinematicPlant(), paper_reference, seed=3)
+        assert_the_network_drove(on_path, DEFAULT_SHARE, ON_PATH_CLIPPED)
     replay = NnPid(config)
     replay.reset(1, seed=3)
     sizes = replay.network.sizes
@@ -168,8 +203,12 @@ def test_applied_command_is_the_prediction_made_before_the_update(
             x = replay.features(e, to_robot_frame(e, run.pose[k][None, 2]),
                                 paper_reference.v[k], paper_reference.omega[k])  # fmt: skip
             np.testing.assert_array_equal(x[0], run.extra["x"][k])
-        np.testing.assert_allclose(replay.predict(run.extra["x"][k][None])[0], u_applied[k],
-                                   rtol=0, atol=1e-12)  # fmt: skip
+        expected = replay.predict(run.extra["x"][k][None])[0]
+        if run.extra["clipped"][k]:  # the supervisor bounds the same prediction
+            eps = np.asarray(config.trust_region)
+            u_m = run.extra["u_m"][k]
+            expected = u_m + np.clip(expected - u_m, -eps, eps)
+        np.testing.assert_allclose(expected, u_applied[k], rtol=0, atol=1e-12)
         assert np.abs(u_applied[k] - run.extra["u_m"][k]).max() > 1e-6
 
 
@@ -179,7 +218,12 @@ def test_default_nn_pid_learns_online_what_lasts_frozen(circle) -> None:
     the robot back to the path as the teacher does, where feedforward alone stays ~0.1 m off."""
     start = circle.pose[0] + np.array([0.0, 0.1, 0.2])
     nn = NnPid(Config().nn_pid)
-    simulate(nn, KinematicPlant(), circle_reference(laps=2.0), seed=0, initial_pose=start)
+    online = simulate(nn, KinematicPlant(), circle_reference(laps=2.0), seed=0,
+                      initial_pose=start)  # fmt: skip
+    # the network drove the online laps (teacher mode also learns, so the frozen lap alone
+    # would pass with the teacher driving): measured median share 0.99, clipped 3.1 % (the
+    # supervisor bounds the first steps from 0.1 m off)
+    assert_the_network_drove(online, DEFAULT_SHARE, max_clipped=0.25)
     alone = nn.with_config(mode="frozen", trust_region=None)
     frozen = simulate(alone, KinematicPlant(), circle, initial_pose=start, keep_learned=True)
     pid = simulate(PidTv(), KinematicPlant(), circle, initial_pose=start)
