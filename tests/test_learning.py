@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -369,11 +370,48 @@ def test_online_anchored_loss_gradient_matches_central_differences() -> None:
     )  # fmt: skip
 
 
+def _first_row(path: Path) -> dict[str, float]:
+    with path.open(newline="") as f:
+        return {k: float(v) for k, v in next(csv.DictReader(f)).items()}
+
+
 def test_warm_start_through_the_command_line(trained: Path, tmp_path: Path) -> None:
-    """track --model runs nn_pid from the trained weights (11 inputs) beside nn_pid_frozen."""
+    """track --model runs nn_pid from the trained weights (11 inputs) beside nn_pid_frozen: from
+    an offset start (no supervisor), its first command is nn_pid_frozen's, a correction of the
+    feedforward, where a fresh nn_pid (its output layer zero, anchored) commands the feedforward
+    alone; the tiny model corrects by (3.0e-5 m/s, 2.2e-4 rad/s), the teacher by (0.18, 2.0)."""
     points = tmp_path / "circle.csv"
     points.write_text("x,y\n" + "\n".join(f"{x},{y}" for x, y in circle_points(1.0, 12)) + "\n")
+    (tmp_path / "c.toml").write_text(
+        '[plant]\nscenario = "offset"\n[nn_pid]\ntrust_region = false\n'
+    )
     out = tmp_path / "o"
-    code = main(["track", "--points", str(points), "--controller", "nn_pid", "--model",
-                 str(trained / "model.json"), "--out", str(out), "--quiet"])  # fmt: skip
+    code = main(["track", "--points", str(points), "--controller", "nn_pid,nn_pid_frozen",
+                 "--model", str(trained / "model.json"), "--config", str(tmp_path / "c.toml"),
+                 "--out", str(out), "--quiet"])  # fmt: skip
     assert code == 0
+    warm, frozen = (_first_row(out / f"run_{name}.csv") for name in ("nn_pid", "nn_pid_frozen"))
+    assert warm["e_y_m"] != 0 or warm["e_x_m"] != 0  # off the path
+    for signal in ("v_mps", "omega_radps", "u_n_v_mps", "u_n_omega_radps"):
+        assert abs(warm[signal] - frozen[signal]) <= 1e-15, signal
+    correction = np.array(
+        [warm["v_d_mps"] - warm["v_mps"], warm["omega_d_radps"] - warm["omega_radps"]]
+    )
+    assert np.all(np.abs(correction) > 1e-5)  # not the feedforward a fresh network commands
+    assert abs(warm["u_m_omega_radps"] - warm["u_omega_radps"]) > 0.1  # nor the teacher's
+
+
+def test_bench_with_a_model_has_nn_pid_frozen_rows(trained: Path, tmp_path: Path) -> None:
+    """bench --model: nn_pid_frozen runs in every cell (beside pid_tv here), as the model, not
+    as the teacher: its errors differ from pid_tv's (the tiny fixture model tracks badly)."""
+    out = tmp_path / "bench"
+    code = main(["bench", "--out", str(out), "--runs", "1", "--paths", "circle",
+                 "--disturbances", "nominal,offset", "--controllers", "pid_tv,nn_pid_frozen",
+                 "--model", str(trained / "model.json"), "--quiet"])  # fmt: skip
+    assert code == 0
+    with (out / "results.csv").open(newline="") as f:
+        delta = {(r["disturbance"], r["controller"]): float(r["max_position_error_m"])
+                 for r in csv.DictReader(f) if r["path"] == "circle"}  # fmt: skip
+    for disturbance in ("nominal", "offset"):
+        frozen = delta[(disturbance, "nn_pid_frozen")]
+        assert np.isfinite(frozen) and frozen != delta[(disturbance, "pid_tv")], disturbance

@@ -21,7 +21,7 @@ from matplotlib.image import imread
 from nnpid import paper
 from nnpid.controllers.mlp import parameter_names
 from nnpid.errors import global_error, to_robot_frame, wrap_angle
-from nnpid.experiment import Reproduction, evaluate, nn_stats
+from nnpid.experiment import Evaluation, Reproduction, evaluate, nn_stats, teacher_share
 from nnpid.report import comparison, document, figures, html, tables
 from nnpid.report.plotting import new_figure, png_bytes
 from nnpid.robot import Robot
@@ -506,3 +506,70 @@ def test_parameter_captions_name_the_initial_weights_only_when_drawn(repro: Repr
     for case, expected in ((repro, False), (drawn, True)):
         caption = document.captions(case, False)["fig05_biases"]
         assert ("from the initial weights" in caption) is expected
+
+
+def _with_delta(ev: Evaluation, name: str, delta: float) -> Evaluation:
+    return replace(ev, name=name, metrics=replace(ev.metrics, max_position_error_m=delta))
+
+
+def test_findings_give_the_same_window_ratios_to_pid_tv(repro: Reproduction) -> None:
+    """nn_pid's first lap over pid_tv's first lap, its last lap over pid_tv's last lap (2 decimals;
+    the windows chosen so that every other pairing gives another number), with the measured
+    teacher share and clipped fraction of the last lap."""
+    ev = repro.evaluations
+    evaluations = {
+        "pid_tv_first_lap": _with_delta(ev["pid_tv"], "pid_tv_first_lap", 0.008),
+        "pid_tv": _with_delta(ev["pid_tv"], "pid_tv", 0.002),
+        "nn_pid_first_lap": ev["nn_pid_first_lap"],  # δ = 10 mm (LAP_ERRORS)
+        "nn_pid": ev["nn_pid"],  # 5 mm
+        "nn_pid_online_frozen": _with_delta(ev["nn_pid"], "nn_pid_online_frozen", 0.006),
+    }
+    text = document.findings(replace(repro, evaluations=evaluations))
+    line = next(li for li in text.splitlines() if li.startswith("- **nn_pid.**"))
+    assert "first lap from fresh weights: max δ = 10.000 mm; last lap: 5.000 mm" in line.lower()
+    assert "one more lap gives 6.000 mm" in line
+    assert "Same-window ratios to `pid_tv`: first lap 1.25, last lap 2.50." in line
+    nn = ev["nn_pid"].nn
+    assert nn is not None and nn.clipped_fraction is not None
+    assert f"by a median {tables.fixed(nn.teacher_share_median)} of the teacher's norm" in line
+    assert f"the supervisor clipping {tables.fixed(100 * nn.clipped_fraction, 1)} %" in line
+    without = document.findings(replace(repro, evaluations={
+        k: v for k, v in evaluations.items() if not k.startswith("pid_tv")}))  # fmt: skip
+    assert "nn_pid" in without and "Same-window" not in without
+
+
+def _telemetry_run(t: np.ndarray, **extra: np.ndarray) -> Run:
+    """A run of zeros but its time and telemetry (nn_stats reads nothing else)."""
+    k = len(t)
+    z, z2, z3 = np.zeros(k), np.zeros((k, 2)), np.zeros((k, 3))
+    return Run(name="nn", t=t, lap=np.zeros(k, dtype=int), pose=z3, pose_d=z3, e=z3, e_r=z3,
+               v=z, omega=z, v_d=z, omega_d=z, wheel=z2, wheel_d=z2, kappa=z,
+               extra=extra)  # fmt: skip
+
+
+def test_teacher_share_and_prediction_error_on_a_constructed_run() -> None:
+    """Hand-computed: ‖u − u_m‖ / ‖u_m‖ per step (NaN where u_m = 0, left out of the median),
+    ‖u_n − u_m‖ of the prediction, the clipped share, the cost settling timed from the start of
+    the whole run (t starts at 10 s)."""
+    u_m = np.array([[3.0, 4.0], [0.0, 0.0], [1.0, 0.0], [0.0, 2.0], [0.6, 0.8]])  # ‖u_m‖ 5 0 1 2 1
+    u = u_m + np.array([[0.0, 0.0], [0.3, 0.4], [0.5, 0.0], [0.0, 2.0], [0.0, 0.25]])
+    u_n = u_m + np.array([[0.3, 0.4], [0.0, 0.0], [0.0, 0.0], [0.0, 0.1], [0.0, 0.2]])
+    whole = _telemetry_run(
+        10.0 + 0.5 * np.arange(5), u=u, u_m=u_m, u_n=u_n, cost=np.array([1, 1e-6, 2e-4, 1e-5, 0]),
+        clipped=np.array([False, False, True, False, True]),
+    )  # fmt: skip
+    share = teacher_share(whole)
+    np.testing.assert_allclose(share[[0, 2, 3, 4]], [0.0, 0.5, 1.0, 0.25], rtol=1e-12)
+    assert np.isnan(share[1])  # u_m = 0: no share
+    stats = nn_stats(whole, whole, 1e-4, supervised=True)
+    assert stats.teacher_share_median == pytest.approx(0.375)  # median of 0, 0.25, 0.5, 1
+    assert stats.teacher_share_max == pytest.approx(1.0)
+    assert stats.prediction_error_median == pytest.approx(0.1)  # of 0.5, 0, 0, 0.1, 0.2
+    assert stats.prediction_error_max == pytest.approx(0.5)
+    assert stats.clipped_fraction == pytest.approx(0.4)
+    assert stats.cost_settling_s == pytest.approx(1.5)  # E >= 1e-4 last at step 2 (t = 11 s)
+    assert nn_stats(whole, whole, 1e-4, supervised=False).clipped_fraction is None
+    tail = whole.select(whole.t >= 11.0)  # the slice's shares, the whole run's settling
+    part = nn_stats(tail, whole, 1e-4, supervised=True)
+    assert part.teacher_share_median == pytest.approx(0.5) and part.teacher_share_max == 1.0
+    assert part.clipped_fraction == pytest.approx(2 / 3) and part.cost_settling_s == 1.5
