@@ -199,13 +199,16 @@ def test_bench_writes_every_output(finished: Path) -> None:
     assert page.count('<img src="data:image/png;base64,') == 2  # the box plots, embedded
     assert page.count('<table class="sortable">') == summary_tables(finished)
     rows = _rows(finished / "results.csv")
-    assert len(rows) == 2 * 2 * 3  # disturbances x controllers x runs
+    assert len(rows) == 2 * 3 * 3  # disturbances x controllers (and feedforward) x runs
     assert {r["seed"] for r in rows} == {"0", "1", "2"}
-    assert all(r["failed"] == "0" for r in rows)
+    # feedforward alone loses the path from the offset start, and only there
+    assert {(r["disturbance"], r["controller"]) for r in rows if r["failed"] == "1"} == {
+        ("offset", "feedforward")
+    }
     summary = (finished / "summary.md").read_text()
     assert "### circle/offset" in summary and "| nn_pid | 3 | 0 |" in summary
     doc = json.loads((finished / "bench.json").read_text())
-    assert set(doc["per_step_us"]) == {"pid_tv", "nn_pid"}
+    assert set(doc["per_step_us"]) == {"pid_tv", "nn_pid", "feedforward"}
     assert {p.name for p in (finished / "figures").iterdir()} == {"box_nominal.png",
                                                                   "box_offset.png"}  # fmt: skip
     assert not list(finished.parent.glob(".*partial"))
@@ -238,7 +241,7 @@ def test_interrupted_bench_resumes_without_recomputing_or_duplicating(
 
     monkeypatch.setattr(runner, "run_unit", counted)
     assert main(["bench", "--out", str(out), *SMALL]) == 0
-    assert len(calls) == 4 and not set(calls[2:]) & set(done)  # nothing computed twice
+    assert len(calls) == 6 and not set(calls[2:]) & set(done)  # nothing computed twice
     assert (out / "results.csv").read_bytes() == (finished / "results.csv").read_bytes()
     assert (out / "summary.md").read_bytes() == (finished / "summary.md").read_bytes()
     assert not partial.exists()
@@ -275,7 +278,7 @@ def test_resume_with_other_arguments_is_refused_naming_what_differs(
     assert store.read_bytes() == before  # nothing of the earlier bench deleted
     monkeypatch.undo()
     assert main(["bench", "--out", str(out), *other, "--overwrite"]) == 0  # discards it
-    assert len(_rows(out / "results.csv")) == 2 * 2 * 4 and not store.parent.exists()
+    assert len(_rows(out / "results.csv")) == 2 * 3 * 4 and not store.parent.exists()
 
 
 @pytest.mark.parametrize(
@@ -307,7 +310,7 @@ def test_a_user_csv_path_is_benched(tmp_path: Path) -> None:
     args = ["--runs", "1", "--paths", "circle", "--points", str(points), "--disturbances",
             "nominal", "--controllers", "pid_tv", "--no-throughput", "--quiet"]  # fmt: skip
     assert main(["bench", "--out", str(out), *args]) == 0
-    assert [r["path"] for r in _rows(out / "results.csv")] == ["circle", "loop"]
+    assert [r["path"] for r in _rows(out / "results.csv")] == ["circle"] * 2 + ["loop"] * 2
 
 
 def test_throughput_document_has_every_field() -> None:

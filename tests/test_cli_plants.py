@@ -106,7 +106,7 @@ def test_bench_on_mujoco_uses_physics_scenarios(tmp_path: Path) -> None:
             "--out", str(out)]  # fmt: skip
     assert main(args) == 0
     rows = (out / "results.csv").read_text().splitlines()
-    assert len(rows) == 2 and ",circle/nominal," in rows[1] and rows[1].endswith(",0,")
+    assert len(rows) == 3 and ",circle/nominal," in rows[1] and rows[1].endswith(",0,")
 
 
 def test_an_unstable_physics_run_fails_with_one_line_and_writes_nothing(

@@ -92,7 +92,8 @@ def test_results_do_not_depend_on_the_order_tasks_are_run_in(
 
     monkeypatch.setattr(experiment, "run_tasks", in_order)
     two = run_experiment(config, ("pid_tv", "mpc"), jobs=2)
-    assert handed[:2] == ["mpc", "mpc"] and handed[2:] == ["pid_tv"] * 2
+    # then the spreads (10 robots) before the episodes; feedforward is the baseline every run has
+    assert handed[:2] == ["mpc", "mpc"] and handed[2:] == ["pid_tv", "feedforward"] * 2
     assert list(one.evaluations) == list(two.evaluations) and list(one.runs) == list(two.runs)
     for ours, theirs in ((one.evaluations, two.evaluations),
                          (one.discriminating, two.discriminating)):  # fmt: skip

@@ -300,7 +300,8 @@ def test_nn_pid_frozen_through_the_command_line(trained: Path, tmp_path: Path) -
                  "--model", str(trained / "model.json"), "--out", str(out), "--quiet"])  # fmt: skip
     assert code == 0
     runs = json.loads((out / "metrics.json").read_text())["runs"]
-    assert set(runs) == {"pid_tv", "pid_tv_first_lap", "nn_pid_frozen", "nn_pid_frozen_first_lap"}
+    assert set(runs) == {"pid_tv", "pid_tv_first_lap", "nn_pid_frozen", "nn_pid_frozen_first_lap",
+                         "feedforward", "feedforward_first_lap"}  # fmt: skip
     assert np.isfinite(runs["nn_pid_frozen"]["max_position_error_m"])
 
 

@@ -118,7 +118,8 @@ def test_best_toml_loads_and_bench_with_it_reproduces_the_tuned_score(
                  "circle", "--disturbances", "odometry_noise", "--controllers", "pid_tv",
                  "--runs", "4", "--quiet"]) == 0  # fmt: skip
     with (out / "results.csv").open() as f:
-        final = [float(r["max_position_error_final_m"]) for r in csv.DictReader(f)]
+        final = [float(r["max_position_error_final_m"]) for r in csv.DictReader(f)
+                 if r["controller"] == "pid_tv"]  # fmt: skip
     p95 = 1e3 * float(np.percentile(final, 95, method="inverted_cdf"))
     assert p95 == pytest.approx(float(best["value_mm"]), rel=1e-8)
 

@@ -14,7 +14,7 @@ disturbance: a scenario where feedforward alone fails, so it tells controllers a
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import partial
 
@@ -39,6 +39,22 @@ DISCRIMINATING_OFFSET = (0.1, 0.2)
 DISCRIMINATING_DISTURBANCE = "combined"
 SEEDS = tuple(range(10))  # the seeds every spread is taken over, counted from config.seed
 NOT_DISCRIMINATING = 2.0  # every controller within this factor of feedforward: says nothing
+BASELINE = "feedforward"  # the trivial baseline (V_d, Ω_d, no feedback): in every report and bench
+
+
+def with_baseline(controllers: Sequence[str]) -> tuple[str, ...]:
+    """`controllers` and, after them, the trivial baseline feedforward (unless named): what every
+    report and bench runs, so that a reader sees what feedback adds."""
+    return (*controllers, BASELINE) if BASELINE not in controllers else tuple(controllers)
+
+
+def not_discriminating(feedforward: float, others: Iterable[float]) -> bool:
+    """Whether the controllers' errors `others` (at least one) are all within
+    NOT_DISCRIMINATING× of feedforward alone's, `feedforward` (either side): then what is
+    measured does not tell the controllers apart."""
+    values = list(others)
+    k = NOT_DISCRIMINATING
+    return bool(values) and all(feedforward / k <= v <= feedforward * k for v in values)
 
 
 @dataclass(frozen=True)
@@ -195,11 +211,12 @@ def run_experiment(
     after online training for a network, as in the paper). A network is also reported as
     NAME_online_frozen: one more lap from the start with the weights learned online frozen, no
     teacher and no supervisor: what the network alone has learned (not to be confused with
-    nn_pid_frozen, the network of `nnpid train`). With nn_pid_paper, "feedforward_paper" (the
-    paper's literal feedforward alone) is reported too. Spreads over SEEDS (robot i of a batch
-    has network seed config.seed + i) are run for the networks in the ideal scenario and for
-    every controller but SINGLE_CONTROLLERS in the discriminating one, whose single-seed
-    evaluations are robot 0 of those batches.
+    nn_pid_frozen, the network of `nnpid train`). Feedforward alone, the trivial baseline, is
+    run and reported after `controllers` when they do not name it (with_baseline); with
+    nn_pid_paper, "feedforward_paper" (the paper's literal feedforward alone) is reported too.
+    Spreads over SEEDS (robot i of a batch has network seed config.seed + i) are run for the
+    networks in the ideal scenario and for every controller but SINGLE_CONTROLLERS in the
+    discriminating one, whose single-seed evaluations are robot 0 of those batches.
     A run whose poses or commands become non-finite raises Diverged: it has failed.
     Every run and batch is a task of its own, run `jobs` at a time in worker processes
     (parallel.py); the results are the same for any `jobs`. progress(label, done, total) is told
@@ -208,7 +225,7 @@ def run_experiment(
     pts = config.points() if points is None else points
     for name in controllers:
         make_controller(name, config)  # unknown names fail before any work is done
-    names = _with_paper_feedforward(controllers)
+    names = _reported(controllers)
     curve = config.curve(pts)
     lap, laps = _laps(config, curve, names)
     changes = lap.direction_changes()
@@ -304,9 +321,10 @@ def _laps(config: Config, curve: Nurbs, names: list[str]) -> tuple[Reference, di
     return sampled[config.reference_config], laps
 
 
-def _with_paper_feedforward(controllers: tuple[str, ...]) -> list[str]:
-    """The controllers run, with feedforward_paper after feedforward when nn_pid_paper runs."""
-    names = list(controllers)
+def _reported(controllers: tuple[str, ...]) -> list[str]:
+    """The controllers run: `controllers` with the baseline (with_baseline), and
+    feedforward_paper after feedforward when nn_pid_paper runs."""
+    names = list(with_baseline(controllers))
     if PAPER_REFERENCE in names and "feedforward" in names:
         names.insert(names.index("feedforward") + 1, "feedforward_paper")
     return names
@@ -316,7 +334,7 @@ def robot_laps(config: Config, controllers: tuple[str, ...], discriminating: boo
     """How many robot-laps run_experiment simulates (an open path's pass counts as a lap): its
     work in robot-steps is this times a lap's samples (the work budget, budget.py)."""
     laps, total = config.laps, 0
-    for name in _with_paper_feedforward(controllers):
+    for name in _reported(controllers):
         network = isinstance(_controller(name, config), NnPid)
         total += laps + network  # the episode, and a network's lap with its weights frozen
         if network and config.plant.kind == "kinematic":

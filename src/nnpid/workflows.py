@@ -24,7 +24,13 @@ from tqdm import tqdm
 
 from nnpid.config import Config, PlantConfig, load_config
 from nnpid.controllers.registry import controller_names, model_controllers
-from nnpid.experiment import Reproduction, robot_laps, run_experiment
+from nnpid.experiment import (
+    BASELINE,
+    Reproduction,
+    robot_laps,
+    run_experiment,
+    with_baseline,
+)
 from nnpid.failures import BadInput, RunFailed
 from nnpid.learning.model import load_model
 from nnpid.outdir import check_out_dir, resolve_out, staged
@@ -230,15 +236,16 @@ def _names(option: str, text: str | None, valid: Sequence[str]) -> tuple[str, ..
 
 def _bench_controllers(text: str | None, suite: Sequence[str], config: Config) -> tuple[str, ...]:
     """--controllers of a bench: the suite's, and with --model those that need a trained model
-    (without it, naming one is refused as it is by nnpid track: it needs --model)."""
+    (without it, naming one is refused as it is by nnpid track: it needs --model); then
+    feedforward, the baseline every bench runs, unless named (experiment.with_baseline)."""
     if config.model is None:
         named = {n.strip() for n in (text or "").split(",")}
         for name in model_controllers():
             if name in named:
                 raise BadInput(f"--controllers: {name} needs a trained model (--model FILE from "
                                "nnpid train)")  # fmt: skip
-        return _names("--controllers", text, suite)
-    return _names("--controllers", text, (*suite, *model_controllers()))
+        return with_baseline(_names("--controllers", text, suite))
+    return with_baseline(_names("--controllers", text, (*suite, *model_controllers())))
 
 
 def reproduce(
@@ -285,7 +292,8 @@ def track(
     argv: Sequence[str] = (),
 ) -> Reproduction:
     """`nnpid track`: the path of the file `points` with the controllers of the comma list
-    `controller` into `out`."""
+    `controller` into `out`, and feedforward alone beside them (run_experiment's baseline;
+    --record and --animate take the named controllers' runs only)."""
     cfg = configure(config, seed, plant, scenario, odometry, model)
     with _input():
         cfg, waypoints = cfg.with_waypoints(read_path(points, path_topic), str(points))
@@ -337,7 +345,8 @@ def _experiment(
         write_outputs(repro, tmp, baseline, jobs, partial(progress, "writing"),
                       provenance(config, list(argv)), config_toml(config),
                       paper=True if command == "reproduce" else None,
-                      animate_robot=config.robot if animate else None)  # fmt: skip
+                      animate_robot=config.robot if animate else None,
+                      animated=None if command == "reproduce" else controllers)  # fmt: skip
         progress.close()
         if record is not None:
             record_run(record, repro.runs[controllers[0]], config.robot)
@@ -444,7 +453,9 @@ def bench(
             record_run(record, first_run(work), cfg.robot)
     if not quiet:
         failures = sum(row["failed"] for row in rows)
-        print(f"{len(rows)} runs, {failures} failed; wrote {out}/ (report.html, summary.md, "
+        baseline = sum(row["failed"] for row in rows if row["controller"] == BASELINE)
+        of = f" ({baseline} of them {BASELINE}'s, the baseline)" if baseline else ""
+        print(f"{len(rows)} runs, {failures} failed{of}; wrote {out}/ (report.html, summary.md, "
               "results.csv, bench.json, figures)")  # fmt: skip
         if record is not None:
             first = rows[0]

@@ -16,9 +16,10 @@ from typing import Any
 import numpy as np
 
 from nnpid.bench.scoring import METRICS
+from nnpid.experiment import BASELINE, NOT_DISCRIMINATING, not_discriminating
 from nnpid.report.html import write_html
 from nnpid.report.plotting import new_figure, save_png
-from nnpid.report.tables import fixed
+from nnpid.report.tables import against_feedforward, fixed
 
 KEYS = ("suite", "suite_version", "scenario", "path", "disturbance", "controller", "seed")
 COLUMNS = (*KEYS, *METRICS, "failed", "failure_reason")
@@ -160,6 +161,47 @@ def _wins(groups: dict[tuple[str, str], dict[str, list[dict[str, Any]]]]) -> lis
     return lines
 
 
+FINAL = "max_position_error_final_m"  # what a cell's controllers are compared by (p95)
+Compared = tuple[float, dict[str, float]]  # feedforward's p95, every other controller's
+
+
+def _compared(cell: dict[str, list[dict[str, Any]]]) -> Compared | None:
+    """Feedforward alone's p95 of the final lap's max δ and each other controller's (None
+    without feedforward or without another controller)."""
+    if BASELINE not in cell or len(cell) < 2:
+        return None
+    others = {c: _stat(_values(rows, FINAL), 95) for c, rows in cell.items() if c != BASELINE}
+    return _stat(_values(cell[BASELINE], FINAL), 95), others
+
+
+def _against_feedforward(compared: Compared) -> str:
+    """A cell's sentences on whether it tells controllers apart (tables.against_feedforward)."""
+    return against_feedforward(*compared, "cell", "p95 final-lap max δ", "p95 final-lap max δ")
+
+
+def _baseline(groups: dict[tuple[str, str], dict[str, list[dict[str, Any]]]]) -> list[str]:
+    """What feedforward is there for, and the cells that do not discriminate, named."""
+    cells = {f"{p}/{d}": _compared(cell) for (p, d), cell in groups.items()}
+    compared = {name: c for name, c in cells.items() if c is not None}
+    if not compared:
+        return [f"No cell has `{BASELINE}` and another controller to compare it with."]
+    same = [name for name, (ff, others) in compared.items()
+            if not_discriminating(ff, others.values())]  # fmt: skip
+    lines = [
+        f"Feedforward alone (`{BASELINE}`: V_d, Ω_d, no feedback) runs in every cell, so that "
+        "each leaderboard shows what feedback adds. A cell where every controller's p95 "
+        f"final-lap max δ is within {NOT_DISCRIMINATING:g}× of feedforward's does not "
+        "discriminate between controllers.",
+        "",
+    ]
+    if same:
+        lines.append(f"**{len(same)} of {len(compared)} cells do not discriminate between "
+                     f"controllers:** {_few(same, 20)}.")  # fmt: skip
+    else:
+        lines.append(f"All {len(compared)} cells discriminate between controllers.")
+    return lines
+
+
 def _few(names: list[str], limit: int = 6) -> str:
     shown = ", ".join(names[:limit])
     return shown + (f", … (+{len(names) - limit})" if len(names) > limit else "")
@@ -184,6 +226,10 @@ def write_summary(rows: Sequence[dict[str, Any]], header: dict[str, Any], path: 
         "",
         *_target(groups),
         "",
+        "## Against feedforward alone",
+        "",
+        *_baseline(groups),
+        "",
         "## Where each controller wins and loses",
         "",
         *_wins(groups),
@@ -196,6 +242,9 @@ def write_summary(rows: Sequence[dict[str, Any]], header: dict[str, Any], path: 
     lines += ["## Leaderboards", ""]
     for (p, d), cell in groups.items():
         lines += [f"### {p}/{d}", "", *_leaderboard(cell), ""]
+        compared = _compared(cell)
+        if compared is not None:
+            lines += [_against_feedforward(compared), ""]
     path.write_text("\n".join(lines))
 
 

@@ -15,10 +15,10 @@ import numpy as np
 
 from nnpid.experiment import DISCRIMINATING_DISTURBANCE, DISCRIMINATING_OFFSET, Reproduction
 from nnpid.report.comparison import paper_section
+from nnpid.report.figures import COMPARED
 from nnpid.report.html import write_html
 from nnpid.report.tables import (
     MISSING,
-    PARTS,
     discrimination,
     fixed,
     metrics_markdown,
@@ -194,7 +194,7 @@ def captions(repro: Reproduction, paper: bool) -> dict[str, str]:
     if primary in repro.evaluations:
         delta = _mm(repro.evaluations[primary].metrics.max_position_error_m)
     bounds = " with the paper's bounds dash-dotted" if paper else ""
-    others = [n for n in repro.evaluations if n != primary and not n.endswith(PARTS)]
+    faint = [n for n in COMPARED if n in repro.evaluations and n != primary]  # as fig09 draws
     return {
         "fig03_desired_trajectory": f"the desired path, {_points_text(repro)}, with its {n_marks} "
         "points of the direction-change table (start, direction changes, end) numbered",
@@ -209,7 +209,7 @@ def captions(repro: Reproduction, paper: bool) -> dict[str, str]:
         f"with a zoom on its largest position error ({delta})",
         "fig09_errors": f"the position errors e_x, e_y (mm) and the posture error e_θ (rad) of "
         f"`{primary}` over the reported lap"
-        + (f", {', '.join(f'`{n}`' for n in others[:3])} faint" if others else "")
+        + (f", {', '.join(f'`{n}`' for n in faint)} faint" if faint else "")
         + ", direction-change points dashed",
         "fig10_velocities": f"the commanded V, Ω of `{primary}` (dark line) against the "
         "feedforward V_d, Ω_d (wide pale band) over the reported lap",

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -125,6 +125,7 @@ def write_outputs(
     config_text: str | None = None,
     paper: bool | None = None,
     animate_robot: Robot | None = None,
+    animated: Sequence[str] | None = None,
 ) -> None:
     """Write metrics.json, CSVs, Table 3, figures and the reports into the folder `out`.
 
@@ -134,8 +135,8 @@ def write_outputs(
     progress(done, total) counts them. provenance and config_text (the effective configuration
     as TOML, written as config.toml) say how the result was made (provenance.py). paper: add
     the comparison with the paper (default: when the way-points are Table 2's). animate_robot:
-    also write a top-view animation of every run with this robot's footprint, embedded in the
-    report.
+    also write a top-view animation of every run (or of the runs named in `animated`) with this
+    robot's footprint, embedded in the report.
     """
     paper = published.is_paper_path(repro.points) if paper is None else paper
     document = metrics_document(repro, baseline, provenance, paper)
@@ -148,7 +149,8 @@ def write_outputs(
     tasks = file_tasks(repro, out, paper)
     animations: dict[str, Path] = {}
     if animate_robot is not None:
-        animations = {name: out / f"animation_{name}{preferred_suffix()}" for name in repro.runs}
+        names = [n for n in repro.runs if animated is None or n in animated]
+        animations = {name: out / f"animation_{name}{preferred_suffix()}" for name in names}
         tasks += [partial(_animation, p, n, animate_robot) for n, p in animations.items()]
     run_tasks(tasks, jobs, progress, shared=repro)
     figures = {stem: out / f"{stem}.png" for stem in FIGURES}

@@ -16,7 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from nnpid.errors import wrap_angle
-from nnpid.experiment import NOT_DISCRIMINATING, Evaluation, Reproduction, Spread
+from nnpid.experiment import (
+    BASELINE,
+    NOT_DISCRIMINATING,
+    Evaluation,
+    Reproduction,
+    Spread,
+    not_discriminating,
+)
 from nnpid.sim import Run
 from nnpid.trajectory.reference import Reference
 
@@ -237,20 +244,33 @@ def last_laps(evaluations: Mapping[str, Evaluation]) -> dict[str, float]:
 
 def discrimination(evaluations: Mapping[str, Evaluation]) -> str:
     """Plain sentences on whether the scenario tells controllers apart (last laps compared):
-    when every controller's max δ is within NOT_DISCRIMINATING× of feedforward alone."""
-    if "feedforward" not in evaluations:
+    when every controller's max δ is within NOT_DISCRIMINATING× of feedforward alone ("" without
+    feedforward or without another controller)."""
+    if BASELINE not in evaluations:
         return ""
-    ff = evaluations["feedforward"].metrics.max_position_error_m
-    last = last_laps(evaluations)
-    ratios = ", ".join(f"`{n}` {v / ff:.2g}×" for n, v in last.items())
-    k = NOT_DISCRIMINATING
-    if last and all(ff / k <= v <= ff * k for v in last.values()):
+    ff = evaluations[BASELINE].metrics.max_position_error_m
+    return against_feedforward(ff, last_laps(evaluations), "scenario", "max δ on the last lap",
+                               "Last-lap max δ")  # fmt: skip
+
+
+def against_feedforward(ff: float, others: Mapping[str, float], where: str, what: str,
+                        label: str) -> str:  # fmt: skip
+    """Plain sentences comparing the controllers' errors `others` (name -> m) with feedforward
+    alone's `ff` (m): that this `where` does not discriminate between controllers when they are
+    all within NOT_DISCRIMINATING× of it (experiment.not_discriminating), else the ratios.
+    `what` names the error inside a sentence, `label` at its start ("" without `others`)."""
+    if not others:
+        return ""
+    ratios = ", ".join(
+        f"`{n}` {v / ff:.2g}×" if ff > 0 else f"`{n}` {MISSING}" for n, v in others.items()
+    )
+    if not_discriminating(ff, others.values()):
         return (
-            "**This scenario does not discriminate between controllers.** Every controller's "
-            f"max δ on the last lap is within {k:g}× of feedforward alone (no feedback, "
+            f"**This {where} does not discriminate between controllers.** Every controller's "
+            f"{what} is within {NOT_DISCRIMINATING:g}× of feedforward alone (no feedback, "
             f"{fixed(ff * 1e3)} mm): {ratios}."
         )
-    return f"Last-lap max δ against feedforward alone ({fixed(ff * 1e3)} mm): {ratios}."
+    return f"{label} against feedforward alone ({fixed(ff * 1e3)} mm): {ratios}."
 
 
 SPREAD_COLUMNS = (
