@@ -572,7 +572,7 @@ def _wheels_step(
     pose[i, 2] += 2 * half
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def advance_serial(
     k0: Any, k1: Any, pose_d: Any, v_d: Any, om_d: Any, s_d: Any, dt: Any, periods: Any, kind: Any,
     pf: Any, pp: Any, scales: Any, noise: Any, slip: Any, gp: Any, ni: Any, nf: Any, sizes: Any,
@@ -591,7 +591,7 @@ def advance_serial(
         )  # fmt: skip
 
 
-@numba.njit(cache=True, error_model="numpy", parallel=True)
+@numba.njit(cache=True, error_model="numpy", parallel=True, nogil=True)
 def advance_parallel(
     k0: Any, k1: Any, pose_d: Any, v_d: Any, om_d: Any, s_d: Any, dt: Any, periods: Any, kind: Any,
     pf: Any, pp: Any, scales: Any, noise: Any, slip: Any, gp: Any, ni: Any, nf: Any, sizes: Any,
