@@ -193,7 +193,8 @@ def summary_tables(folder: Path) -> int:
 
 def test_bench_writes_every_output(finished: Path) -> None:
     assert {p.name for p in finished.iterdir()} == {
-        "results.csv", "summary.md", "report.html", "bench.json", "figures", ".nnpid.json"
+        "results.csv", "summary.md", "report.html", "bench.json", "config.toml", "figures",
+        ".nnpid.json",
     }  # fmt: skip
     page = (finished / "report.html").read_text()
     assert page.count('<img src="data:image/png;base64,') == 2  # the box plots, embedded

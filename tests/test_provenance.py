@@ -53,3 +53,22 @@ def test_a_trained_model_is_named_by_its_content(tmp_path: Path) -> None:
     assert "model_sha256" not in provenance(Config(), [])
     block = provenance(replace(Config(), model=str(model)), [])
     assert block["model_sha256"] == hashlib.sha256(model.read_bytes()).hexdigest()
+
+
+def test_a_bench_says_how_it_was_made_and_its_config_toml_runs_it_again(tmp_path: Path) -> None:
+    from nnpid.cli import main
+
+    (tmp_path / "c.toml").write_text("[pid_tv]\nzeta = 0.8\n")
+    args = ["--runs", "2", "--paths", "circle", "--disturbances", "nominal,offset",
+            "--controllers", "pid_tv", "--jobs", "1", "--quiet"]  # fmt: skip
+    first, again = tmp_path / "first", tmp_path / "again"
+    assert main(["bench", "--out", str(first), "--config", str(tmp_path / "c.toml"), *args]) == 0
+    block = json.loads((first / "bench.json").read_text())["provenance"]
+    assert block["command"].startswith(f"nnpid bench --out {first} --config ")
+    assert block["seed"] == 0 and block["config_file"] == "config.toml"
+    assert "## Provenance" not in (first / "summary.md").read_text()  # resumes compare it
+    assert "Provenance" in (first / "report.html").read_text()
+    assert load_config(first / "config.toml").pid_tv.zeta == 0.8
+    assert main(["bench", "--out", str(again), "--config", str(first / "config.toml"), *args]) == 0
+    assert (again / "results.csv").read_bytes() == (first / "results.csv").read_bytes()
+    assert (again / "config.toml").read_bytes() == (first / "config.toml").read_bytes()

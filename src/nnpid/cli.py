@@ -360,7 +360,7 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
 
     options = vars(args)
     command = options.pop("command")
-    if command in ("reproduce", "track"):
+    if command in ("reproduce", "track", "bench"):
         options["argv"] = argv  # for the provenance
     getattr(workflows, command)(**options)
     return 0

@@ -383,13 +383,15 @@ def bench(
     no_throughput: bool = False,
     executor: str = "local",
     address: str | None = None,
+    argv: Sequence[str] = (),
 ) -> list[dict[str, object]]:
     """`nnpid bench`: the comma lists of `controllers`, `paths` and `disturbances` of `suite`
     (default: all), `runs` seeded runs per cell, into `out`; returns the rows of results.csv.
     The units run on `executor` (executors.py: "local", `jobs` processes, default 1; "dask", a
     local cluster of `jobs` processes, default every core, or the scheduler at `address`).
     throughput: also measure the engine's throughput (no_throughput, the default, is kept for
-    old command lines)."""
+    old command lines). argv: the command line, for the provenance of bench.json and
+    report.html."""
     from nnpid.bench.runner import Bench, first_run, run_bench  # only the bench needs these
     from nnpid.bench.store import unfinished
     from nnpid.bench.suite import SUITES
@@ -446,8 +448,9 @@ def bench(
         total=total, unit="robot-step", unit_scale=True, desc="bench",
         disable=True if quiet else None,
     ) as bar, _kept_alive(bar):  # fmt: skip
+        made = provenance(cfg, list(argv)), config_toml(cfg)
         rows = run_bench(work, resolved, overwrite, pool, throughput, bar.update,
-                         partial(_writing, bar))  # fmt: skip
+                         partial(_writing, bar), made)  # fmt: skip
     if record is not None:
         with np.errstate(all="ignore"):
             record_run(record, first_run(work), cfg.robot)
@@ -456,7 +459,7 @@ def bench(
         baseline = sum(row["failed"] for row in rows if row["controller"] == BASELINE)
         of = f" ({baseline} of them {BASELINE}'s, the baseline)" if baseline else ""
         print(f"{len(rows)} runs, {failures} failed{of}; wrote {out}/ (report.html, summary.md, "
-              "results.csv, bench.json, figures)")  # fmt: skip
+              "results.csv, bench.json, config.toml, figures)")  # fmt: skip
         if record is not None:
             first = rows[0]
             print(f"wrote {record} (the run {first['scenario']} {first['controller']} seed "

@@ -285,12 +285,15 @@ def write_box_plots(
     return written
 
 
-def write_report(summary: Path, figures: Sequence[Path], path: Path) -> Path:
-    """report.html: summary.md with the box plots after it, embedded; tables sortable."""
+def write_report(summary: Path, figures: Sequence[Path], path: Path, notes: str = "") -> Path:
+    """report.html: summary.md with the box plots after it, embedded, then `notes` (markdown:
+    the provenance); tables sortable."""
     folder = path.parent
     names = [f.relative_to(folder).as_posix() for f in figures]
     boxes = "\n\n".join(f"![box plots, {f.stem}]({n})" for f, n in zip(figures, names, strict=True))
     markdown = summary.read_text() + "\n## Box plots\n\n" + boxes + "\n"
+    if notes:
+        markdown += "\n" + notes + "\n"
     title = markdown.splitlines()[0].lstrip("# ")
     return write_html(markdown, title, dict(zip(names, figures, strict=True)), path)
 

@@ -41,6 +41,7 @@ from nnpid.outdir import staged
 from nnpid.parallel import POLL_S
 from nnpid.plants.base import Plant, PlantFailure
 from nnpid.provenance import model_sha256
+from nnpid.report.outputs import provenance_markdown
 from nnpid.sim import Run, simulate
 from nnpid.trajectory.reference import Reference
 
@@ -226,10 +227,13 @@ def run_bench(
     throughput: bool,
     tick: Tick | None = None,
     writing: Callable[[int, int], None] | None = None,
+    made: tuple[dict[str, Any], str] | None = None,
 ) -> list[dict[str, Any]]:
     """Run (or finish) `bench` in `pool` and write its outputs into `out`; returns the rows of
     results.csv. `tick(robot_steps)` reports the simulation, then `writing(done, total)` each
-    output written (the throughput measurement, when asked for, counts as one).
+    output written (the throughput measurement, when asked for, counts as one). made: how the
+    bench was made, the provenance block (provenance.py) for bench.json and report.html, and
+    the effective configuration as TOML, written as config.toml.
 
     The caller has checked that `out` may be written (outdir.check_out_dir, which returns it
     resolved). `overwrite` allows replacing an earlier nnpid output folder there, and starting
@@ -238,16 +242,17 @@ def run_bench(
     with Store(out, bench.manifest(), overwrite) as store:
         results = execute(bench, store, pool, tick)
         rows = [row for result in results for row in result.rows]
-        _write(bench, rows, results, store, out, overwrite, pool, throughput, writing)
+        _write(bench, rows, results, store, out, overwrite, pool, throughput, writing, made)
         store.remove()
     return rows
 
 
 def _write(bench: Bench, rows: list[dict[str, Any]], results: list[UnitResult], store: Store,
            out: Path, overwrite: bool, pool: Pool, throughput: bool,
-           writing: Callable[[int, int], None] | None) -> None:  # fmt: skip
-    """results.csv, summary.md, the box plots, report.html and bench.json, all at once into
-    `out`; writing(done, total) after each."""
+           writing: Callable[[int, int], None] | None,
+           made: tuple[dict[str, Any], str] | None) -> None:  # fmt: skip
+    """results.csv, summary.md, the box plots, report.html and bench.json (and with `made`,
+    config.toml), all at once into `out`; writing(done, total) after each."""
     total = 4 + len(bench.disturbances) + throughput
     done = 0
 
@@ -266,6 +271,10 @@ def _write(bench: Bench, rows: list[dict[str, Any]], results: list[UnitResult], 
         "cpu_count": os.cpu_count(),
         "per_step_us": per_step_us(bench, results),
     }
+    notes = ""
+    if made is not None:
+        document["provenance"] = made[0]
+        notes = provenance_markdown(made[0])
     header = {"suite": suite.name, "version": suite.version, "runs": bench.runs,
               "seed": bench.seed, "settle_threshold": suite.settle_threshold,
               "failure_threshold": suite.failure_threshold}  # fmt: skip
@@ -282,7 +291,9 @@ def _write(bench: Bench, rows: list[dict[str, Any]], results: list[UnitResult], 
         wrote()
         (tmp / "figures").mkdir()
         boxes = write_box_plots(rows, tmp / "figures", wrote)
-        write_report(tmp / "summary.md", boxes, tmp / "report.html")
+        write_report(tmp / "summary.md", boxes, tmp / "report.html", notes)
         wrote()
         write_bench_json(document, tmp / "bench.json")
+        if made is not None:
+            (tmp / "config.toml").write_text(made[1])
         wrote()
