@@ -1,13 +1,15 @@
 """Instructions per control step of the exported C controller (issue 10 §1), with callgrind.
 
-    python benchmarks/export_instructions.py [--model model.json] [--steps 1000]
+    python benchmarks/export_instructions.py [--model model.json | --sizes 11-6-2] [--steps 1000]
 
 Compiles the generated C (gcc -std=c99 -O2) with a small driver that runs `--steps` steps of a
 moving error through `nnpid_controller_step` (the frozen network + feedforward + wheel limit)
 and `nnpid_teacher_step` (the PID-TV teacher), counts the instructions executed inside each with
 valgrind's callgrind (--toggle-collect), and prints them per step, in double and in float.
-Without --model, a random network of the default architecture (11-32-32-2, tanh) is used: the
-count depends on the architecture, not on the weights. One LTV-MPC step is timed in Python (its
+Without --model, a random network of `--sizes` (default: the default architecture 11-32-32-2;
+tanh hidden layers, linear output) is used: the count depends mostly on the architecture, a
+little on the weights (libm's tanh takes more or fewer instructions with its argument's size),
+so a trained model's figure is measured with --model. One LTV-MPC step is timed in Python (its
 OSQP solve is compiled C but its instruction count through the interpreter is not comparable)
 and reported as time per step beside the C controller's time per step on this machine.
 Needs gcc and valgrind (Debian: apt install valgrind).
@@ -64,9 +66,9 @@ int main(int argc, char **argv) {
 """
 
 
-def _random_model() -> Model:
+def _random_model(sizes: tuple[int, ...]) -> Model:
     rng = np.random.default_rng(0)
-    network = Mlp((11, 32, 32, 2), ("tanh", "tanh", "linear"))
+    network = Mlp(sizes, ("tanh",) * (len(sizes) - 2) + ("linear",))
     weights, biases = network.init(rng, 1)
     return Model(network, tuple(w[0] for w in weights), tuple(b[0] for b in biases),
                  np.zeros(11), np.ones(11), np.array([0.3, 2.0]), PidTvGains())  # fmt: skip
@@ -116,10 +118,12 @@ def _mpc_seconds_per_step(steps: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", type=Path, help="model.json (default: a random 11-32-32-2)")
+    parser.add_argument("--model", type=Path, help="model.json (default: a random network)")
+    parser.add_argument("--sizes", default="11-32-32-2", help="the random network's layer sizes")
     parser.add_argument("--steps", type=int, default=1000)
     args = parser.parse_args()
-    model = load_model(args.model) if args.model else _random_model()
+    sizes = tuple(int(n) for n in args.sizes.split("-"))
+    model = load_model(args.model) if args.model else _random_model(sizes)
     arch = "-".join(map(str, model.network.sizes))
     print(f"| C type | NN-PID step ({arch}) | PID-TV teacher step | NN-PID time/step |")
     print("|---|---|---|---|")

@@ -24,9 +24,9 @@ from nnpid.controllers.mlp import Mlp
 from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
 from nnpid.errors import robot_frame_error
-from nnpid.export.c_source import c_files
+from nnpid.export.c_source import anchor_bias, c_files
 from nnpid.export.onnx_graph import OPSET, to_onnx
-from nnpid.learning.model import Model, load_model
+from nnpid.learning.model import N_ERROR_INPUTS, Model, anchor, load_model
 from nnpid.robot import Robot
 from nnpid.trajectory.reference import Reference
 
@@ -167,6 +167,20 @@ def test_c_controller_equals_nn_pid_frozen_on_ten_thousand_states(
     raw, u_n = _inputs(model, 10_000, seed=4), np.zeros(2)
     forward = np.array([_forward(lib, x, u_n) for x in raw])
     np.testing.assert_allclose(forward, model.predict(raw), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_folded_anchor_bias_is_the_first_layer_on_the_anchor(name: str) -> None:
+    """The C evaluates the anchor's first layer as anchor_bias + W₁[:, 9:] x₀[9:] (its nine
+    constant inputs folded at export time): equal to W₁ x₀ + b₁ to rounding."""
+    model = MODELS[name]
+    x0 = model.normalise(anchor(_inputs(model, 10_000, seed=7)))
+    w = model.weights[0]
+    expected = x0 @ w.T + model.biases[0]
+    got = anchor_bias(model) + x0[:, N_ERROR_INPUTS:] @ w[:, N_ERROR_INPUTS:].T
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+    source = c_files(model, DT, ROBOT)["nnpid_controller.c"]
+    assert "layer(W1_FF, B1_ANCHOR, 2," in source  # the anchor multiplies 2 inputs, not 11
 
 
 def _forward(lib: ctypes.CDLL, x: np.ndarray, out: np.ndarray) -> np.ndarray:

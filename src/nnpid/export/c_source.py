@@ -7,6 +7,11 @@ teacher's u_max, V = V_d − u_1 and Ω = Ω_d − u_2 (eq. 9), then the robot's
 (:meth:`Robot.saturate`). `nnpid_teacher_step` is the PID-TV teacher itself (eq. 12) on the same
 state type, and `nnpid_network_forward` the network alone. All state lives in the caller's
 `nnpid_controller_t`; every other object is `static const` or on the stack.
+
+The anchor x₀ (zero error, rate and integral; learning/model.py `anchor`) has nine inputs that
+are constants after normalisation, so its first layer is folded at export time
+(:func:`anchor_bias`): b₁ + W₁[:, :9] x₀[:9] becomes one bias, and only the two feedforward
+columns W₁[:, 9:] are multiplied at run time (exact to rounding; docs/deploy.md).
 """
 
 from __future__ import annotations
@@ -29,6 +34,15 @@ def c_files(model: Model, dt: float, robot: Robot, real: str = "double") -> dict
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
     return {f"{PREFIX}.h": _header(model, real), f"{PREFIX}.c": _source(model, dt, robot, real)}
+
+
+def anchor_bias(model: Model) -> np.ndarray:
+    """The first layer's bias on the anchor x₀, its nine constant inputs folded in: b₁ + W₁[:, :9]
+    x₀[:9], x₀[:9] = -offset[:9] / scale[:9] (the normalised zeros). On x₀ the first layer's
+    pre-activation is this plus W₁[:, 9:] x₀[9:] (the normalised V_d, Ω_d)."""
+    constant = model.normalise(np.zeros(len(INPUTS)))[:N_ERROR_INPUTS]
+    bias: np.ndarray = model.biases[0] + model.weights[0][:, :N_ERROR_INPUTS] @ constant
+    return bias
 
 
 def _number(x: float) -> str:
@@ -89,13 +103,19 @@ def _source(model: Model, dt: float, robot: Robot, real: str) -> str:
     layers = []
     for m, (w, b) in enumerate(zip(model.weights, model.biases, strict=True), start=1):
         layers += [_array(f"W{m}", w.ravel(), real), _array(f"B{m}", b, real)]
+    layers += [  # the anchor's first layer: its nine constant inputs folded into a bias
+        _array("W1_FF", model.weights[0][:, N_ERROR_INPUTS:].ravel(), real),
+        _array("B1_ANCHOR", anchor_bias(model), real),
+    ]
     act = {"bipolar": f"tanh{f}(({real})0.5 * n)", "logistic": f"({real})1 / (1 + exp{f}(-n))",
            "tanh": f"tanh{f}(n)", "linear": "n"}  # fmt: skip
     buffers = ("a", "b")  # layer m reads one and writes the other
-    calls = "\n".join(
+    calls = "\n".join(  # after the first layer, which writes b
         f"    layer(W{m}, B{m}, {i}, {o}, {buffers[(m - 1) % 2]}, {buffers[m % 2]}, {m - 1});"
         for m, (i, o) in enumerate(zip(sizes[:-1], sizes[1:], strict=True), start=1)
+        if m > 1
     )
+    calls = calls or "    (void)a; /* one layer: the first is the output */"
     last = buffers[(len(sizes) - 1) % 2]
     cases = "\n".join(
         f"    case {k}: return {act[name]};" for k, name in enumerate(model.network.activations)
@@ -128,7 +148,6 @@ def _source(model: Model, dt: float, robot: Robot, real: str) -> str:
         if limit is not None
         else "    /* the robot has no wheel-speed limit (robot.max_wheel_speed absent) */"
     )
-    mask = [0.0] * N_ERROR_INPUTS + [1.0] * (len(INPUTS) - N_ERROR_INPUTS)
     constants = [
         f"#define DT (({real}){_number(dt)})",
         f"#define TAU_D (({real}){_number(gains.tau_d)})",
@@ -160,7 +179,6 @@ def _source(model: Model, dt: float, robot: Robot, real: str) -> str:
 {_array("IN_OFFSET", model.input_offset, real)}
 {_array("IN_SCALE", model.input_scale, real)}
 {_array("OUT_SCALE", model.output_scale, real)}
-{_array("ANCHOR", mask, real)}
 {_array("U_MAX", gains.u_max, real)}
 
 static nnpid_real_t activation(int k, nnpid_real_t n)
@@ -185,6 +203,7 @@ static void layer(const nnpid_real_t *w, const nnpid_real_t *b, int n_in, int n_
     }}
 }}
 
+/* The layers after the first, whose output is in b; y = the network's output. */
 static void network(nnpid_real_t a[WIDTH], nnpid_real_t b[WIDTH], nnpid_real_t y[2])
 {{
 {calls}
@@ -205,12 +224,14 @@ void nnpid_controller_init(nnpid_controller_t *c)
 
 void nnpid_network_forward(const double raw[{n_in}], double u_n[2])
 {{
-    nnpid_real_t a[WIDTH], b[WIDTH], a0[WIDTH], b0[WIDTH], y[2], y0[2];
+    nnpid_real_t x[{n_in}], a[WIDTH], b[WIDTH], a0[WIDTH], b0[WIDTH], y[2], y0[2];
     int i;
     for (i = 0; i < {n_in}; i++) {{
-        a[i] = (({real})raw[i] - IN_OFFSET[i]) / IN_SCALE[i];
-        a0[i] = (ANCHOR[i] * ({real})raw[i] - IN_OFFSET[i]) / IN_SCALE[i];
+        x[i] = (({real})raw[i] - IN_OFFSET[i]) / IN_SCALE[i];
     }}
+    layer(W1, B1, {n_in}, {sizes[1]}, x, b, 0);
+    /* x0 = x with the nine error inputs zeroed: those are folded into B1_ANCHOR */
+    layer(W1_FF, B1_ANCHOR, {n_in - N_ERROR_INPUTS}, {sizes[1]}, x + {N_ERROR_INPUTS}, b0, 0);
     network(a, b, y);
     network(a0, b0, y0);
     for (i = 0; i < 2; i++) {{
