@@ -11,11 +11,14 @@ state type, and `nnpid_network_forward` the network alone. All state lives in th
 The anchor x₀ (zero error, rate and integral; learning/model.py `anchor`) has nine inputs that
 are constants after normalisation, so its first layer is folded at export time
 (:func:`anchor_bias`): b₁ + W₁[:, :9] x₀[:9] becomes one bias, and only the two feedforward
-columns W₁[:, 9:] are multiplied at run time (exact to rounding; docs/deploy.md).
+columns' terms W₁[:, 9:] x[9:], which x and x₀ share, are computed at run time. The layers are
+unrolled at export time (one statement per unit, no loop). Both are exact to rounding
+(docs/deploy.md).
 """
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Iterable
 
 import numpy as np
@@ -43,6 +46,32 @@ def anchor_bias(model: Model) -> np.ndarray:
     constant = model.normalise(np.zeros(len(INPUTS)))[:N_ERROR_INPUTS]
     bias: np.ndarray = model.biases[0] + model.weights[0][:, :N_ERROR_INPUTS] @ constant
     return bias
+
+
+def _unrolled(model: Model) -> str:
+    """Eq. (8) on x (layer m's output h{m}) and on its anchor x₀ (g{m}), unrolled at export time:
+    one statement per unit, W_m row-major (n_out, n_in). In the first layer the feedforward
+    inputs' terms f = W₁[j, 9:] x[9:] are shared, x₀'s other nine are in B1_ANCHOR."""
+    sizes = model.network.sizes
+    n_in = sizes[0]
+    lines = []
+    for j in range(sizes[1]):
+        row = j * n_in
+        shared = " + ".join(f"W1[{row + i}] * x[{i}]" for i in range(N_ERROR_INPUTS, n_in))
+        error = "".join(f" + W1[{row + i}] * x[{i}]" for i in range(N_ERROR_INPUTS))
+        lines += [f"f = {shared};", f"h1[{j}] = activation(0, B1[{j}]{error} + f);",
+                  f"g1[{j}] = activation(0, B1_ANCHOR[{j}] + f);"]  # fmt: skip
+    for m in range(2, len(sizes)):
+        n_prev = sizes[m - 1]
+        for side in "hg":
+            for j in range(sizes[m]):
+                terms = "".join(f" + W{m}[{j * n_prev + i}] * {side}{m - 1}[{i}]"
+                                for i in range(n_prev))  # fmt: skip
+                lines.append(f"{side}{m}[{j}] = activation({m - 1}, B{m}[{j}]{terms});")
+    wrap = textwrap.TextWrapper(width=99, initial_indent="    ", subsequent_indent="        ",
+                                break_long_words=False, break_on_hyphens=False)  # fmt: skip
+    # a product is never split across lines (NUL: a non-breaking space while wrapping)
+    return "\n".join(wrap.fill(line.replace(" * ", "\0*\0")).replace("\0", " ") for line in lines)
 
 
 def _number(x: float) -> str:
@@ -99,24 +128,14 @@ def _source(model: Model, dt: float, robot: Robot, real: str) -> str:
     f = REALS[real]
     gains = model.teacher
     sizes = model.network.sizes
-    width = max(sizes)
     layers = []
     for m, (w, b) in enumerate(zip(model.weights, model.biases, strict=True), start=1):
         layers += [_array(f"W{m}", w.ravel(), real), _array(f"B{m}", b, real)]
-    layers += [  # the anchor's first layer: its nine constant inputs folded into a bias
-        _array("W1_FF", model.weights[0][:, N_ERROR_INPUTS:].ravel(), real),
-        _array("B1_ANCHOR", anchor_bias(model), real),
-    ]
+    layers.append(_array("B1_ANCHOR", anchor_bias(model), real))
     act = {"bipolar": f"tanh{f}(({real})0.5 * n)", "logistic": f"({real})1 / (1 + exp{f}(-n))",
            "tanh": f"tanh{f}(n)", "linear": "n"}  # fmt: skip
-    buffers = ("a", "b")  # layer m reads one and writes the other
-    calls = "\n".join(  # after the first layer, which writes b
-        f"    layer(W{m}, B{m}, {i}, {o}, {buffers[(m - 1) % 2]}, {buffers[m % 2]}, {m - 1});"
-        for m, (i, o) in enumerate(zip(sizes[:-1], sizes[1:], strict=True), start=1)
-        if m > 1
-    )
-    calls = calls or "    (void)a; /* one layer: the first is the output */"
-    last = buffers[(len(sizes) - 1) % 2]
+    last = len(sizes) - 1
+    buffers = ", ".join(f"h{m}[{n}], g{m}[{n}]" for m, n in enumerate(sizes[1:], start=1))
     cases = "\n".join(
         f"    case {k}: return {act[name]};" for k, name in enumerate(model.network.activations)
     )
@@ -173,7 +192,6 @@ def _source(model: Model, dt: float, robot: Robot, real: str) -> str:
 #include <math.h>
 
 {newline.join(constants)}
-#define WIDTH {width}
 
 {newline.join(layers)}
 {_array("IN_OFFSET", model.input_offset, real)}
@@ -189,28 +207,6 @@ static nnpid_real_t activation(int k, nnpid_real_t n)
     }}
 }}
 
-/* Eq. (8) for one layer: out = f_k(W in + b), W row-major (n_out, n_in). */
-static void layer(const nnpid_real_t *w, const nnpid_real_t *b, int n_in, int n_out,
-                  const nnpid_real_t *in, nnpid_real_t *out, int k)
-{{
-    int i, j;
-    for (i = 0; i < n_out; i++) {{
-        nnpid_real_t n = b[i];
-        for (j = 0; j < n_in; j++) {{
-            n += w[i * n_in + j] * in[j];
-        }}
-        out[i] = activation(k, n);
-    }}
-}}
-
-/* The layers after the first, whose output is in b; y = the network's output. */
-static void network(nnpid_real_t a[WIDTH], nnpid_real_t b[WIDTH], nnpid_real_t y[2])
-{{
-{calls}
-    y[0] = {last}[0];
-    y[1] = {last}[1];
-}}
-
 void nnpid_controller_init(nnpid_controller_t *c)
 {{
     int i;
@@ -224,18 +220,14 @@ void nnpid_controller_init(nnpid_controller_t *c)
 
 void nnpid_network_forward(const double raw[{n_in}], double u_n[2])
 {{
-    nnpid_real_t x[{n_in}], a[WIDTH], b[WIDTH], a0[WIDTH], b0[WIDTH], y[2], y0[2];
+    nnpid_real_t x[{n_in}], f, {buffers};
     int i;
     for (i = 0; i < {n_in}; i++) {{
         x[i] = (({real})raw[i] - IN_OFFSET[i]) / IN_SCALE[i];
     }}
-    layer(W1, B1, {n_in}, {sizes[1]}, x, b, 0);
-    /* x0 = x with the nine error inputs zeroed: those are folded into B1_ANCHOR */
-    layer(W1_FF, B1_ANCHOR, {n_in - N_ERROR_INPUTS}, {sizes[1]}, x + {N_ERROR_INPUTS}, b0, 0);
-    network(a, b, y);
-    network(a0, b0, y0);
+{_unrolled(model)}
     for (i = 0; i < 2; i++) {{
-        u_n[i] = (double)((y[i] - y0[i]) * OUT_SCALE[i]);
+        u_n[i] = (double)((h{last}[i] - g{last}[i]) * OUT_SCALE[i]);
     }}
 }}
 
