@@ -180,7 +180,7 @@ def test_folded_anchor_bias_is_the_first_layer_on_the_anchor(name: str) -> None:
     got = anchor_bias(model) + x0[:, N_ERROR_INPUTS:] @ w[:, N_ERROR_INPUTS:].T
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
     source = c_files(model, DT, ROBOT)["nnpid_controller.c"]
-    assert "g1[0] = activation(0, B1_ANCHOR[0] + f);" in source  # x₀'s 1st layer: no product
+    assert "g1[0] = B1_ANCHOR[0] + f;" in source  # x₀'s first layer: no product but f
 
 
 def _forward(lib: ctypes.CDLL, x: np.ndarray, out: np.ndarray) -> np.ndarray:

@@ -48,26 +48,31 @@ def anchor_bias(model: Model) -> np.ndarray:
     return bias
 
 
-def _unrolled(model: Model) -> str:
+def _unrolled(model: Model, act: dict[str, str]) -> str:
     """Eq. (8) on x (layer m's output h{m}) and on its anchor x₀ (g{m}), unrolled at export time:
-    one statement per unit, W_m row-major (n_out, n_in). In the first layer the feedforward
-    inputs' terms f = W₁[j, 9:] x[9:] are shared, x₀'s other nine are in B1_ANCHOR."""
+    one statement per unit's sum, W_m row-major (n_out, n_in), then one per unit's activation
+    (`act`: C with @ for the argument; none for a linear layer), so that no libm call sits in
+    the middle of a sum. In the first layer the feedforward inputs' terms f = W₁[j, 9:] x[9:]
+    are shared, x₀'s other nine are in B1_ANCHOR."""
     sizes = model.network.sizes
     n_in = sizes[0]
     lines = []
-    for j in range(sizes[1]):
-        row = j * n_in
-        shared = " + ".join(f"W1[{row + i}] * x[{i}]" for i in range(N_ERROR_INPUTS, n_in))
-        error = "".join(f" + W1[{row + i}] * x[{i}]" for i in range(N_ERROR_INPUTS))
-        lines += [f"f = {shared};", f"h1[{j}] = activation(0, B1[{j}]{error} + f);",
-                  f"g1[{j}] = activation(0, B1_ANCHOR[{j}] + f);"]  # fmt: skip
-    for m in range(2, len(sizes)):
+    for m, name in enumerate(model.network.activations, start=1):
         n_prev = sizes[m - 1]
-        for side in "hg":
-            for j in range(sizes[m]):
-                terms = "".join(f" + W{m}[{j * n_prev + i}] * {side}{m - 1}[{i}]"
-                                for i in range(n_prev))  # fmt: skip
-                lines.append(f"{side}{m}[{j}] = activation({m - 1}, B{m}[{j}]{terms});")
+        for j in range(sizes[m]):
+            row = j * n_prev
+            if m == 1:
+                shared = " + ".join(f"W1[{row + i}] * x[{i}]" for i in range(N_ERROR_INPUTS, n_in))
+                error = "".join(f" + W1[{row + i}] * x[{i}]" for i in range(N_ERROR_INPUTS))
+                lines += [f"f = {shared};", f"h1[{j}] = B1[{j}]{error} + f;",
+                          f"g1[{j}] = B1_ANCHOR[{j}] + f;"]  # fmt: skip
+                continue
+            for side in "hg":
+                terms = "".join(f" + W{m}[{row + i}] * {side}{m - 1}[{i}]" for i in range(n_prev))
+                lines.append(f"{side}{m}[{j}] = B{m}[{j}]{terms};")
+        if name != "linear":
+            lines += [f"{side}{m}[{j}] = {act[name].replace('@', f'{side}{m}[{j}]')};"
+                      for side in "hg" for j in range(sizes[m])]  # fmt: skip
     wrap = textwrap.TextWrapper(width=99, initial_indent="    ", subsequent_indent="        ",
                                 break_long_words=False, break_on_hyphens=False)  # fmt: skip
     # a product is never split across lines (NUL: a non-breaking space while wrapping)
@@ -132,13 +137,26 @@ def _source(model: Model, dt: float, robot: Robot, real: str) -> str:
     for m, (w, b) in enumerate(zip(model.weights, model.biases, strict=True), start=1):
         layers += [_array(f"W{m}", w.ravel(), real), _array(f"B{m}", b, real)]
     layers.append(_array("B1_ANCHOR", anchor_bias(model), real))
-    act = {"bipolar": f"tanh{f}(({real})0.5 * n)", "logistic": f"({real})1 / (1 + exp{f}(-n))",
-           "tanh": f"tanh{f}(n)", "linear": "n"}  # fmt: skip
+    act = {"bipolar": f"hyperbolic(({real})0.5 * @)", "logistic": f"({real})1 / (1 + exp{f}(-@))",
+           "tanh": "hyperbolic(@)"}  # fmt: skip
+    uses_tanh = any(name in ("bipolar", "tanh") for name in model.network.activations)
+    hyperbolic = (
+        f"""/* tanh(n) through one exp: within 4e-16 of libm's tanh in double (2e-7 in float),
+ * at about half its instructions. tanh(20) = 1 to 5e-18. */
+static nnpid_real_t hyperbolic(nnpid_real_t n)
+{{
+    if (fabs{f}(n) > 20) {{
+        return n > 0 ? 1 : -1;
+    }}
+    return 1 - 2 / (exp{f}(2 * n) + 1);
+}}
+
+"""
+        if uses_tanh
+        else ""
+    )
     last = len(sizes) - 1
     buffers = ", ".join(f"h{m}[{n}], g{m}[{n}]" for m, n in enumerate(sizes[1:], start=1))
-    cases = "\n".join(
-        f"    case {k}: return {act[name]};" for k, name in enumerate(model.network.activations)
-    )
     limit = robot.max_wheel_speed
     integral = (
         """    if (unclipped) {
@@ -199,15 +217,7 @@ def _source(model: Model, dt: float, robot: Robot, real: str) -> str:
 {_array("OUT_SCALE", model.output_scale, real)}
 {_array("U_MAX", gains.u_max, real)}
 
-static nnpid_real_t activation(int k, nnpid_real_t n)
-{{
-    switch (k) {{
-{cases}
-    default: return n;
-    }}
-}}
-
-void nnpid_controller_init(nnpid_controller_t *c)
+{hyperbolic}void nnpid_controller_init(nnpid_controller_t *c)
 {{
     int i;
     for (i = 0; i < 3; i++) {{
@@ -225,7 +235,7 @@ void nnpid_network_forward(const double raw[{n_in}], double u_n[2])
     for (i = 0; i < {n_in}; i++) {{
         x[i] = (({real})raw[i] - IN_OFFSET[i]) / IN_SCALE[i];
     }}
-{_unrolled(model)}
+{_unrolled(model, act)}
     for (i = 0; i < 2; i++) {{
         u_n[i] = (double)((h{last}[i] - g{last}[i]) * OUT_SCALE[i]);
     }}
