@@ -20,6 +20,7 @@ import onnxruntime
 import pytest
 
 from nnpid.cli import main
+from nnpid.config import load_config
 from nnpid.controllers.mlp import Mlp
 from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
@@ -183,6 +184,29 @@ def test_folded_anchor_bias_is_the_first_layer_on_the_anchor(name: str) -> None:
     assert "g1[0] = B1_ANCHOR[0] + f;" in source  # x₀'s first layer: no product but f
 
 
+def test_c_tanh_through_exp_is_within_4e_16_of_tanh(tmp_path: Path) -> None:
+    """The C's tanh is 1 - 2/(exp(2n) + 1) (±1 beyond |n| > 20): the same function as np.tanh
+    to a few units in the last place of 1, and NaN stays NaN (the step then refuses it)."""
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is not installed")
+    for file, text in c_files(MODELS["tanh"], DT, ROBOT).items():
+        (tmp_path / file).write_text(text)
+    (tmp_path / "probe.c").write_text(
+        '#include "nnpid_controller.c"\ndouble probe(double n) { return hyperbolic(n); }\n'
+    )
+    lib = tmp_path / "libprobe.so"
+    subprocess.run(["gcc", *CFLAGS, "-Wno-unused-function", "-shared", "-fPIC", "-o", str(lib),
+                    str(tmp_path / "probe.c"), "-lm"], check=True, capture_output=True)  # fmt: skip
+    probe = ctypes.CDLL(str(lib)).probe
+    probe.argtypes, probe.restype = [ctypes.c_double], ctypes.c_double
+    small = np.geomspace(1e-300, 1, 2_000)
+    edges = [20.0, -20.0, np.nextafter(20, 21), 1e300, -1e300, np.inf, -np.inf]
+    n = np.concatenate([np.linspace(-25, 25, 20_001), small, -small, edges])
+    got = np.array([probe(x) for x in n])
+    assert np.abs(got - np.tanh(n)).max() <= 4e-16
+    assert np.isnan(probe(float("nan")))
+
+
 def _forward(lib: ctypes.CDLL, x: np.ndarray, out: np.ndarray) -> np.ndarray:
     x = np.ascontiguousarray(x)
     lib.nnpid_network_forward(x.ctypes.data_as(DOUBLE), out.ctypes.data_as(DOUBLE))
@@ -262,3 +286,12 @@ def test_a_bad_model_file_is_one_line_exit_2(tmp_path: Path, capsys) -> None:
     err = capsys.readouterr().err
     assert err.startswith(f"error: {bad}: format_version") and err.count("\n") == 1
     assert not out.exists()
+
+
+def test_the_deploy_example_config_trains_the_small_network() -> None:
+    """examples/deploy_small.toml (docs/deploy.md): 11-4-2, more epochs; the rest the defaults."""
+    config = load_config(Path(__file__).parents[1] / "examples" / "deploy_small.toml")
+    train = config.train
+    assert (train.hidden, train.activations) == ((4,), ("tanh", "linear"))
+    assert (train.epochs, train.patience) == (80, 12)
+    assert train.paths == type(train)().paths  # the default data set
