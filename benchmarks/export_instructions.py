@@ -7,9 +7,10 @@ moving error through `nnpid_controller_step` (the frozen network + feedforward +
 and `nnpid_teacher_step` (the PID-TV teacher), counts the instructions executed inside each with
 valgrind's callgrind (--toggle-collect), and prints them per step, in double and in float.
 Without --model, a random network of `--sizes` (default: the default architecture 11-32-32-2;
-tanh hidden layers, linear output) is used: the count depends mostly on the architecture, a
-little on the weights (libm's tanh takes more or fewer instructions with its argument's size),
-so a trained model's figure is measured with --model. One LTV-MPC step is timed in Python (its
+tanh hidden layers, linear output) is used: the count depends on the architecture, and a
+little on the weights (the C's tanh skips its exp where |n| > 20; libm's tanh, used before,
+took more or fewer instructions with its argument's size), so a trained model's figure is
+measured with --model (docs/deploy.md). One LTV-MPC step is timed in Python (its
 OSQP solve is compiled C but its instruction count through the interpreter is not comparable)
 and reported as time per step beside the C controller's time per step on this machine.
 Needs gcc and valgrind (Debian: apt install valgrind).
