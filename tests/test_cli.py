@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -13,6 +14,7 @@ import pytest
 from nnpid.cli import main
 from nnpid.config import Config
 from nnpid.experiment import run_experiment
+from nnpid.recording import read_recording
 
 FILES = {
     "metrics.json", "trajectory.csv", "table3.csv", "table3.md", "report.html", "report.md",
@@ -44,8 +46,21 @@ def assert_the_network_drove(nn: dict[str, float | None]) -> None:
 @pytest.fixture(scope="module")
 def reproduced(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("repro") / "paper"
-    assert main(["reproduce", "--out", str(out), "--quiet", "--jobs", "2"]) == 0
+    record = out.parent / "pid_tv.mcap"
+    assert main(["reproduce", "--out", str(out), "--quiet", "--jobs", "2", "--record",
+                 str(record)]) == 0  # fmt: skip
     return out
+
+
+def test_reproduce_records_pid_tvs_run_not_the_baselines(reproduced: Path) -> None:
+    """docs/recording.md: reproduce --record writes pid_tv's run (its list starts with the
+    feedforward baseline), the true pose of every lap."""
+    recording = read_recording(reproduced.parent / "pid_tv.mcap")
+    with (reproduced / "run_pid_tv.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    xy = np.array([[float(r["x_m"]), float(r["y_m"])] for r in rows])
+    assert len(recording.pose) == len(xy) and np.abs(xy).max() > 1  # every lap of a 14.6 m path
+    np.testing.assert_allclose(recording.pose[:, :2], xy, atol=1e-12)
 
 
 def test_reproduce_writes_every_output(reproduced: Path) -> None:

@@ -348,14 +348,17 @@ def _experiment(
                       animate_robot=config.robot if animate else None,
                       animated=None if command == "reproduce" else controllers)  # fmt: skip
         progress.close()
+        # --record: the first controller other than the baseline (reproduce's list starts with
+        # it), the baseline itself when it is the only one
+        recorded = next((c for c in controllers if c != BASELINE), controllers[0])
         if record is not None:
-            record_run(record, repro.runs[controllers[0]], config.robot)
+            record_run(record, repro.runs[recorded], config.robot)
     if not quiet:
         paper = command == "reproduce" or (points is not None and is_paper_path(points))
         print(summary(repro, paper))
         print(f"wrote {out}/ (report.html, metrics.json, figures, CSVs)")
         if record is not None:
-            print(f"wrote {record} (the run of {controllers[0]}, docs/recording.md)")
+            print(f"wrote {record} (the run of {recorded}, docs/recording.md)")
     return repro
 
 
