@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -115,6 +116,16 @@ def test_the_rule_is_two_sided_and_needs_another_controller() -> None:
     assert discrimination(_evaluations(0.010)) == ""  # feedforward alone: nothing to compare
     assert discrimination({k: v for k, v in _evaluations(0.01, x=0.01).items()
                            if not k.startswith("feedforward")}) == ""  # fmt: skip
+
+
+def test_a_failed_or_unscored_error_is_no_evidence_of_not_discriminating() -> None:
+    """A run that lost the path (or was not scored) has an infinite or NaN error: no ratio and
+    no "does not discriminate", even when every error is infinite."""
+    for ff, others in [(math.inf, [math.inf]), (1.0, [math.inf, 1.0]), (math.nan, [1.0]),
+                       (0.0, [0.0]), (1.0, [math.nan])]:  # fmt: skip
+        assert not not_discriminating(ff, others), (ff, others)
+    text = discrimination(_evaluations(math.inf, pid_tv=0.006, nn_pid=math.inf))
+    assert NOT not in text and "`pid_tv` —, `nn_pid` —." in text and "nan" not in text
 
 
 def _bench_rows(cell: str, finals: dict[str, list[float]]) -> list[dict[str, Any]]:

@@ -37,6 +37,8 @@ def assert_the_network_drove(run: Run, min_share: float, max_clipped: float) -> 
     clipped = float(np.mean(run.extra["clipped"]))
     assert share > min_share, f"median teacher share {share:.3g}: the teacher drove"
     assert clipped < max_clipped, f"the supervisor clipped {clipped:.1%} of the steps"
+    # a network stuck at zero output has share 1 too: then the feedforward alone drove
+    assert np.abs(run.extra["u_n"]).max() > 1e-7, "the network commanded nothing"
 
 
 @pytest.fixture(params=[*controller_names(), "nn_pid_teacher"])

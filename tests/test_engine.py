@@ -160,12 +160,14 @@ def test_engine_equals_the_oracle_for_every_disturbance(name: str, disturbance: 
     _assert_equal(*_both(name, disturbance, 3))
 
 
-RUNAWAY = {"robot", "robot_ff"}
-"""NnPidConfig()'s unbounded "robot" networks, displaced: their training runs away (weights of
-10³, saturated neurons), which amplifies the two paths' different rounding of the first steps
-(1e-17) about tenfold every four steps, until the weights settle. Measured on an AMD EPYC (AVX2,
-FMA): weights 3.2e-10 (robot_ff) and 3.8e-11 (robot) apart relatively, while the closed loop
-(poses, commands, costs) stays within 4e-12, so only the weights get 1e-8."""
+RUNAWAY = {"robot", "robot_ff", "teacher", "no_integral"}
+"""The configurations that train NnPidConfig()'s robot-input networks (unscaled targets, weights
+growing to about 8): the two paths round the first steps differently (1e-17), and the training
+amplifies that, four to five times every four steps, until the weights settle (about step 45).
+Measured on an AMD EPYC (AVX2, FMA), the weights' largest difference: robot_ff 3.2e-10, teacher
+9.6e-11, no_integral 4.9e-11, robot 3.8e-11 (absolute), at or near the 1e-10 bound, while the
+closed loop (poses, commands, costs) stays within 3e-12 and the other configurations' weights
+within 3e-12: so these four compare their weights to 1e-8, everything else to 1e-10."""
 
 
 @pytest.mark.parametrize("name", sorted(set(NN_CONFIGS) - {"nn_pid", "nn_pid_paper"}))

@@ -404,7 +404,8 @@ def test_warm_start_through_the_command_line(trained: Path, tmp_path: Path) -> N
 
 def test_bench_with_a_model_has_nn_pid_frozen_rows(trained: Path, tmp_path: Path) -> None:
     """bench --model: nn_pid_frozen runs in every cell (beside pid_tv here), as the model, not
-    as the teacher: its errors differ from pid_tv's (the tiny fixture model tracks badly)."""
+    as the teacher nor as the feedforward baseline that runs beside it: its errors differ from
+    both (the tiny fixture model tracks badly)."""
     out = tmp_path / "bench"
     code = main(["bench", "--out", str(out), "--runs", "1", "--paths", "circle",
                  "--disturbances", "nominal,offset", "--controllers", "pid_tv,nn_pid_frozen",
@@ -415,4 +416,5 @@ def test_bench_with_a_model_has_nn_pid_frozen_rows(trained: Path, tmp_path: Path
                  for r in csv.DictReader(f) if r["path"] == "circle"}  # fmt: skip
     for disturbance in ("nominal", "offset"):
         frozen = delta[(disturbance, "nn_pid_frozen")]
-        assert np.isfinite(frozen) and frozen != delta[(disturbance, "pid_tv")], disturbance
+        others = (delta[(disturbance, "pid_tv")], delta[(disturbance, "feedforward")])
+        assert np.isfinite(frozen) and frozen not in others, disturbance

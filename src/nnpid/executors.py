@@ -107,7 +107,8 @@ def _dask(jobs: int | None, address: str | None) -> Iterator[Pool]:
 
 class _AsWorker(Executor):
     """Dask's executor, each task run as a pool worker's (:func:`nnpid.parallel.as_worker`): a
-    Dask worker here has one thread, so the engine keeps to its serial kernel there instead of
+    Dask worker of nnpid's local cluster has one thread (give a remote one one thread per
+    core), so the engine keeps to its serial kernel there instead of
     spreading every task over every core of the machine."""
 
     def __init__(self, dask: Executor) -> None:

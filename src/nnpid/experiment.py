@@ -13,6 +13,7 @@ disturbance: a scenario where feedforward alone fails, so it tells controllers a
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
@@ -51,10 +52,13 @@ def with_baseline(controllers: Sequence[str]) -> tuple[str, ...]:
 def not_discriminating(feedforward: float, others: Iterable[float]) -> bool:
     """Whether the controllers' errors `others` (at least one) are all within
     NOT_DISCRIMINATING× of feedforward alone's, `feedforward` (either side): then what is
-    measured does not tell the controllers apart."""
-    values = list(others)
+    measured does not tell the controllers apart. An error that is not finite and positive (a
+    run that failed or was not scored, or exactly 0) is no evidence either way: then False."""
+    values = [feedforward, *others]
     k = NOT_DISCRIMINATING
-    return bool(values) and all(feedforward / k <= v <= feedforward * k for v in values)
+    if len(values) < 2 or not all(math.isfinite(v) and v > 0 for v in values):
+        return False
+    return all(feedforward / k <= v <= feedforward * k for v in values[1:])
 
 
 @dataclass(frozen=True)

@@ -261,9 +261,11 @@ def against_feedforward(ff: float, others: Mapping[str, float], where: str, what
     `what` names the error inside a sentence, `label` at its start ("" without `others`)."""
     if not others:
         return ""
-    ratios = ", ".join(
-        f"`{n}` {v / ff:.2g}×" if ff > 0 else f"`{n}` {MISSING}" for n, v in others.items()
-    )
+
+    def ratio(v: float) -> str:  # a failed or unscored run (∞, NaN) has no ratio
+        return f"{v / ff:.2g}×" if 0 < ff < math.inf and math.isfinite(v) else MISSING
+
+    ratios = ", ".join(f"`{n}` {ratio(v)}" for n, v in others.items())
     if not_discriminating(ff, others.values()):
         return (
             f"**This {where} does not discriminate between controllers.** Every controller's "
