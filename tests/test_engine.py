@@ -7,6 +7,7 @@ with the very same law.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import replace
 
 import numpy as np
@@ -22,6 +23,7 @@ from nnpid.controllers.nn_pid import NnPid, NnPidConfig, online_variant, paper_v
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
 from nnpid.controllers.pure_pursuit import RegulatedPurePursuit, RppParams
 from nnpid.engine import cache, loop
+from nnpid.engine import kernels as K
 from nnpid.learning.model import INPUTS, Model
 from nnpid.parallel import run_tasks
 from nnpid.plants.disturbances import (
@@ -197,6 +199,29 @@ def test_the_parallel_driver_equals_the_serial_one(monkeypatch: pytest.MonkeyPat
                         n_robots=5, seed=7)  # fmt: skip
     for field in ("pose", "v", "omega", "wheel"):
         np.testing.assert_array_equal(getattr(parallel, field), getattr(serial, field))
+
+
+def test_threads_run_the_parallel_kernel_one_at_a_time(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The kernels release the GIL; two threads launching the parallel one at once would break
+    numba's workqueue layer, so it runs under a lock (the serial one does not need it)."""
+    kernel, held = K.advance_parallel, []
+
+    def checked(*args: object) -> None:
+        held.append(loop._PARALLEL.locked())
+        kernel(*args)
+
+    monkeypatch.setattr(loop, "PARALLEL_FROM", 2)
+    monkeypatch.setattr(K, "advance_parallel", checked)
+    monkeypatch.setattr(loop, "announce", lambda dispatcher: None)  # a plain function here
+    poses: list[np.ndarray] = []
+    threads = [threading.Thread(target=lambda: poses.append(_paper_network_pose(None, None)))
+               for _ in range(2)]  # fmt: skip
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert held and all(held) and not loop._PARALLEL.locked()
+    np.testing.assert_array_equal(poses[0], poses[1])
 
 
 def _paper_network_pose(shared: object, tick: object) -> np.ndarray:

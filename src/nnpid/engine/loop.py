@@ -17,7 +17,9 @@ at most once and nested in the order of ``COMBINED_ORDER``.
 
 from __future__ import annotations
 
+import threading
 from collections import deque
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,6 +63,7 @@ PARALLEL_FROM = 256  # robots from which the kernel spreads them over the cores
 # from a process that ran the parallel kernel must not run it (numba's GNU OpenMP layer is not
 # fork-safe: it terminates such a child, or with a Python SIGTERM handler skips the loop).
 _EXCITATION_NUMBERS = 4_000_000  # pre-drawn excitation normals per kernel call, at most
+_PARALLEL = threading.Lock()  # one parallel kernel at a time in a process (see `run`)
 
 
 @dataclass
@@ -300,22 +303,26 @@ def run(
     state = (pose, np.zeros((m, 2)), np.zeros((m, 2)), _controller_state(ctl, m), controller.params)
     n_updates = ctl.n_updates_ if isinstance(ctl, NnPid) else 0
     chunk = n if n_exc == 0 else max(1, _EXCITATION_NUMBERS // (m * n_exc * 9))
-    advance = K.advance_parallel if m >= PARALLEL_FROM and not in_worker() else K.advance_serial
+    parallel = m >= PARALLEL_FROM and not in_worker()
+    advance = K.advance_parallel if parallel else K.advance_serial
     announce(advance)
-    for k0 in range(0, n, chunk):
-        k1 = min(n, k0 + chunk)
-        if n_exc:
-            exc = ctl.rng_.normal(size=(k1 - k0, m, n_exc, 9))  # type: ignore[union-attr]
-        else:
-            exc = np.zeros((0, m, 1, 9))
-        advance(
-            k0, k1, pose_d, v_d, omega_d, s_d, dt, periods, controller.kind, plant.flags,
-            plant.floats, plant.scales, noise, slip, controller.gains, controller.ints,
-            controller.floats, controller.sizes, controller.activations, controller.offset,
-            controller.scale, exc, n_updates, *state, rec["pose"], rec["cmd"], rec["wheel"],
-            rec["u_m"], rec["x"], rec["u_n"], rec["u"], rec["cost"], rec["clipped"],
-            rec["params"], rec["index"], rec["rpp"],
-        )  # fmt: skip
+    # The kernels release the GIL (progress bars redraw meanwhile), so two threads could launch
+    # the parallel one at once, which numba's workqueue threading layer does not survive.
+    with _PARALLEL if parallel else nullcontext():
+        for k0 in range(0, n, chunk):
+            k1 = min(n, k0 + chunk)
+            if n_exc:
+                exc = ctl.rng_.normal(size=(k1 - k0, m, n_exc, 9))  # type: ignore[union-attr]
+            else:
+                exc = np.zeros((0, m, 1, 9))
+            advance(
+                k0, k1, pose_d, v_d, omega_d, s_d, dt, periods, controller.kind, plant.flags,
+                plant.floats, plant.scales, noise, slip, controller.gains, controller.ints,
+                controller.floats, controller.sizes, controller.activations, controller.offset,
+                controller.scale, exc, n_updates, *state, rec["pose"], rec["cmd"], rec["wheel"],
+                rec["u_m"], rec["x"], rec["u_n"], rec["u"], rec["cost"], rec["clipped"],
+                rec["params"], rec["index"], rec["rpp"],
+            )  # fmt: skip
     extra = _telemetry(controller, rec) if telemetry else {}
     _write_back(controller, state[3], n, extra)
     _plant_back(plant, state, rec["cmd"], rec["wheel"], noise)
