@@ -12,6 +12,7 @@ import json
 import shutil
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -184,9 +185,9 @@ def test_folded_anchor_bias_is_the_first_layer_on_the_anchor(name: str) -> None:
     assert "g1[0] = B1_ANCHOR[0] + f;" in source  # x₀'s first layer: no product but f
 
 
-def test_c_tanh_through_exp_is_within_4e_16_of_tanh(tmp_path: Path) -> None:
-    """The C's tanh is 1 - 2/(exp(2n) + 1) (±1 beyond |n| > 20): the same function as np.tanh
-    to a few units in the last place of 1, and NaN stays NaN (the step then refuses it)."""
+def test_c_tanh_through_expm1_is_tanh_to_a_few_ulp(tmp_path: Path) -> None:
+    """The C's tanh is e / (e + 2), e = expm1(2n) (±1 beyond |n| > 20): np.tanh to a few units
+    in the last place, absolutely and relatively (near 0 too), and NaN stays NaN."""
     if shutil.which("gcc") is None:
         pytest.skip("gcc is not installed")
     for file, text in c_files(MODELS["tanh"], DT, ROBOT).items():
@@ -204,7 +205,23 @@ def test_c_tanh_through_exp_is_within_4e_16_of_tanh(tmp_path: Path) -> None:
     n = np.concatenate([np.linspace(-25, 25, 20_001), small, -small, edges])
     got = np.array([probe(x) for x in n])
     assert np.abs(got - np.tanh(n)).max() <= 4e-16
+    exact = np.tanh(n) != 0
+    assert (np.abs(got - np.tanh(n))[exact] / np.abs(np.tanh(n))[exact]).max() <= 1e-15
     assert np.isnan(probe(float("nan")))
+
+
+def test_c_stops_the_robot_when_the_network_overflows(tmp_path: Path) -> None:
+    """Finite inputs so large that the network's sums overflow (inf - inf = NaN): out = (0, 0)
+    and NNPID_NOT_FINITE (-2), never a NaN command."""
+    fine = replace(MODELS["tanh"], input_scale=np.full(11, 1e-3))  # 1e306 m becomes ∞
+    lib = _library(fine, tmp_path)
+    state, out = _State(), np.full(2, 7.0)
+    lib.nnpid_controller_init(ctypes.byref(state))
+    huge = np.array([1e306, -1e306, 1e306])
+    flags = lib.nnpid_controller_step(ctypes.byref(state), huge.ctypes.data_as(DOUBLE),
+                                      ctypes.c_double(0.3), ctypes.c_double(0.0),
+                                      out.ctypes.data_as(DOUBLE))  # fmt: skip
+    assert flags == -2 and np.all(out == 0.0)
 
 
 def _forward(lib: ctypes.CDLL, x: np.ndarray, out: np.ndarray) -> np.ndarray:

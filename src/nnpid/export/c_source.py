@@ -110,6 +110,8 @@ typedef struct {{
 #define NNPID_U_CLIPPED 1      /* u_n exceeded u_max and was clipped */
 #define NNPID_WHEEL_LIMITED 2  /* the wheel-speed limit scaled (V, Omega) down */
 #define NNPID_BAD_INPUT (-1)   /* a non-finite input: out = (0, 0), the state is unchanged */
+#define NNPID_NOT_FINITE (-2)  /* the network's output is not finite (an input so large that
+                                  its sums overflow): out = (0, 0) */
 
 void nnpid_controller_init(nnpid_controller_t *c);
 
@@ -141,14 +143,17 @@ def _source(model: Model, dt: float, robot: Robot, real: str) -> str:
            "tanh": "hyperbolic(@)"}  # fmt: skip
     uses_tanh = any(name in ("bipolar", "tanh") for name in model.network.activations)
     hyperbolic = (
-        f"""/* tanh(n) through one exp: within 4e-16 of libm's tanh in double (2e-7 in float),
- * at about half its instructions. tanh(20) = 1 to 5e-18. */
+        f"""/* tanh(n) = e / (e + 2) with e = exp(2n) - 1 through one expm1: within a few units in
+ * the last place of libm's tanh, relatively too (near 0 as well), at fewer instructions.
+ * tanh(20) = 1 to 8.5e-18. */
 static nnpid_real_t hyperbolic(nnpid_real_t n)
 {{
+    nnpid_real_t e;
     if (fabs{f}(n) > 20) {{
         return n > 0 ? 1 : -1;
     }}
-    return 1 - 2 / (exp{f}(2 * n) + 1);
+    e = expm1{f}(2 * n);
+    return e / (e + 2);
 }}
 
 """
@@ -273,12 +278,17 @@ static int start(nnpid_controller_t *c, const double error_robot[3], double v_d,
 }}
 
 /* Clip u to u_max, grow the integral while free (PidStates.integrate), apply eq. (9) and the
- * wheel limit. */
+ * wheel limit; a non-finite u sets out = (0, 0) and returns NNPID_NOT_FINITE. */
 static int finish(nnpid_controller_t *c, const nnpid_real_t e[3], const double u_n[2],
                   double v_d, double omega_d, double out[2])
 {{
     int i, unclipped = 1, flags = 0;
     nnpid_real_t u[2], v, w;
+    if (!(isfinite(u_n[0]) && isfinite(u_n[1]))) {{
+        out[0] = 0;
+        out[1] = 0;
+        return NNPID_NOT_FINITE;
+    }}
     for (i = 0; i < 2; i++) {{
         nnpid_real_t x = (nnpid_real_t)u_n[i];
         u[i] = x < -U_MAX[i] ? -U_MAX[i] : (x > U_MAX[i] ? U_MAX[i] : x);
