@@ -79,8 +79,11 @@ def test_the_bench_bar_turns_into_a_count_of_files_written() -> None:
     stream = io.StringIO()
     bar = tqdm(total=10_000, unit="robot-step", unit_scale=True, desc="bench", file=stream)
     bar.update(10_000)
+    started, drawn = bar.start_t, len(stream.getvalue())
     for done in range(4):
         workflows._writing(bar, done, 3)
     assert (bar.desc, bar.n, bar.total, bar.unit) == ("writing", 3, 3, "file")
+    assert bar.start_t == started  # the bar's clock times the whole bench
     bar.close()
-    assert "writing" in stream.getvalue() and "3/3" in stream.getvalue()
+    text = stream.getvalue()[drawn:]
+    assert "writing" in text and "3/3" in text and "robot-step" not in text

@@ -114,10 +114,12 @@ def _writing(bar: tqdm, done: int, total: int) -> None:
     """The bench's bar, once its simulation is done, counting the outputs written."""
     if bar.disable:
         return
-    if bar.desc != "writing":
-        bar.reset(total=total)
+    if bar.desc != "writing":  # its clock keeps the bench's time: simulation and writing
         bar.set_description_str("writing", refresh=False)
         bar.unit, bar.unit_scale = "file", False
+        started = bar.start_t
+        bar.reset(total=total)
+        bar.start_t = started
     bar.update(done - bar.n)
 
 
@@ -328,7 +330,8 @@ def _experiment(
         work += robot_laps(replace(config, plant=PlantConfig()), controllers, False)
     # timing errors and the work budget surface here, before any simulation
     with _input(str(source)):
-        config.reference(curve, work, f"laps = {config.laps}, {len(controllers)} controllers")
+        runs = len(with_baseline(controllers))  # the feedforward baseline runs too
+        config.reference(curve, work, f"laps = {config.laps}, {runs} controllers")
     # An unwritable --out fails now, when the staging folder is made.
     with _Progress(not quiet) as progress, staged(resolved, overwrite, command) as tmp:
         progress("simulating", 0, 1)  # the bar runs while the controllers are set up

@@ -10,7 +10,8 @@ So the command of step k never contains the teacher's answer for step k: what dr
 is what the network predicted (test_controllers pins this down).
 
 Modes: "online" (the paper's: the network drives and learns), "teacher" (the PID-TV drives, the
-network learns), "frozen" (the network drives, no updates, no teacher).
+network learns), "frozen" (the network drives, no updates; the teacher only keeps the error
+rate and integral that are the "model" inputs).
 
 Supervisor (optional, `trust_region`): u = u_m + clip(u_n - u_m, -ε, ε). It truly bounds the
 applied command to within ε of the teacher's for the same state; telemetry reports on which
