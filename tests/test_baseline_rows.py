@@ -1,5 +1,5 @@
 """Issue 8 §1: every report and bench has a `feedforward` row (V_d, Ω_d only, no feedback), and
-says plainly when every controller is within 2× of it (experiment.NOT_DISCRIMINATING)."""
+says plainly when every controller is within 2× of it (baseline.NOT_DISCRIMINATING)."""
 
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ import pytest
 
 import nnpid.tuning.study as study
 from nnpid import workflows
+from nnpid.baseline import NOT_DISCRIMINATING, not_discriminating, with_baseline
 from nnpid.bench.report import write_summary
 from nnpid.cli import main
-from nnpid.experiment import NOT_DISCRIMINATING, not_discriminating, with_baseline
 from nnpid.report.tables import discrimination
 
 SQUARE = "x,y\n0,0\n1,0\n1,1\n0,1\n0,0\n"

@@ -13,14 +13,14 @@ disturbance: a scenario where feedforward alone fails, so it tells controllers a
 
 from __future__ import annotations
 
-import math
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import partial
 
 import numpy as np
 
+from nnpid.baseline import with_baseline
 from nnpid.config import Config, PlantConfig, ReferenceConfig
 from nnpid.controllers.base import Controller
 from nnpid.controllers.feedforward import Feedforward
@@ -39,26 +39,6 @@ from nnpid.trajectory.reference import Reference
 DISCRIMINATING_OFFSET = (0.1, 0.2)
 DISCRIMINATING_DISTURBANCE = "combined"
 SEEDS = tuple(range(10))  # the seeds every spread is taken over, counted from config.seed
-NOT_DISCRIMINATING = 2.0  # every controller within this factor of feedforward: says nothing
-BASELINE = "feedforward"  # the trivial baseline (V_d, Ω_d, no feedback): in every report and bench
-
-
-def with_baseline(controllers: Sequence[str]) -> tuple[str, ...]:
-    """`controllers` and, after them, the trivial baseline feedforward (unless named): what every
-    report and bench runs, so that a reader sees what feedback adds."""
-    return (*controllers, BASELINE) if BASELINE not in controllers else tuple(controllers)
-
-
-def not_discriminating(feedforward: float, others: Iterable[float]) -> bool:
-    """Whether the controllers' errors `others` (at least one) are all within
-    NOT_DISCRIMINATING× of feedforward alone's, `feedforward` (either side): then what is
-    measured does not tell the controllers apart. An error that is not finite and positive (a
-    run that failed or was not scored, or exactly 0) is no evidence either way: then False."""
-    values = [feedforward, *others]
-    k = NOT_DISCRIMINATING
-    if len(values) < 2 or not all(math.isfinite(v) and v > 0 for v in values):
-        return False
-    return all(feedforward / k <= v <= feedforward * k for v in values[1:])
 
 
 @dataclass(frozen=True)

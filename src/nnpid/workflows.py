@@ -22,15 +22,10 @@ from typing import TYPE_CHECKING, Literal, ParamSpec, TypeVar
 import numpy as np
 from tqdm import tqdm
 
+from nnpid.baseline import BASELINE, with_baseline
 from nnpid.config import Config, PlantConfig, load_config
 from nnpid.controllers.registry import controller_names, model_controllers
-from nnpid.experiment import (
-    BASELINE,
-    Reproduction,
-    robot_laps,
-    run_experiment,
-    with_baseline,
-)
+from nnpid.experiment import Reproduction, robot_laps, run_experiment
 from nnpid.failures import BadInput, RunFailed
 from nnpid.learning.model import load_model
 from nnpid.outdir import check_out_dir, resolve_out, staged
@@ -239,15 +234,16 @@ def _names(option: str, text: str | None, valid: Sequence[str]) -> tuple[str, ..
 def _bench_controllers(text: str | None, suite: Sequence[str], config: Config) -> tuple[str, ...]:
     """--controllers of a bench: the suite's, and with --model those that need a trained model
     (without it, naming one is refused as it is by nnpid track: it needs --model); then
-    feedforward, the baseline every bench runs, unless named (experiment.with_baseline)."""
-    if config.model is None:
-        named = {n.strip() for n in (text or "").split(",")}
-        for name in model_controllers():
-            if name in named:
-                raise BadInput(f"--controllers: {name} needs a trained model (--model FILE from "
-                               "nnpid train)")  # fmt: skip
-        return with_baseline(_names("--controllers", text, suite))
-    return with_baseline(_names("--controllers", text, (*suite, *model_controllers())))
+    feedforward, the baseline every bench runs, unless named (baseline.with_baseline)."""
+    valid = (*suite, *model_controllers())
+    if text is None:
+        return with_baseline(valid if config.model else tuple(suite))
+    names = _names("--controllers", text, valid)
+    needing = [n for n in names if n in model_controllers()]
+    if needing and config.model is None:
+        raise BadInput(f"--controllers: {needing[0]} needs a trained model (--model FILE from "
+                       "nnpid train)")  # fmt: skip
+    return with_baseline(names)
 
 
 def reproduce(

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from nnpid.baseline import BASELINE, NOT_DISCRIMINATING, not_discriminating
 from nnpid.bench.scoring import METRICS
-from nnpid.experiment import BASELINE, NOT_DISCRIMINATING, not_discriminating
 from nnpid.report.html import write_html
 from nnpid.report.plotting import new_figure, save_png
 from nnpid.report.tables import against_feedforward, fixed

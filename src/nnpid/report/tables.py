@@ -15,15 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from nnpid.baseline import BASELINE, NOT_DISCRIMINATING, not_discriminating
 from nnpid.errors import wrap_angle
-from nnpid.experiment import (
-    BASELINE,
-    NOT_DISCRIMINATING,
-    Evaluation,
-    Reproduction,
-    Spread,
-    not_discriminating,
-)
+from nnpid.experiment import Evaluation, Reproduction, Spread
 from nnpid.sim import Run
 from nnpid.trajectory.reference import Reference
 
@@ -257,7 +251,7 @@ def against_feedforward(ff: float, others: Mapping[str, float], where: str, what
                         label: str) -> str:  # fmt: skip
     """Plain sentences comparing the controllers' errors `others` (name -> m) with feedforward
     alone's `ff` (m): that this `where` does not discriminate between controllers when they are
-    all within NOT_DISCRIMINATING× of it (experiment.not_discriminating), else the ratios.
+    all within NOT_DISCRIMINATING× of it (baseline.not_discriminating), else the ratios.
     `what` names the error inside a sentence, `label` at its start ("" without `others`)."""
     if not others:
         return ""
