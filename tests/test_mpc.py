@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
+import json
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import osqp
@@ -10,6 +14,7 @@ import pytest
 import scipy.linalg
 from conftest import assert_batch_contract, circle_reference
 
+from nnpid.controllers import mpc as mpc_module
 from nnpid.controllers.base import Controller
 from nnpid.controllers.mpc import (
     FALLBACK_HOLD,
@@ -112,7 +117,7 @@ def test_constraint_matrix_layout() -> None:
         if j:
             expected[18 + 2 * j : 20 + 2 * j, 10 + 2 * j : 12 + 2 * j] = -np.eye(2)
     np.testing.assert_array_equal(dense, expected)
-    hessian = layout.hessian.toarray()
+    hessian = layout.hessian().toarray()
     np.testing.assert_array_equal(hessian, np.triu(hessian))
     assert np.all(np.linalg.eigvalsh(hessian + np.triu(hessian, 1).T) >= -1e-12)
 
@@ -206,9 +211,12 @@ def test_limits_hold_under_every_disturbance(paper_reference: Reference, disturb
     assert position_error(run)[:, run.t > 30].max() < 0.05
 
 
-def fake_result(status: int, x: np.ndarray) -> SimpleNamespace:
-    info = SimpleNamespace(status_val=status, iter=7, rho_updates=0)
-    return SimpleNamespace(info=info, x=x, y=np.zeros(_Layout(MpcParams()).n_rows))
+def fake_solve(mpc: LtvMpc, status: int, x: np.ndarray) -> None:
+    """Every problem of `mpc` returns (status, 7 iterations, x, y = 0) from now on."""
+    y = np.zeros(mpc._layout.n_rows)
+    assert mpc._problems
+    for problem in mpc._problems:
+        problem.solve = lambda *args: (int(status), 7, x, y)  # type: ignore[method-assign]
 
 
 def test_a_failing_solver_falls_back_and_never_raises(paper_reference: Reference) -> None:
@@ -234,11 +242,7 @@ def test_a_failed_solve_applies_the_shifted_plan_then_the_p_law(paper_reference:
     mpc.command(0, pose, ref)
     assert mpc.telemetry()["fallback"][0] == FALLBACK_NONE
     plan = mpc._plans[0].copy()
-    nan_x = np.full(mpc._layout.n_x, np.nan)
-    assert mpc._solver is not None
-    mpc._solver.solve = lambda raise_error=False: fake_result(  # type: ignore[method-assign]
-        osqp.SolverStatus.OSQP_MAX_ITER_REACHED, nan_x
-    )
+    fake_solve(mpc, osqp.SolverStatus.OSQP_MAX_ITER_REACHED, np.full(mpc._layout.n_x, np.nan))
     for k in range(1, mpc.params.horizon + 1):
         v, omega = mpc.command(k, pose, ref)
         telemetry = mpc.telemetry()
@@ -260,31 +264,41 @@ def test_an_inaccurate_solution_is_used(paper_reference: Reference) -> None:
     mpc.command(0, ref.pose[:1], ref)
     x = np.zeros(mpc._layout.n_x)
     x[mpc._layout.n_e : mpc._layout.n_e + 2] = [0.01, -0.02]
-    assert mpc._solver is not None
-    mpc._solver.solve = lambda raise_error=False: fake_result(  # type: ignore[method-assign]
-        osqp.SolverStatus.OSQP_SOLVED_INACCURATE, x
-    )
+    fake_solve(mpc, osqp.SolverStatus.OSQP_SOLVED_INACCURATE, x)
     v, omega = mpc.command(1, ref.pose[1:2], ref)
     assert not mpc.telemetry()["solver_failed"][0]
     np.testing.assert_allclose([v[0], omega[0]], [ref.v[1] - 0.01, ref.omega[1] + 0.02])
 
 
-def test_an_osqp_error_is_caught(paper_reference: Reference) -> None:
+@pytest.mark.parametrize("threads", [1, 2])
+def test_an_osqp_error_is_caught(paper_reference: Reference, threads: int) -> None:
+    """OSQP's extension raises ValueError (its error code); the robots fall back to their plans."""
     ref = paper_reference
-    mpc = LtvMpc()
+    mpc = LtvMpc(threads=threads)
     mpc.reset(2)
     poses = np.stack([offset_start(ref, 0.02, 0.05), ref.pose[0]])
     mpc.command(0, poses, ref)
-
-    def broken(raise_error: bool = False) -> None:
-        raise osqp.OSQPException(osqp.SolverError.OSQP_WORKSPACE_NOT_INIT_ERROR)
-
-    assert mpc._solver is not None
-    mpc._solver.solve = broken  # type: ignore[method-assign]
+    assert len(mpc._problems) == threads
+    for problem in mpc._problems:
+        problem._solver = BrokenSolver(problem._solver)
     v, omega = mpc.command(1, poses, ref)
     telemetry = mpc.telemetry()
     assert telemetry["solver_failed"].all() and np.all(telemetry["fallback"] == FALLBACK_PLAN)
+    assert np.all(telemetry["solver_status"] == 0) and np.all(telemetry["iterations"] == 0)
     assert np.all(np.isfinite(v)) and np.all(np.isfinite(omega))
+
+
+class BrokenSolver:
+    """OSQP's extension solver whose solve raises, as the extension does (its error code)."""
+
+    def __init__(self, solver: object) -> None:
+        self._solver = solver
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._solver, name)
+
+    def solve(self) -> None:
+        raise ValueError(int(osqp.SolverError.OSQP_WORKSPACE_NOT_INIT_ERROR))
 
 
 def test_a_non_finite_pose_holds_the_last_command(paper_reference: Reference) -> None:
@@ -305,22 +319,108 @@ def test_a_non_finite_pose_holds_the_last_command(paper_reference: Reference) ->
     assert not mpc.telemetry()["solver_failed"].any()
 
 
-def test_sets_up_one_solver_for_the_batch_once(
-    paper_reference: Reference, monkeypatch: pytest.MonkeyPatch
+@pytest.mark.parametrize(("threads", "problems"), [(1, 1), (2, 2), (5, 3)])
+def test_sets_up_one_problem_per_thread_once(
+    paper_reference: Reference, monkeypatch: pytest.MonkeyPatch, threads: int, problems: int
 ) -> None:
+    """One OSQP problem per thread (at most one per robot), set up on the first step only."""
     calls = []
-    setup = osqp.OSQP.setup
+    setup = mpc_module._Problem.__init__
 
-    def counting_setup(self: osqp.OSQP, *args: object, **kwargs: object) -> None:
+    def counting_setup(self: mpc_module._Problem, *args: object) -> None:
         calls.append(self)
-        setup(self, *args, **kwargs)
+        setup(self, *args)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(osqp.OSQP, "setup", counting_setup)
-    run = simulate(LtvMpc(), KinematicPlant(), paper_reference, n_robots=2)
-    assert len(calls) == 1
+    monkeypatch.setattr(mpc_module._Problem, "__init__", counting_setup)
+    run = simulate(LtvMpc(threads=threads), KinematicPlant(), paper_reference, n_robots=3)
+    assert len(calls) == problems
     for key in ("solver_failed", "fallback", "solver_status", "iterations", "solve_time_us"):
-        assert run.extra[key].shape == (2, paper_reference.n_samples)
+        assert run.extra[key].shape == (3, paper_reference.n_samples)
     assert np.all(run.extra["solve_time_us"] > 0) and np.all(run.extra["iterations"] > 0)
+
+
+def test_threads_default_to_the_cores_and_to_one_in_a_pool_worker(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(mpc_module, "available_cores", lambda: 4)
+    mpc = LtvMpc()
+    for n_robots, threads in ((1, 1), (3, 3), (10, 4)):
+        mpc.reset(n_robots)
+        assert mpc._n_threads == threads
+    monkeypatch.setattr(mpc_module, "in_worker", lambda: True)
+    mpc.reset(10)
+    assert mpc._n_threads == 1
+    with pytest.raises(ValueError, match="threads: got 0"):
+        LtvMpc(threads=0)
+
+
+# Main's commands and OSQP iterations (recorded on 554d902, whose LtvMpc went through osqp.OSQP
+# with one problem for the batch) for the same inputs: the paper path's first 150 samples,
+# "nominal": one robot from 0.1 m, 0.3 rad off on the kinematic plant; "combined": the four
+# large offsets under the combined disturbance, seed 7 (ρ adapts, every limit binds).
+RECORDED = Path(__file__).parent / "data" / "mpc_commands.npz"
+
+
+def recorded_cases(ref: Reference, threads: int | None) -> dict[str, Run]:
+    first = slice(0, 150)
+    short = replace(ref, t=ref.t[first], pose=ref.pose[first], v=ref.v[first],
+                    omega=ref.omega[first], kappa=ref.kappa[first], s=ref.s[first],
+                    lap=ref.lap[first])  # fmt: skip
+    starts = large_offset_starts(short)
+    return {
+        "nominal": simulate(LtvMpc(threads=threads), KinematicPlant(), short,
+                            initial_pose=offset_start(short, 0.1, 0.3)),
+        "combined": simulate(LtvMpc(threads=threads), make_plant("combined"), short,
+                             initial_pose=starts, n_robots=len(starts), seed=7),
+    }  # fmt: skip
+
+
+@pytest.mark.parametrize("threads", [1, 2, 4])
+def test_commands_are_mains_whatever_the_threads(paper_reference: Reference, threads: int) -> None:
+    """Bit-identical to the recorded commands and iteration counts (max 330 iterations: the
+    warm starts, ρ's restoration and the q = 0 re-scaling are all exercised)."""
+    recorded = np.load(RECORDED)
+    for name, run in recorded_cases(paper_reference, threads).items():
+        np.testing.assert_array_equal(run.v, recorded[f"{name}_v"], err_msg=name)
+        np.testing.assert_array_equal(run.omega, recorded[f"{name}_omega"], err_msg=name)
+        np.testing.assert_array_equal(
+            run.extra["iterations"], recorded[f"{name}_iterations"], err_msg=name
+        )
+    assert recorded["combined_iterations"].max() > 300
+
+
+def test_a_strided_warm_start_is_read_as_its_values(paper_reference: Reference) -> None:
+    """osqp 1.1.3's extension misreads a strided array (a strided row of the batch's warm starts
+    gave other iterations and commands); _Problem.solve hands it a contiguous copy."""
+    ref = paper_reference
+    mpc = LtvMpc(threads=1)
+    mpc.reset(1)
+    mpc.command(0, offset_start(ref, 0.1, 0.3)[None], ref)
+    lay = mpc._layout
+    x0, y0 = mpc._warm_x[0, lay.shift_x], mpc._warm_y[0, lay.shift_y]
+    e, rate, grad = np.array([0.05, 0.02, 0.1]), np.array([[-0.1, -0.3], [0.1, 0.3]]), np.zeros(2)
+    results = []
+    for strided in (False, True):
+        if strided:  # the same values, every other element of a wider array
+            x0, y0 = np.repeat(x0, 2)[::2], np.repeat(y0, 2)[::2]
+            assert not x0.flags.c_contiguous
+        problem = mpc_module._Problem(lay, *mpc._step_rows(1, ref))
+        results.append(problem.solve(e, rate[0], rate[1], grad, x0, y0))
+    assert results[0][:2] == results[1][:2]
+    np.testing.assert_array_equal(results[0][2], results[1][2])
+
+
+def test_osqp_is_imported_by_the_first_solve_not_by_the_module() -> None:
+    """`import nnpid.workflows` (every track and bench) and building an LtvMpc leave OSQP out;
+    the first command imports it (the check can fail)."""
+    code = ("import json, sys, numpy as np; import nnpid.workflows; "
+            "from nnpid.controllers.mpc import LtvMpc; from nnpid.config import Config; "
+            "mpc = LtvMpc(); before = 'osqp' in sys.modules; config = Config(); "
+            "ref = config.reference(config.curve()); mpc.command(0, ref.pose[:1], ref); "
+            "print(json.dumps([before, 'osqp' in sys.modules]))")  # fmt: skip
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True, timeout=120)  # fmt: skip
+    assert json.loads(proc.stdout.splitlines()[-1]) == [False, True]
 
 
 def test_the_shifted_warm_start_moves_each_stage_one_step() -> None:

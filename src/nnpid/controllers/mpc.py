@@ -31,32 +31,39 @@ Every command, the QP's or a fallback's, is projected onto the bounds and rate l
 hold exactly whatever the solver did.
 
 Speed: A_j, B_j, c_j and the bounds depend on the reference only, so they are computed once per
-reference (:class:`_ReferenceModel`). All robots of a batch share one OSQP problem: per step its
-constraint matrix is updated (one KKT factorisation for the whole batch), and per robot only q, l,
-u are updated and the solver is warm-started from that robot's own last solution, shifted by one
-step. Two details keep a robot's solve independent of the other robots', so that a robot of a
-batch and the same robot alone get bit-identical commands: q is zero while OSQP re-scales the
-data after the matrix update (its cost scaling depends on q), and OSQP's adaptive ρ is restored
-to its initial value after a solve that changed it. docs/baselines.md gives the defaults,
-measurements and timings.
+reference (:class:`_ReferenceModel`). The robots of a batch are split among a few OSQP problems
+(:class:`_Problem`, one per thread; one in a pool worker): per step each problem's constraint
+matrix is updated (one KKT factorisation per problem), and per robot only q, l, u are updated and
+the solver is warm-started from that robot's own last solution, shifted by one step. The threads
+run at once: OSQP's solve releases the GIL. Two details keep a robot's solve independent of the
+other robots' and of the problem it is solved on, so that a robot of a batch and the same robot
+alone get bit-identical commands whatever the number of threads: q is zero while OSQP re-scales
+the data after the matrix update (its cost scaling depends on q), and OSQP's adaptive ρ is
+restored to its initial value after a solve that changed it. OSQP is called through its
+extension module with the calls its Python wrapper makes (the wrapper's own Python cost more than
+the solve) and imported on the first solve, not with this module. docs/baselines.md gives the
+defaults, measurements and timings.
 """
 
 from __future__ import annotations
 
 import time
-from typing import Annotated
+from concurrent.futures import ThreadPoolExecutor
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 from pydantic import Field
 from pydantic.dataclasses import dataclass
 
 from nnpid.controllers.pid_tv import PidTvGains
 from nnpid.errors import global_error, robot_frame_error, to_robot_frame
+from nnpid.parallel import available_cores, in_worker
 from nnpid.robot import unicycle_step
 from nnpid.trajectory.reference import Reference
 from nnpid.validation import STRICT, Count, NonNegative2, NonNegative3, Positive
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 # Structural non-zeros of A_j and B_j: (row, column) pairs, fixed whatever (V_d, Ω_d).
 A_PATTERN = ((0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2), (2, 2))
@@ -69,10 +76,6 @@ FALLBACK_NONE = 0  # the QP's solution
 FALLBACK_PLAN = 1  # the last good plan, shifted
 FALLBACK_PID = 2  # PID-TV's proportional law (no plan left)
 FALLBACK_HOLD = 3  # the measured pose was not finite: the last command held
-
-# OSQP statuses whose solution is used. SOLVED_INACCURATE: max_iter was reached with every
-# residual within 10 eps; the solution is projected onto the limits like any other.
-_USABLE = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
 @dataclass(frozen=True, config=STRICT)
@@ -162,8 +165,8 @@ class _Layout:
         self.row_bounds = self.n_e  # rows: e_0 (3), dynamics (3N), bounds (2N), rates (2N)
         self.row_rates = self.n_e + 2 * n
         self.n_rows = self.row_rates + 2 * n
-        self.hessian = self._hessian(params)
-        rows, cols, self.fixed = self._fixed_entries()
+        self.params = params
+        rows, cols, fixed = self._fixed_entries()
         j = np.arange(n)
         a_rows = [3 + 3 * j + r for r, _ in A_PATTERN]
         a_cols = [3 * j + c for _, c in A_PATTERN]
@@ -171,11 +174,22 @@ class _Layout:
         b_cols = [self.n_e + 2 * j + c for _, c in B_PATTERN]
         rows = np.concatenate([rows, np.ravel(a_rows, order="F"), np.ravel(b_rows, order="F")])
         cols = np.concatenate([cols, np.ravel(a_cols, order="F"), np.ravel(b_cols, order="F")])
-        marker = np.arange(1, len(rows) + 1, dtype=float)
-        pattern = sp.csc_matrix((marker, (rows, cols)), shape=(self.n_rows, self.n_x))
-        pattern.sort_indices()
-        self.indices, self.indptr = pattern.indices.copy(), pattern.indptr.copy()
-        self.order = pattern.data.astype(int) - 1  # CSC slot -> entry of our list
+        # Entries: the fixed ones, then -A_j's and -B_j's, stage by stage (:func:`model_values`).
+        order = np.lexsort((rows, cols))  # CSC slot -> entry: by column, then row
+        self.indices = rows[order]
+        self.indptr = np.searchsorted(cols[order], np.arange(self.n_x + 1))
+        n_a = len(A_PATTERN)
+        model = order - len(fixed)  # which (stage, entry of model_values) fills each slot
+        is_a = (model >= 0) & (model < n_a * n)
+        is_b = model >= n_a * n
+        self.model_slots = np.flatnonzero(is_a | is_b)
+        b_model = model - n_a * n
+        stage = np.where(is_a, model // n_a, b_model // len(B_PATTERN))
+        entry = np.where(is_a, model % n_a, n_a + b_model % len(B_PATTERN))
+        width = n_a + len(B_PATTERN)
+        self.model_index = (width * stage + entry)[self.model_slots]  # into (N, 12), flattened
+        self.template = np.zeros(len(order))  # the fixed values in their slots
+        self.template[~(is_a | is_b)] = fixed[order[~(is_a | is_b)]]
         # Warm start shifted by one step: stage j takes stage j + 1's values, the last is kept.
         stages = [(0, 3, n + 1), (self.n_e, 2, n)]  # (first index, width, stages) in x
         self.shift_x = self._shift(self.n_x, stages)
@@ -192,10 +206,13 @@ class _Layout:
             ).ravel()
         return index
 
-    def _hessian(self, params: MpcParams) -> sp.csc_matrix:
+    def hessian(self) -> sp.csc_matrix:
         """Upper triangle of P in ½ xᵀ P x (constant: the weights never change)."""
-        n, q, r, rd = self.n, np.asarray(params.q), np.asarray(params.r), np.asarray(params.r_delta)
-        e_diag = np.concatenate([np.zeros(3), np.tile(q, n - 1), params.terminal_weight * q])
+        import scipy.sparse as sp  # with OSQP, on the first solve (as for the matrix below)
+
+        p, n = self.params, self.n
+        q, r, rd = np.asarray(p.q), np.asarray(p.r), np.asarray(p.r_delta)
+        e_diag = np.concatenate([np.zeros(3), np.tile(q, n - 1), p.terminal_weight * q])
         second = np.tile(rd, n)
         second[: 2 * (n - 1)] += np.tile(rd, n - 1)  # u_j is in Δu_j and Δu_{j+1}
         u_diag = np.tile(r, n) + second
@@ -218,9 +235,8 @@ class _Layout:
 
     def values_from(self, model: np.ndarray) -> np.ndarray:
         """Values of the constraint matrix in CSC order for the (N, 12) :func:`model_values`."""
-        values: np.ndarray = np.concatenate(
-            [self.fixed, model[:, :7].ravel(), model[:, 7:].ravel()]
-        )[self.order]
+        values = self.template.copy()
+        values[self.model_slots] = model.ravel()[self.model_index]
         return values
 
     def matrix_values(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -228,52 +244,156 @@ class _Layout:
         return self.values_from(model_values(a, b))
 
     def matrix(self, values: np.ndarray) -> sp.csc_matrix:
+        import scipy.sparse as sp
+
         return sp.csc_matrix((values, self.indices, self.indptr), shape=(self.n_rows, self.n_x))
 
 
 class _ReferenceModel:
     """Everything of the QP that depends on the reference only, for each of its samples.
 
-    values: (K, 12) of :func:`model_values`; residual: (K, 3) c_j, zero at the last sample
-    (past the end the last feedforward is held and the path extended by it); ff: (K, 2) the
-    feedforward; lower, upper: (K, 2) the bounds on u_j from those on (V, Ω).
+    Rows are the K samples, then N - 1 copies of the last (past the end the last feedforward is
+    held and the path extended by it), so that the horizon of step k is rows k..k + N - 1.
+    values: (·, 12) of :func:`model_values`; residual: (·, 3) c_j, zero from the last sample on;
+    lower, upper: (·, 2) the bounds on u_j from those on (V, Ω); rate_lower, rate_upper: (·, 2)
+    the bounds on Δu_{j+1} (the rate limits about the feedforward's change from sample j to
+    j + 1, zero from the last sample on).
     """
 
-    def __init__(self, ref: Reference, params: MpcParams) -> None:
+    def __init__(self, ref: Reference, params: MpcParams, step: np.ndarray) -> None:
         self.ref = ref  # held, so that `is` identifies the reference this model was built for
+        self.last = ref.n_samples - 1
         v_d, omega_d = ref.v, ref.omega
-        self.values = model_values(*error_model(v_d, omega_d, ref.dt))
-        self.residual = np.zeros((ref.n_samples, 3))
-        self.residual[:-1] = reference_residual(ref.pose, v_d[:-1], omega_d[:-1], ref.dt)
-        self.ff = np.column_stack([v_d, omega_d])
-        self.lower = np.column_stack([v_d - params.v_max, omega_d - params.omega_max])
-        self.upper = np.column_stack([v_d - params.v_min, omega_d + params.omega_max])
+        residual = np.zeros((ref.n_samples, 3))
+        residual[:-1] = reference_residual(ref.pose, v_d[:-1], omega_d[:-1], ref.dt)
+        ff = np.column_stack([v_d, omega_d])
+        change = np.zeros_like(ff)
+        change[:-1] = ff[1:] - ff[:-1]
+        padded = np.minimum(np.arange(ref.n_samples + params.horizon - 1), self.last)
+        self.values = model_values(*error_model(v_d, omega_d, ref.dt))[padded]
+        self.flat_values = self.values.ravel()
+        self.residual = residual[padded]
+        self.lower = np.column_stack([v_d - params.v_max, omega_d - params.omega_max])[padded]
+        self.upper = np.column_stack([v_d - params.v_min, omega_d + params.omega_max])[padded]
+        self.rate_lower, self.rate_upper = (change - step)[padded], (change + step)[padded]
+
+
+class _Problem:
+    """One OSQP problem of the QP (one KKT factorisation), called through OSQP's extension module.
+
+    osqp.OSQP's wrapper costs more Python per call than the solve of this small QP (it looks up
+    OSQP's constants and copies the solver's info on every call); this makes the calls the
+    wrapper makes, so the numbers are the wrapper's. Set up with step 0's rows
+    (:meth:`LtvMpc._step_rows`), the robot's rows zero. Every array handed to OSQP is
+    C-contiguous float64 (see :meth:`solve`).
+    """
+
+    def __init__(self, layout: _Layout, ax: np.ndarray, rows: tuple[np.ndarray, ...]) -> None:
+        from osqp import ext_builtin as ext  # 0.3 s with scipy.sparse: on the first solve only
+
+        p = layout.params
+        self._layout = layout
+        settings = ext.OSQPSettings()
+        ext.osqp_set_default_settings(settings)
+        chosen = {"verbose": False, "eps_abs": p.eps_abs, "eps_rel": p.eps_rel,
+                  "max_iter": p.max_iter, "check_termination": p.check_termination, "rho": p.rho,
+                  "warm_starting": True, "polishing": False}  # fmt: skip
+        for name, value in chosen.items():  # what osqp.OSQP.setup(**chosen) sets
+            setattr(settings, name, value)
+        self._lower, self._upper = np.zeros(layout.n_rows), np.zeros(layout.n_rows)
+        self._set_rows(rows)
+        self._q = np.zeros(layout.n_x)
+        self._solver: Any = ext.OSQPSolver(
+            ext.CSC(layout.hessian()), self._q, ext.CSC(layout.matrix(ax)),
+            self._lower, self._upper, layout.n_rows, layout.n_x, settings,
+        )  # fmt: skip
+        self._solver.update_rho(p.rho)  # as osqp.OSQP.setup does
+        self._rho = float(settings.rho)
+        # Statuses whose solution is used. SOLVED_INACCURATE: max_iter was reached with every
+        # residual within 10 eps; the solution is projected onto the limits like any other.
+        self.usable = (int(ext.OSQP_SOLVED.value), int(ext.OSQP_SOLVED_INACCURATE.value))
+
+    def _set_rows(self, rows: tuple[np.ndarray, ...]) -> None:
+        lay = self._layout
+        residual, lower, upper, rate_lower, rate_upper = rows
+        self._lower[3 : lay.n_e] = self._upper[3 : lay.n_e] = residual
+        self._lower[lay.row_bounds : lay.row_rates] = lower
+        self._upper[lay.row_bounds : lay.row_rates] = upper
+        self._lower[lay.row_rates + 2 :] = rate_lower
+        self._upper[lay.row_rates + 2 :] = rate_upper
+
+    def set_step(self, ax: np.ndarray, rows: tuple[np.ndarray, ...]) -> None:
+        """This step's constraint values (q = 0 while OSQP re-scales: the same for every robot)
+        and the rows of l, u the robots share."""
+        self._q[:] = 0.0
+        self._solver.update_data_vec(q=self._q, l=None, u=None)
+        self._solver.update_data_mat(P_x=None, P_i=None, A_x=ax, A_i=None)
+        self._set_rows(rows)
+
+    def solve(self, e: np.ndarray, rate_lower: np.ndarray, rate_upper: np.ndarray,
+              grad: np.ndarray, x0: np.ndarray,
+              y0: np.ndarray) -> tuple[int, int, np.ndarray, np.ndarray]:  # fmt: skip
+        """(status, iterations, x, y) of a robot at error e, from (x0, y0).
+
+        rate_lower, rate_upper: l, u of its first rate row; grad: q's entries on u_0. Raises
+        what OSQP raises; ρ is restored if the solve adapted it.
+        """
+        lay, solver = self._layout, self._solver
+        self._lower[:3] = self._upper[:3] = e
+        self._lower[lay.row_rates : lay.row_rates + 2] = rate_lower
+        self._upper[lay.row_rates : lay.row_rates + 2] = rate_upper
+        self._q[lay.n_e : lay.n_e + 2] = grad
+        solver.update_data_vec(q=self._q, l=self._lower, u=self._upper)
+        # C-contiguous: a strided row reaches osqp 1.1.3's solver as garbage (measured: wrong
+        # warm starts; the bindings' converted copy does not outlive their call)
+        solver.warm_start(np.ascontiguousarray(x0), np.ascontiguousarray(y0))
+        solver.solve()
+        info = solver.info
+        status, iterations = int(info.status_val), int(info.iter)
+        if info.rho_updates:  # the next robot starts from the same ρ as this one
+            solver.update_rho(self._rho)
+        solution = solver.solution
+        return status, iterations, solution.x, solution.y
 
 
 class LtvMpc:
-    """LTV-MPC trajectory tracker: one OSQP problem shared by the batch, warm-started per robot.
+    """LTV-MPC trajectory tracker: the batch's robots on a few OSQP problems, warm-started per
+    robot, in threads.
 
-    Telemetry, each of shape (M,): ``solver_failed`` (bool: the QP's solution was not used),
-    ``fallback`` (int: FALLBACK_NONE, _PLAN, _PID or _HOLD), ``solver_status`` (OSQP's status_val;
-    0 if OSQP was not called or raised), ``iterations`` (OSQP's), ``solve_time_us`` (wall time of
-    the robot's update, warm start and solve).
+    threads: how many problems (and threads) a batch is split among, at most M; None: 1 in a
+    pool worker (nnpid.parallel.in_worker), else the available cores. The commands do not
+    depend on it. Telemetry, each of shape (M,): ``solver_failed`` (bool: the QP's solution was
+    not used), ``fallback`` (int: FALLBACK_NONE, _PLAN, _PID or _HOLD), ``solver_status`` (OSQP's
+    status_val; 0 if OSQP was not called or raised), ``iterations`` (OSQP's), ``solve_time_us``
+    (wall time of the robot's update, warm start and solve).
     """
 
     name = "mpc"
 
-    def __init__(self, params: MpcParams | None = None) -> None:
+    def __init__(self, params: MpcParams | None = None, *, threads: int | None = None) -> None:
+        if threads is not None and threads < 1:
+            raise ValueError(f"threads: got {threads!r}; expected an integer >= 1 or None")
         self.params = params or MpcParams()
+        self.threads = threads
         self._layout = _Layout(self.params)
         self._fallback = PidTvGains()
+        self._grad_scale = -2 * np.asarray(self.params.r_delta)  # q on u_0 per unit of Δu_0
+        p = self.params
+        self._bounds = (np.array([p.v_min, -p.omega_max]), np.array([p.v_max, p.omega_max]))
         self._model: _ReferenceModel | None = None
+        self._pool: ThreadPoolExecutor | None = None
         self.reset()
 
     def reset(
         self, n_robots: int = 1, *, seed: int | None = None, keep_learned: bool = False
     ) -> None:
-        """Forget the solver (set up again on the next command), plans and last commands."""
+        """Forget the solvers (set up again on the next command), plans and last commands."""
         horizon, lay = self.params.horizon, self._layout
-        self._solver: osqp.OSQP | None = None
+        wanted = self.threads or (1 if in_worker() else available_cores())
+        self._n_threads = max(1, min(wanted, n_robots))
+        if self._n_threads > 1 and self._pool is None:
+            self._pool = ThreadPoolExecutor(self._n_threads, thread_name_prefix="nnpid-mpc")
+        self._problems: list[_Problem] = []
         self._last_cmd = np.zeros((n_robots, 2))  # applied (V, Ω) at k - 1
         self._last_u = np.zeros((n_robots, 2))  # applied (u_1, u_2) at k - 1
         self._started = False
@@ -291,22 +411,13 @@ class LtvMpc:
     def command(self, k: int, pose: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
         ff = np.array([ref.v[k], ref.omega[k]])
         pose = np.asarray(pose, dtype=float)
-        valid = np.all(np.isfinite(pose), axis=1)
+        valid = np.isfinite(pose).all(axis=1)
         e = robot_frame_error(ref.pose[k], np.where(valid[:, None], pose, ref.pose[k]))
         if not self._started:  # before its first command the robot drives the feedforward
             self._last_cmd = self._clip(np.tile(ff, (len(e), 1)), None, ref.dt)
             self._last_u = ff - self._last_cmd
-        ax, lower, upper = self._shared_problem(k, ref)
-        solver = self._shared_solver(ax, lower, upper)
-        self._started = True
-        u = np.empty((len(e), 2))
-        for i in range(len(e)):
-            if valid[i]:
-                u[i] = self._robot_input(i, solver, lower, upper, e[i], ff, ref.dt)
-            else:  # never handed to OSQP; the next solve of this robot starts cold
-                self._status[i], self._iterations[i], self._solve_us[i] = 0, 0, 0.0
-                self._failed[i], self._source[i], self._warm[i] = True, FALLBACK_HOLD, False
-                u[i] = ff - self._last_cmd[i]
+        solutions = self._solve_all(k, ref, e, ff, valid)
+        u = self._inputs(solutions, e, ff, valid)
         cmd = self._clip(ff - u, self._last_cmd, ref.dt)
         self._last_cmd, self._last_u = cmd, ff - cmd
         return cmd[:, 0].copy(), cmd[:, 1].copy()
@@ -320,105 +431,104 @@ class LtvMpc:
             "solve_time_us": self._solve_us.copy(),
         }
 
-    def _shared_problem(self, k: int, ref: Reference) -> tuple[np.ndarray, ...]:
+    def _step_rows(self, k: int, ref: Reference) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
         """A's values and the l, u of every row but e_0 and the first rate row, over the horizon.
 
         Past the end of the reference its last feedforward is held (and the path extended by it).
         """
-        p, lay = self.params, self._layout
+        lay = self._layout
         if self._model is None or self._model.ref is not ref:
-            self._model = _ReferenceModel(ref, p)
+            self._model = _ReferenceModel(ref, self.params, self._rate_step(ref.dt))
         model = self._model
-        j = np.minimum(np.arange(k, k + p.horizon), ref.n_samples - 1)
-        lower, upper = np.zeros(lay.n_rows), np.zeros(lay.n_rows)
-        lower[3 : lay.n_e] = upper[3 : lay.n_e] = model.residual[j].ravel()
-        lower[lay.row_bounds : lay.row_rates] = model.lower[j].ravel()
-        upper[lay.row_bounds : lay.row_rates] = model.upper[j].ravel()
+        k = min(k, model.last)  # from the last sample on, every stage is the last sample
+        horizon = slice(k, k + lay.n)
+        ax = lay.template.copy()
+        ax[lay.model_slots] = model.flat_values[lay.model_index + 12 * k]
+        rows = (model.residual[horizon].ravel(), model.lower[horizon].ravel(),
+                model.upper[horizon].ravel(), model.rate_lower[k : k + lay.n - 1].ravel(),
+                model.rate_upper[k : k + lay.n - 1].ravel())  # fmt: skip
+        return ax, rows
+
+    def _solve_all(
+        self, k: int, ref: Reference, e: np.ndarray, ff: np.ndarray, valid: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Every valid robot's QP, on the batch's problems (in threads); (x, y) of each robot,
+        NaN where OSQP was not called or raised. Sets the status, iterations and solve times."""
+        lay, m = self._layout, len(e)
+        ax, rows = self._step_rows(k, ref)
+        first = not self._problems
+        if first:
+            self._problems = [_Problem(lay, ax, rows) for _ in range(self._n_threads)]
+        self._started = True
         step = self._rate_step(ref.dt)
-        change = np.diff(model.ff[j], axis=0)  # Δ of the feedforward
-        lower[lay.row_rates + 2 :] = (change - step).ravel()
-        upper[lay.row_rates + 2 :] = (change + step).ravel()
-        return lay.values_from(model.values[j]), lower, upper
+        held = ff - self._last_cmd
+        rate_lower, rate_upper = held - step, held + step  # the first rate row
+        grads = self._grad_scale * self._last_u
+        x0 = np.take(self._warm_x, lay.shift_x, axis=1)  # C-contiguous rows (_Problem.solve)
+        y0 = np.take(self._warm_y, lay.shift_y, axis=1)
+        if not self._warm.all():
+            x0[~self._warm], y0[~self._warm] = 0.0, 0.0  # a cold start
+        xs, ys = np.full((m, lay.n_x), np.nan), np.full((m, lay.n_rows), np.nan)
+        self._status, self._iterations = np.zeros(m, dtype=np.int64), np.zeros(m, dtype=np.int64)
+        self._solve_us = np.zeros(m)
 
-    def _shared_solver(self, ax: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> osqp.OSQP:
-        """The batch's OSQP problem with this step's constraint matrix (one factorisation)."""
-        p, lay = self.params, self._layout
-        if self._solver is None:
-            self._solver = osqp.OSQP()
-            self._solver.setup(lay.hessian, np.zeros(lay.n_x), lay.matrix(ax), lower, upper,
-                               verbose=False, eps_abs=p.eps_abs, eps_rel=p.eps_rel,
-                               max_iter=p.max_iter, check_termination=p.check_termination,
-                               rho=p.rho, warm_starting=True, polishing=False)  # fmt: skip
-            self._rho = float(self._solver.settings.rho)
-        else:  # q = 0 while the data are re-scaled, so the scaling is the same for every robot
-            self._solver.update(q=np.zeros(lay.n_x), Ax=ax)
-        return self._solver
+        def solve(problem: _Problem, robots: np.ndarray) -> None:
+            if not first:
+                problem.set_step(ax, rows)
+            for i in robots:
+                start = time.perf_counter()
+                try:
+                    self._status[i], self._iterations[i], xs[i], ys[i] = problem.solve(
+                        e[i], rate_lower[i], rate_upper[i], grads[i], x0[i], y0[i]
+                    )
+                except (ValueError, RuntimeError, TypeError):  # the robot falls back
+                    self._status[i] = self._iterations[i] = 0
+                self._solve_us[i] = 1e6 * (time.perf_counter() - start)
 
-    def _robot_input(
-        self,
-        i: int,
-        solver: osqp.OSQP,
-        lower: np.ndarray,
-        upper: np.ndarray,
-        e: np.ndarray,
-        ff: np.ndarray,
-        dt: float,
-    ) -> np.ndarray:
-        """u_0 of robot i: the QP's or, if it cannot be used, a fallback's (module docstring)."""
-        lay = self._layout
-        lower, upper = lower.copy(), upper.copy()
-        lower[:3] = upper[:3] = e
-        first = slice(lay.row_rates, lay.row_rates + 2)
-        lower[first] = ff - self._last_cmd[i] - self._rate_step(dt)
-        upper[first] = ff - self._last_cmd[i] + self._rate_step(dt)
-        grad = np.zeros(lay.n_x)
-        grad[lay.n_e : lay.n_e + 2] = -2 * np.asarray(self.params.r_delta) * self._last_u[i]
-        start = time.perf_counter()
-        solution = self._solve(i, solver, grad, lower, upper)
-        self._solve_us[i] = 1e6 * (time.perf_counter() - start)
-        self._failed[i] = solution is None
-        if solution is not None:
-            self._plans[i] = solution[lay.n_e :].reshape(-1, 2)
-            self._plan_age[i], self._source[i] = 0, FALLBACK_NONE
-            command: np.ndarray = self._plans[i, 0]
-            return command
-        self._plan_age[i] += 1
-        if self._plan_age[i] < self.params.horizon:
-            self._source[i] = FALLBACK_PLAN
-            command = self._plans[i, self._plan_age[i]]
-            return command
-        self._source[i] = FALLBACK_PID
+        robots, n = np.flatnonzero(valid), len(self._problems)
+        if self._pool is None or n == 1:
+            solve(self._problems[0], robots)
+        else:  # contiguous chunks, one per problem (and thread)
+            bounds = [len(robots) * t // n for t in range(n + 1)]
+            chunks = [robots[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+            list(self._pool.map(solve, self._problems, chunks))
+        return xs, ys
+
+    def _inputs(
+        self, solutions: tuple[np.ndarray, np.ndarray], e: np.ndarray, ff: np.ndarray,
+        valid: np.ndarray,
+    ) -> np.ndarray:  # fmt: skip
+        """u_0 of every robot: the QP's or, where it cannot be used, a fallback's (module
+        docstring); the next solve of a robot whose QP was not used starts cold."""
+        lay, horizon = self._layout, self.params.horizon
+        xs, ys = solutions
+        solved, inaccurate = self._problems[0].usable
+        usable = (self._status == solved) | (self._status == inaccurate)
+        ok = usable & np.isfinite(xs).all(axis=1) & np.isfinite(ys).all(axis=1)
+        self._warm, self._failed = ok, ~ok
+        self._warm_x, self._warm_y = xs, ys  # read only where warm
+        if ok.all():
+            self._plans = xs[:, lay.n_e :].reshape(len(e), horizon, 2)
+            self._plan_age[:] = 0
+            self._source = np.full(len(e), FALLBACK_NONE, dtype=np.int8)
+            return self._plans[:, 0]
+        self._plans[ok] = xs[ok, lay.n_e :].reshape(-1, horizon, 2)
+        self._plan_age[ok] = 0
+        failed = valid & ~ok
+        self._plan_age[failed] += 1
+        plan = failed & (self._plan_age < horizon)
+        pid = failed & ~plan
+        self._source = np.full(len(e), FALLBACK_HOLD, dtype=np.int8)  # not finite: hold
+        self._source[ok], self._source[plan], self._source[pid] = (
+            FALLBACK_NONE, FALLBACK_PLAN, FALLBACK_PID
+        )  # fmt: skip
+        u = ff - self._last_cmd
+        u[ok] = self._plans[ok, 0]
+        u[plan] = self._plans[plan, self._plan_age[plan]]
         kx, ky, kth = self._fallback.scheduled(ff[0], ff[1])
-        return -np.array([kx * e[0], ky * e[1] + kth * e[2]])
-
-    def _solve(
-        self, i: int, solver: osqp.OSQP, grad: np.ndarray, lower: np.ndarray, upper: np.ndarray
-    ) -> np.ndarray | None:
-        """Robot i's QP from its own shifted warm start; its solution x, or None if unusable.
-
-        OSQP errors are caught (the controller never raises); the next solve then starts cold.
-        """
-        lay = self._layout
-        try:
-            solver.update(q=grad, l=lower, u=upper)
-            if self._warm[i]:
-                solver.warm_start(x=self._warm_x[i, lay.shift_x], y=self._warm_y[i, lay.shift_y])
-            else:
-                solver.warm_start(x=np.zeros(lay.n_x), y=np.zeros(lay.n_rows))
-            result = solver.solve(raise_error=False)
-            self._status[i], self._iterations[i] = result.info.status_val, result.info.iter
-            if result.info.rho_updates:  # the next robot starts from the same ρ as this one
-                solver.update_settings(rho=self._rho)
-            x, y = np.array(result.x, dtype=float), np.array(result.y, dtype=float)
-        except (osqp.OSQPException, ValueError, RuntimeError, TypeError):
-            self._warm[i] = False
-            return None
-        usable = self._status[i] in _USABLE and np.all(np.isfinite(x)) and np.all(np.isfinite(y))
-        self._warm[i] = bool(usable)
-        if not usable:
-            return None
-        self._warm_x[i], self._warm_y[i] = x, y
-        return x
+        u[pid, 0] = -(kx * e[pid, 0])
+        u[pid, 1] = -(ky * e[pid, 1] + kth * e[pid, 2])
+        return u
 
     def _rate_step(self, dt: float) -> np.ndarray:
         return np.array([self.params.accel_max, self.params.angular_accel_max]) * dt
@@ -428,12 +538,9 @@ class LtvMpc:
 
         OSQP meets its constraints to within eps_abs only; this makes the limits exact.
         """
-        p = self.params
-        lo, hi = np.array([p.v_min, -p.omega_max]), np.array([p.v_max, p.omega_max])
+        lo, hi = self._bounds
         if last is not None:
-            lo, hi = (
-                np.maximum(lo, last - self._rate_step(dt)),
-                np.minimum(hi, last + self._rate_step(dt)),
-            )
-        clipped: np.ndarray = np.clip(cmd, lo, hi)
+            step = self._rate_step(dt)
+            lo, hi = np.maximum(lo, last - step), np.minimum(hi, last + step)
+        clipped: np.ndarray = np.minimum(np.maximum(cmd, lo), hi)  # np.clip, without its wrapper
         return clipped
