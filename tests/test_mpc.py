@@ -212,11 +212,17 @@ def test_limits_hold_under_every_disturbance(paper_reference: Reference, disturb
 
 
 def fake_solve(mpc: LtvMpc, status: int, x: np.ndarray) -> None:
-    """Every problem of `mpc` returns (status, 7 iterations, x, y = 0) from now on."""
-    y = np.zeros(mpc._layout.n_rows)
+    """Every problem of `mpc` returns (status, 7 iterations) and x, y = 0 from now on."""
     assert mpc._problems
+    n_x = mpc._layout.n_x
+
+    def solve(*args: np.ndarray) -> tuple[int, int]:
+        out = args[-1]
+        out[:n_x], out[n_x:] = x, 0.0
+        return int(status), 7
+
     for problem in mpc._problems:
-        problem.solve = lambda *args: (int(status), 7, x, y)  # type: ignore[method-assign]
+        problem.solve = solve  # type: ignore[method-assign]
 
 
 def test_a_failing_solver_falls_back_and_never_raises(paper_reference: Reference) -> None:
@@ -397,17 +403,18 @@ def test_a_strided_warm_start_is_read_as_its_values(paper_reference: Reference) 
     mpc.reset(1)
     mpc.command(0, offset_start(ref, 0.1, 0.3)[None], ref)
     lay = mpc._layout
-    x0, y0 = mpc._warm_x[0, lay.shift_x], mpc._warm_y[0, lay.shift_y]
+    start = mpc._warm_xy[0, lay.shift_xy]
     e, rate, grad = np.array([0.05, 0.02, 0.1]), np.array([[-0.1, -0.3], [0.1, 0.3]]), np.zeros(2)
     results = []
     for strided in (False, True):
         if strided:  # the same values, every other element of a wider array
-            x0, y0 = np.repeat(x0, 2)[::2], np.repeat(y0, 2)[::2]
-            assert not x0.flags.c_contiguous
+            start = np.repeat(start, 2)[::2]
+            assert not start.flags.c_contiguous
         problem = mpc_module._Problem(lay, *mpc._step_rows(1, ref))
-        results.append(problem.solve(e, rate[0], rate[1], grad, x0, y0))
-    assert results[0][:2] == results[1][:2]
-    np.testing.assert_array_equal(results[0][2], results[1][2])
+        out = np.empty(lay.n_xy)
+        results.append((problem.solve(e, rate[0], rate[1], grad, start, out), out))
+    assert results[0][0] == results[1][0]
+    np.testing.assert_array_equal(results[0][1], results[1][1])
 
 
 def test_osqp_is_imported_by_the_first_solve_not_by_the_module() -> None:

@@ -195,6 +195,8 @@ class _Layout:
         self.shift_x = self._shift(self.n_x, stages)
         rows_y = [(0, 3, n + 1), (self.row_bounds, 2, n), (self.row_rates, 2, n)]
         self.shift_y = self._shift(self.n_rows, rows_y)
+        self.n_xy = self.n_x + self.n_rows  # a robot's solution (x, y) in one row
+        self.shift_xy = np.concatenate([self.shift_x, self.n_x + self.shift_y])
 
     @staticmethod
     def _shift(size: int, blocks: list[tuple[int, int, int]]) -> np.ndarray:
@@ -331,9 +333,9 @@ class _Problem:
         self._set_rows(rows)
 
     def solve(self, e: np.ndarray, rate_lower: np.ndarray, rate_upper: np.ndarray,
-              grad: np.ndarray, x0: np.ndarray,
-              y0: np.ndarray) -> tuple[int, int, np.ndarray, np.ndarray]:  # fmt: skip
-        """(status, iterations, x, y) of a robot at error e, from (x0, y0).
+              grad: np.ndarray, start: np.ndarray, out: np.ndarray) -> tuple[int, int]:  # fmt: skip
+        """(status, iterations) of a robot at error e, warm-started from start = (x0, y0); its
+        solution (x, y) is written to out.
 
         rate_lower, rate_upper: l, u of its first rate row; grad: q's entries on u_0. Raises
         what OSQP raises; ρ is restored if the solve adapted it.
@@ -344,16 +346,18 @@ class _Problem:
         self._upper[lay.row_rates : lay.row_rates + 2] = rate_upper
         self._q[lay.n_e : lay.n_e + 2] = grad
         solver.update_data_vec(q=self._q, l=self._lower, u=self._upper)
-        # C-contiguous: a strided row reaches osqp 1.1.3's solver as garbage (measured: wrong
+        # C-contiguous: a strided array reaches osqp 1.1.3's solver as garbage (measured: wrong
         # warm starts; the bindings' converted copy does not outlive their call)
-        solver.warm_start(np.ascontiguousarray(x0), np.ascontiguousarray(y0))
+        start = np.ascontiguousarray(start)
+        solver.warm_start(start[: lay.n_x], start[lay.n_x :])
         solver.solve()
         info = solver.info
         status, iterations = int(info.status_val), int(info.iter)
         if info.rho_updates:  # the next robot starts from the same ρ as this one
             solver.update_rho(self._rho)
         solution = solver.solution
-        return status, iterations, solution.x, solution.y
+        out[: lay.n_x], out[lay.n_x :] = solution.x, solution.y
+        return status, iterations
 
 
 class LtvMpc:
@@ -381,6 +385,7 @@ class LtvMpc:
         p = self.params
         self._bounds = (np.array([p.v_min, -p.omega_max]), np.array([p.v_max, p.omega_max]))
         self._model: _ReferenceModel | None = None
+        self._step_dt, self._step = np.nan, np.full(2, np.nan)
         self._pool: ThreadPoolExecutor | None = None
         self.reset()
 
@@ -399,9 +404,9 @@ class LtvMpc:
         self._started = False
         self._plans = np.zeros((n_robots, horizon, 2))
         self._plan_age = np.full(n_robots, horizon)  # age >= horizon: no plan left to shift
-        self._warm_x = np.zeros((n_robots, lay.n_x))  # each robot's last solution (unshifted)
-        self._warm_y = np.zeros((n_robots, lay.n_rows))
+        self._warm_xy = np.zeros((n_robots, lay.n_xy))  # each robot's last (x, y), unshifted
         self._warm = np.zeros(n_robots, dtype=bool)
+        self._usable = np.zeros(n_robots, dtype=bool)  # OSQP's status allows the solution
         self._failed = np.zeros(n_robots, dtype=bool)
         self._source = np.zeros(n_robots, dtype=np.int8)
         self._status = np.zeros(n_robots, dtype=np.int64)
@@ -416,8 +421,7 @@ class LtvMpc:
         if not self._started:  # before its first command the robot drives the feedforward
             self._last_cmd = self._clip(np.tile(ff, (len(e), 1)), None, ref.dt)
             self._last_u = ff - self._last_cmd
-        solutions = self._solve_all(k, ref, e, ff, valid)
-        u = self._inputs(solutions, e, ff, valid)
+        u = self._inputs(self._solve_all(k, ref, e, ff, valid), e, ff, valid)
         cmd = self._clip(ff - u, self._last_cmd, ref.dt)
         self._last_cmd, self._last_u = cmd, ff - cmd
         return cmd[:, 0].copy(), cmd[:, 1].copy()
@@ -451,9 +455,10 @@ class LtvMpc:
 
     def _solve_all(
         self, k: int, ref: Reference, e: np.ndarray, ff: np.ndarray, valid: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Every valid robot's QP, on the batch's problems (in threads); (x, y) of each robot,
-        NaN where OSQP was not called or raised. Sets the status, iterations and solve times."""
+    ) -> np.ndarray:
+        """Every valid robot's QP, on the batch's problems (in threads); (x, y) of each robot in
+        a row, NaN where OSQP was not called or raised. Sets the status, iterations, solve times
+        and whether the status allows the solution."""
         lay, m = self._layout, len(e)
         ax, rows = self._step_rows(k, ref)
         first = not self._problems
@@ -464,26 +469,29 @@ class LtvMpc:
         held = ff - self._last_cmd
         rate_lower, rate_upper = held - step, held + step  # the first rate row
         grads = self._grad_scale * self._last_u
-        x0 = np.take(self._warm_x, lay.shift_x, axis=1)  # C-contiguous rows (_Problem.solve)
-        y0 = np.take(self._warm_y, lay.shift_y, axis=1)
+        starts = np.take(self._warm_xy, lay.shift_xy, axis=1)
         if not self._warm.all():
-            x0[~self._warm], y0[~self._warm] = 0.0, 0.0  # a cold start
-        xs, ys = np.full((m, lay.n_x), np.nan), np.full((m, lay.n_rows), np.nan)
-        self._status, self._iterations = np.zeros(m, dtype=np.int64), np.zeros(m, dtype=np.int64)
-        self._solve_us = np.zeros(m)
+            starts[~self._warm] = 0.0  # a cold start
+        xy = np.full((m, lay.n_xy), np.nan)
+        if not valid.all():  # robots not handed to OSQP
+            self._status[~valid] = self._iterations[~valid] = 0
+            self._solve_us[~valid], self._usable[~valid] = 0.0, False
+        usable = self._problems[0].usable
 
         def solve(problem: _Problem, robots: np.ndarray) -> None:
             if not first:
                 problem.set_step(ax, rows)
             for i in robots:
-                start = time.perf_counter()
+                begin = time.perf_counter()
                 try:
-                    self._status[i], self._iterations[i], xs[i], ys[i] = problem.solve(
-                        e[i], rate_lower[i], rate_upper[i], grads[i], x0[i], y0[i]
+                    status, self._iterations[i] = problem.solve(
+                        e[i], rate_lower[i], rate_upper[i], grads[i], starts[i], xy[i]
                     )
                 except (ValueError, RuntimeError, TypeError):  # the robot falls back
-                    self._status[i] = self._iterations[i] = 0
-                self._solve_us[i] = 1e6 * (time.perf_counter() - start)
+                    status = self._iterations[i] = 0
+                    xy[i] = np.nan
+                self._status[i], self._usable[i] = status, status in usable
+                self._solve_us[i] = 1e6 * (time.perf_counter() - begin)
 
         robots, n = np.flatnonzero(valid), len(self._problems)
         if self._pool is None or n == 1:
@@ -492,25 +500,22 @@ class LtvMpc:
             bounds = [len(robots) * t // n for t in range(n + 1)]
             chunks = [robots[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
             list(self._pool.map(solve, self._problems, chunks))
-        return xs, ys
+        return xy
 
     def _inputs(
-        self, solutions: tuple[np.ndarray, np.ndarray], e: np.ndarray, ff: np.ndarray,
-        valid: np.ndarray,
-    ) -> np.ndarray:  # fmt: skip
+        self, xy: np.ndarray, e: np.ndarray, ff: np.ndarray, valid: np.ndarray
+    ) -> np.ndarray:
         """u_0 of every robot: the QP's or, where it cannot be used, a fallback's (module
         docstring); the next solve of a robot whose QP was not used starts cold."""
         lay, horizon = self._layout, self.params.horizon
-        xs, ys = solutions
-        solved, inaccurate = self._problems[0].usable
-        usable = (self._status == solved) | (self._status == inaccurate)
-        ok = usable & np.isfinite(xs).all(axis=1) & np.isfinite(ys).all(axis=1)
+        ok = self._usable & np.isfinite(xy).all(axis=1)
         self._warm, self._failed = ok, ~ok
-        self._warm_x, self._warm_y = xs, ys  # read only where warm
+        self._warm_xy = xy  # read only where warm
+        xs = xy[:, : lay.n_x]
         if ok.all():
-            self._plans = xs[:, lay.n_e :].reshape(len(e), horizon, 2)
-            self._plan_age[:] = 0
-            self._source = np.full(len(e), FALLBACK_NONE, dtype=np.int8)
+            self._plans = xs[:, lay.n_e :].reshape(len(e), horizon, 2).copy()
+            self._plan_age.fill(0)
+            self._source.fill(FALLBACK_NONE)
             return self._plans[:, 0]
         self._plans[ok] = xs[ok, lay.n_e :].reshape(-1, horizon, 2)
         self._plan_age[ok] = 0
@@ -518,7 +523,7 @@ class LtvMpc:
         self._plan_age[failed] += 1
         plan = failed & (self._plan_age < horizon)
         pid = failed & ~plan
-        self._source = np.full(len(e), FALLBACK_HOLD, dtype=np.int8)  # not finite: hold
+        self._source.fill(FALLBACK_HOLD)  # the pose was not finite: hold
         self._source[ok], self._source[plan], self._source[pid] = (
             FALLBACK_NONE, FALLBACK_PLAN, FALLBACK_PID
         )  # fmt: skip
@@ -531,7 +536,11 @@ class LtvMpc:
         return u
 
     def _rate_step(self, dt: float) -> np.ndarray:
-        return np.array([self.params.accel_max, self.params.angular_accel_max]) * dt
+        """(a_max Δt, α_max Δt), kept for the last Δt (read-only)."""
+        if dt != self._step_dt:
+            self._step_dt = dt
+            self._step = np.array([self.params.accel_max, self.params.angular_accel_max]) * dt
+        return self._step
 
     def _clip(self, cmd: np.ndarray, last: np.ndarray | None, dt: float) -> np.ndarray:
         """Project (V, Ω) onto the bounds and, given the last command, onto the rate limits.
