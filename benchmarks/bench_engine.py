@@ -194,8 +194,8 @@ def main() -> None:
     short = replace(ref, t=ref.t[first], pose=ref.pose[first], v=ref.v[first],
                     omega=ref.omega[first], kappa=ref.kappa[first], s=ref.s[first],
                     lap=ref.lap[first])  # fmt: skip
-    print("\nLTV-MPC (the Python path only; one OSQP problem per robot and step), first 200 "
-          "samples, µs per robot-step")
+    print("\nLTV-MPC (the Python path only; one OSQP solve per robot and step, default threads; "
+          "benchmarks/bench_mpc.py has more), first 200 samples, µs per robot-step")
     for m in (1, 10):
 
         def mpc(m: int = m) -> None:
