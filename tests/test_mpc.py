@@ -350,9 +350,10 @@ def test_threads_default_to_the_cores_and_to_one_in_a_pool_worker(
 ) -> None:
     monkeypatch.setattr(mpc_module, "available_cores", lambda: 4)
     mpc = LtvMpc()
-    for n_robots, threads in ((1, 1), (3, 3), (10, 4)):
+    for n_robots, threads in ((1, 1), (3, 3), (10, 4), (2, 2)):
         mpc.reset(n_robots)
         assert mpc._n_threads == threads
+    assert mpc._pool is not None and mpc._pool_threads == 4  # grown for 4, kept
     monkeypatch.setattr(mpc_module, "in_worker", lambda: True)
     mpc.reset(10)
     assert mpc._n_threads == 1

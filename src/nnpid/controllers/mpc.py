@@ -386,7 +386,8 @@ class LtvMpc:
         self._bounds = (np.array([p.v_min, -p.omega_max]), np.array([p.v_max, p.omega_max]))
         self._model: _ReferenceModel | None = None
         self._step_dt, self._step = np.nan, np.full(2, np.nan)
-        self._pool: ThreadPoolExecutor | None = None
+        self._pool: ThreadPoolExecutor | None = None  # threads for a batch, grown as needed
+        self._pool_threads = 1
         self.reset()
 
     def reset(
@@ -396,8 +397,11 @@ class LtvMpc:
         horizon, lay = self.params.horizon, self._layout
         wanted = self.threads or (1 if in_worker() else available_cores())
         self._n_threads = max(1, min(wanted, n_robots))
-        if self._n_threads > 1 and self._pool is None:
+        if self._n_threads > self._pool_threads:
+            if self._pool is not None:
+                self._pool.shutdown(wait=False)
             self._pool = ThreadPoolExecutor(self._n_threads, thread_name_prefix="nnpid-mpc")
+            self._pool_threads = self._n_threads
         self._problems: list[_Problem] = []
         self._last_cmd = np.zeros((n_robots, 2))  # applied (V, Ω) at k - 1
         self._last_u = np.zeros((n_robots, 2))  # applied (u_1, u_2) at k - 1
