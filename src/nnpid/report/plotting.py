@@ -5,7 +5,10 @@ backend is chosen here, once) and written by :func:`save_png`, which lays the fi
 and draws it once (``savefig`` on a figure with a layout engine, even the placeholder that
 ``set_layout_engine("none")`` leaves, draws it twice: once to lay it out, once to render), with
 no metadata, so the same data gives byte-identical files; :func:`png_bytes` gives the same PNG
-in memory.
+in memory. The PNG is RGB where the figure is opaque (every pixel's alpha 255: the same decoded
+colours, a quarter less to compress) and zlib level PNG_COMPRESS_LEVEL: writing the eleven
+report figures took 0.69 s of CPU at Pillow's default level 6 as RGBA, 0.37 s so (1.72 MB RGB at
+level 6, 1.85 MB at level 1; docs/outputs.md).
 """
 
 from __future__ import annotations
@@ -16,8 +19,11 @@ from pathlib import Path
 from matplotlib import rc_context
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from PIL import Image
 
 DPI = 110
+PNG_COMPRESS_LEVEL = 1  # zlib: fastest; level 6 (Pillow's default) is 1.9x slower, 7 % smaller
+OPAQUE = 255
 
 
 def new_figure(size: tuple[float, float], dpi: float = DPI, constrained: bool = True) -> Figure:
@@ -28,15 +34,23 @@ def new_figure(size: tuple[float, float], dpi: float = DPI, constrained: bool = 
 
 
 def png_bytes(fig: Figure) -> bytes:
-    """Lay `fig` out once, then draw it once into a PNG at its own dpi, with no metadata."""
+    """Lay `fig` out once, then draw it once into a PNG at its own dpi, with no metadata (RGB
+    when every pixel is opaque)."""
     engine = fig.get_layout_engine()
     if engine is not None:
         engine.execute(fig)
         # no engine at all, whatever the rc says
         with rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
             fig.set_layout_engine(None)
+    canvas = fig.canvas
+    assert isinstance(canvas, FigureCanvasAgg), "a figure of new_figure draws on Agg"
+    canvas.draw()
+    image = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw",
+                             "RGBA", 0, 1)  # fmt: skip
+    if image.getextrema()[3][0] == OPAQUE:
+        image = image.convert("RGB")
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=fig.dpi, metadata={"Software": None})
+    image.save(buffer, format="png", dpi=(fig.dpi, fig.dpi), compress_level=PNG_COMPRESS_LEVEL)
     return buffer.getvalue()
 
 
