@@ -469,13 +469,13 @@ def test_parameter_figures_start_from_the_initial_weights(repro: Reproduction) -
     initial = run.extra["params"][0] - 5.0
     fig = figures.fig05(replace(repro, initial_parameters={"nn_pid": initial}))
     names = repro.parameter_names
-    for line in fig.axes[0].lines:
-        if not str(line.get_label()).startswith("b1["):
-            continue
-        x, y = np.asarray(line.get_xdata()), np.asarray(line.get_ydata())
-        col = names.index(str(line.get_label()))
-        assert x[0] == pytest.approx(run.t[0] - repro.reference.dt)
-        assert y[0] == initial[col] and y[1] == run.extra["params"][0, col]
+    (lines,) = fig.axes[0].collections  # b1's, one line per bias, in the legend's order
+    labels = [str(h.get_label()) for h in fig.axes[0].get_legend().legend_handles]
+    assert len(lines.get_segments()) == len(labels) - 1 >= 2  # and the lap boundary
+    for segment, label in zip(lines.get_segments(), labels, strict=False):
+        col = names.index(label)
+        assert segment[0, 0] == pytest.approx(run.t[0] - repro.reference.dt)
+        assert segment[0, 1] == initial[col] and segment[1, 1] == run.extra["params"][0, col]
 
 
 def test_figure_titles_carry_no_number_of_their_own(repro: Reproduction) -> None:

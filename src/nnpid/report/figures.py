@@ -18,8 +18,12 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from matplotlib import rcParams
+from matplotlib.artist import Artist
 from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import ScalarFormatter
 
@@ -70,18 +74,40 @@ def _text(label: str) -> str:
 
 
 def _finish(
-    ax: Axes, xlabel: str, ylabel: str, legend_loc: LegendLoc | None = "upper right"
+    ax: Axes,
+    xlabel: str,
+    ylabel: str,
+    legend_loc: LegendLoc | None = "upper right",
+    handles: Sequence[Artist] = (),
 ) -> None:
-    """Labels, grid and (unless legend_loc is None) a legend of the labelled artists."""
+    """Labels, grid and (unless legend_loc is None) a legend of `handles` (legend proxies drawn
+    before the axes' labelled artists) and of the labelled artists."""
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.4)
-    if legend_loc is None or not ax.get_legend_handles_labels()[0]:
+    entries = [*handles, *ax.get_legend_handles_labels()[0]]
+    if legend_loc is None or not entries:
         return
     if legend_loc == "outside":
-        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=SMALL)
+        ax.legend(handles=entries, loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=SMALL)
     else:
-        ax.legend(loc=legend_loc, fontsize=SMALL, ncol=2)
+        ax.legend(handles=entries, loc=legend_loc, fontsize=SMALL, ncol=2)
+
+
+def _lines(
+    ax: Axes, t: np.ndarray, columns: np.ndarray, labels: Sequence[str], lw: float
+) -> list[Line2D]:
+    """Each column of `columns` against `t`, in the colour cycle, as one LineCollection with the
+    look of plotted lines (one Line2D per column cost about 1 ms each to add and draw: 256 of them
+    in Figure 7b); returns a legend proxy per column, labelled `labels`."""
+    cycle = rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = [cycle[i % len(cycle)] for i in range(columns.shape[1])]
+    segments = np.stack([np.broadcast_to(t[:, None], columns.shape), columns], axis=-1)
+    capstyle, joinstyle = rcParams["lines.solid_capstyle"], rcParams["lines.solid_joinstyle"]
+    lines = LineCollection(list(segments.transpose(1, 0, 2)), colors=colors, linewidths=lw,
+                           capstyle=capstyle, joinstyle=joinstyle)  # fmt: skip
+    ax.add_collection(lines)
+    return [Line2D([], [], color=c, lw=lw, label=n) for c, n in zip(colors, labels, strict=True)]
 
 
 def _placeholder(title: str, message: str) -> Figure:
@@ -125,9 +151,11 @@ def _mark_points(axes: Sequence[Axes], ev: Evaluation) -> None:
     """Vertical lines at the direction-change points of `ev`, numbered above the first axes
     (points closer than MERGE_LABELS of the time axis share one label, "1,2")."""
     times = ev.table3[:, 1] - ev.run.t[0]
-    for ax in axes:
-        for t in times:
-            ax.axvline(t, color="0.5", ls="--", lw=0.7)
+    segments = [((t, 0.0), (t, 1.0)) for t in times]  # x in data, y in axes coordinates
+    for ax in axes:  # one collection, not a Line2D per point; within the data: no autoscale
+        marks = LineCollection(segments, colors="0.5", linestyles="--", linewidths=0.7,
+                               transform=ax.get_xaxis_transform())  # fmt: skip
+        ax.add_collection(marks, autolim=False)
     top = axes[0]
     span = max(float(np.ptp(_lap_time(ev.run))), 1e-9)
     groups: list[list[int]] = []
@@ -237,14 +265,13 @@ def _parameter_figure(repro: Reproduction, title: str, panels: Sequence[tuple[st
     axes = _axes(fig, len(panels), sharex=True)
     for ax, (prefix, panel_title) in zip(axes, panels, strict=True):
         cols = [i for i, n in enumerate(names) if n.startswith(prefix + "[")]
-        for col in cols:
-            ax.plot(t, values[:, col], lw=0.9, label=names[col])
+        proxies = _lines(ax, t, values[:, cols], [names[c] for c in cols], lw=0.9)
         _mark_laps(ax, run)
         ax.set_title(panel_title if len(cols) <= MAX_LEGEND else f"{panel_title} ({len(cols)})",
                      fontsize=10)  # fmt: skip
         legend: LegendLoc | None = "outside" if len(cols) <= MAX_LEGEND else None
         _plain_numbers(ax)
-        _finish(ax, "t (s)" if ax is axes[-1] else "", "value (–)", legend)
+        _finish(ax, "t (s)" if ax is axes[-1] else "", "value (–)", legend, proxies)
     fig.suptitle(f"{title} ({_text(run_name)})")
     return fig
 

@@ -47,7 +47,7 @@ def png_bytes(fig: Figure) -> bytes:
     canvas.draw()
     image = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw",
                              "RGBA", 0, 1)  # fmt: skip
-    if image.getextrema()[3][0] == OPAQUE:
+    if image.getchannel("A").getextrema()[0] == OPAQUE:
         image = image.convert("RGB")
     buffer = io.BytesIO()
     image.save(buffer, format="png", dpi=(fig.dpi, fig.dpi), compress_level=PNG_COMPRESS_LEVEL)
