@@ -17,12 +17,14 @@ from hypothesis import strategies as st
 from matplotlib.artist import Artist
 from matplotlib.figure import Figure
 from matplotlib.image import imread
+from PIL import Image
 
 from nnpid import paper
 from nnpid.controllers.mlp import parameter_names
 from nnpid.errors import global_error, to_robot_frame, wrap_angle
 from nnpid.experiment import Evaluation, Reproduction, evaluate, nn_stats, teacher_share
 from nnpid.report import comparison, document, figures, html, tables
+from nnpid.report.outputs import file_tasks
 from nnpid.report.plotting import new_figure, png_bytes
 from nnpid.robot import Robot
 from nnpid.sim import Run
@@ -337,6 +339,28 @@ def test_png_bytes_lays_out_and_draws_a_figure_once() -> None:
     fig.set_layout_engine("none")
     fig.savefig(io.BytesIO(), format="png")
     assert counter.count == 3  # the check can fail: that way draws twice
+
+
+def test_png_bytes_holds_the_drawn_pixels_at_the_figure_size() -> None:
+    """The PNG decodes to the canvas as drawn, at size x dpi pixels: RGB for an opaque figure
+    (its alpha dropped, nothing else), RGBA for one with transparent pixels."""
+    for facecolor, mode in (("white", "RGB"), ("none", "RGBA")):
+        fig = new_figure((3.0, 2.0), dpi=50)
+        fig.set_facecolor(facecolor)
+        fig.subplots().plot([0.0, 1.0], [0.0, 1.0], color="tab:red")
+        image = Image.open(io.BytesIO(png_bytes(fig)))
+        drawn = np.asarray(fig.canvas.buffer_rgba())
+        assert image.mode == mode and image.size == (150, 100)
+        np.testing.assert_array_equal(np.asarray(image), drawn[..., : len(mode)])
+
+
+def test_every_figure_is_drawn_costliest_first_once() -> None:
+    """file_tasks draws the figures in COSTLIEST_FIRST's order: a figure missing there would
+    never be written."""
+    assert sorted(figures.COSTLIEST_FIRST) == sorted(figures.FIGURES)
+    tasks = file_tasks(_reproduction(), Path("out"))
+    stems = [task.args[0] for task in tasks if task.args[0] in figures.FIGURES]
+    assert stems == list(figures.COSTLIEST_FIRST)
 
 
 def test_fig03_labels_a_repeated_closing_point_once(repro: Reproduction) -> None:

@@ -527,6 +527,22 @@ FIGURES: dict[str, Maker] = {
     "fig12_wheel_speeds": fig12,
 }
 
+# FIGURES' stems from the costliest to draw to the cheapest (CPU seconds on `reproduce`'s data,
+# benchmarks/bench_figures.py): a pool handed them in this order ends sooner.
+COSTLIEST_FIRST = (
+    "fig05_biases",
+    "fig09_errors",
+    "fig12_wheel_speeds",
+    "fig08_tracking",
+    "fig11_velocity_errors",
+    "fig10_velocities",
+    "fig07b_weights_layer2",
+    "fig07a_weights_layer1",
+    "fig04_cost",
+    "fig03_desired_trajectory",
+    "fig06_weights_layer3",
+)
+
 
 # The same figures in the paper comparison: its Table 2 named, its bounds drawn.
 PAPER_BOUNDS = (published.MAX_LINEAR_VELOCITY_ERROR_MPS, published.MAX_ANGULAR_VELOCITY_ERROR_RADPS)

@@ -24,7 +24,7 @@ from nnpid.parallel import Task, Tick, run_tasks
 from nnpid.report.animation import animate, preferred_suffix
 from nnpid.report.comparison import table3_beside_paper
 from nnpid.report.document import write_report
-from nnpid.report.figures import FIGURES, write_figure
+from nnpid.report.figures import COSTLIEST_FIRST, FIGURES, write_figure
 from nnpid.report.tables import (
     fixed,
     md_table,
@@ -173,8 +173,9 @@ def provenance_markdown(block: dict[str, Any]) -> str:
 
 
 def file_tasks(repro: Reproduction, out: Path, paper: bool = False) -> list[Task[None]]:
-    """One task per figure and per run CSV, the costliest (the figures) first."""
-    tasks: list[Task[None]] = [partial(_figure, stem, out, paper) for stem in FIGURES]
+    """One task per figure and per run CSV, the costliest (the figures, the costliest of them
+    first) first."""
+    tasks: list[Task[None]] = [partial(_figure, stem, out, paper) for stem in COSTLIEST_FIRST]
     names = [*repro.runs, *(n for n in repro.evaluations if n.endswith("_online_frozen"))]
     return tasks + [partial(_run_csv, name, out) for name in names]
 
