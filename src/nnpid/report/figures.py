@@ -94,12 +94,10 @@ def _finish(
         ax.legend(handles=entries, loc=legend_loc, fontsize=SMALL, ncol=2)
 
 
-def _lines(
-    ax: Axes, t: np.ndarray, columns: np.ndarray, labels: Sequence[str], lw: float
-) -> list[Line2D]:
-    """Each column of `columns` against `t`, in the colour cycle, as one LineCollection with the
+def _lines(ax: Axes, t: np.ndarray, columns: np.ndarray, lw: float) -> list[str]:
+    """Each column of `columns` against `t` in the colour cycle, as one LineCollection with the
     look of plotted lines (one Line2D per column cost about 1 ms each to add and draw: 256 of them
-    in Figure 7b); returns a legend proxy per column, labelled `labels`."""
+    in Figure 7b); returns the lines' colours."""
     cycle = rcParams["axes.prop_cycle"].by_key()["color"]
     colors = [cycle[i % len(cycle)] for i in range(columns.shape[1])]
     segments = np.stack([np.broadcast_to(t[:, None], columns.shape), columns], axis=-1)
@@ -107,7 +105,7 @@ def _lines(
     lines = LineCollection(list(segments.transpose(1, 0, 2)), colors=colors, linewidths=lw,
                            capstyle=capstyle, joinstyle=joinstyle)  # fmt: skip
     ax.add_collection(lines)
-    return [Line2D([], [], color=c, lw=lw, label=n) for c, n in zip(colors, labels, strict=True)]
+    return colors
 
 
 def _placeholder(title: str, message: str) -> Figure:
@@ -265,11 +263,13 @@ def _parameter_figure(repro: Reproduction, title: str, panels: Sequence[tuple[st
     axes = _axes(fig, len(panels), sharex=True)
     for ax, (prefix, panel_title) in zip(axes, panels, strict=True):
         cols = [i for i, n in enumerate(names) if n.startswith(prefix + "[")]
-        proxies = _lines(ax, t, values[:, cols], [names[c] for c in cols], lw=0.9)
+        colors = _lines(ax, t, values[:, cols], lw=0.9)
         _mark_laps(ax, run)
         ax.set_title(panel_title if len(cols) <= MAX_LEGEND else f"{panel_title} ({len(cols)})",
                      fontsize=10)  # fmt: skip
         legend: LegendLoc | None = "outside" if len(cols) <= MAX_LEGEND else None
+        proxies = [Line2D([], [], color=color, lw=0.9, label=names[col])
+                   for color, col in zip(colors, cols, strict=True)] if legend else []  # fmt: skip
         _plain_numbers(ax)
         _finish(ax, "t (s)" if ax is axes[-1] else "", "value (–)", legend, proxies)
     fig.suptitle(f"{title} ({_text(run_name)})")
