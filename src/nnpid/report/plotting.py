@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 from PIL import Image
 
 DPI = 110
-PNG_COMPRESS_LEVEL = 1  # zlib: fastest; level 6 (Pillow's default) is 1.9x slower, 7 % smaller
+PNG_COMPRESS_LEVEL = 1  # zlib: fastest; Pillow's default 6 is 1.5x slower for 7 % smaller files
 OPAQUE = 255
 
 
