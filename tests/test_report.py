@@ -500,6 +500,10 @@ def test_parameter_figures_start_from_the_initial_weights(repro: Reproduction) -
         col = names.index(label)
         assert segment[0, 0] == pytest.approx(run.t[0] - repro.reference.dt)
         assert segment[0, 1] == initial[col] and segment[1, 1] == run.extra["params"][0, col]
+    # the view holds every line (matplotlib < 3.11 does not autoscale to a collection by itself)
+    values = np.concatenate([segment[:, 1] for segment in lines.get_segments()])
+    low, high = fig.axes[0].get_ylim()
+    assert low <= values.min() and values.max() <= high
 
 
 def test_figure_titles_carry_no_number_of_their_own(repro: Reproduction) -> None:

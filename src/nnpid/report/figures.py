@@ -105,6 +105,7 @@ def _lines(ax: Axes, t: np.ndarray, columns: np.ndarray, lw: float) -> list[str]
     lines = LineCollection(list(segments.transpose(1, 0, 2)), colors=colors, linewidths=lw,
                            capstyle=capstyle, joinstyle=joinstyle)  # fmt: skip
     ax.add_collection(lines)
+    ax.autoscale()  # as plot does (matplotlib < 3.11's add_collection leaves the view alone)
     return colors
 
 
