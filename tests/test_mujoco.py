@@ -7,6 +7,7 @@ the compiled MuJoCo model for where bodies are and what they weigh.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import replace
 
@@ -16,14 +17,16 @@ import pytest
 
 from nnpid.config import Config
 from nnpid.controllers.registry import make_controller
+from nnpid.errors import wrap_angle
 from nnpid.metrics import summarize
 from nnpid.plants.base import Plant, PlantFailure, true_pose_of
 from nnpid.plants.kinematic import KinematicPlant
-from nnpid.plants.mjcf import CHASSIS, WHEELS, PhysicsParams, build_mjcf
+from nnpid.plants.mjcf import CHASSIS, ROOT_JOINT, WHEELS, PhysicsParams, build_mjcf
 from nnpid.plants.mujoco import (
     FORCE_LIMIT_SCALE,
     LOW_FRICTION,
     PHYSICS_SCENARIOS,
+    SETTLE_TIME,
     MujocoPlant,
     make_mujoco_plant,
     scenario_params,
@@ -67,7 +70,8 @@ def test_straight_and_turn_in_place_agree_with_kinematics_within_one_percent():
 def test_mjcf_puts_the_wheels_where_they_belong(r, track):
     robot = Robot(wheel_radius=r, track_width=track)
     plant = MujocoPlant(robot)
-    model, data = plant.model, plant.data[0]
+    model, data = plant.model, plant.batch.get_data(0)
+    mujoco.mj_forward(model, data)
     chassis = body_id(model, CHASSIS)
     for wheel, side in zip(WHEELS, (1, -1), strict=True):
         b = body_id(model, wheel)
@@ -88,11 +92,11 @@ def test_pose_is_the_simulated_body_not_the_kinematic_model():
     plant = MujocoPlant()
     commands = [(0.3, 0.5)] * 10
     poses = drive(plant, commands)
-    data = plant.data[0]
+    qpos = plant.batch.qpos[0]
     rotation = np.empty(9)
-    mujoco.mju_quat2Mat(rotation, data.qpos[3:7])
+    mujoco.mju_quat2Mat(rotation, qpos[3:7])
     yaw = math.atan2(rotation[3], rotation[0])  # R[1, 0], R[0, 0] of the chassis' free joint
-    np.testing.assert_allclose(plant.pose()[0, :2], data.qpos[:2], atol=1e-12)
+    np.testing.assert_allclose(plant.pose()[0, :2], qpos[:2], atol=1e-12)
     assert plant.pose()[0, 2] == pytest.approx(yaw, abs=1e-9)
     assert plant.pose()[0, 2] == pytest.approx(0.5, abs=0.05)  # 1 s at 0.5 rad/s
     assert isinstance(plant, Plant)
@@ -213,9 +217,11 @@ def test_nan_command_raises_plant_failure():
 
 def test_diverged_and_unstable_states_raise_plant_failure():
     plant = MujocoPlant()
-    plant.data[0].qvel[0] = np.nan
+    plant.batch.qvel[0, 0] = np.nan
     with pytest.raises(
-        PlantFailure, match="robot 0, step ending at t = 0.100 s: the physics diverged"
+        PlantFailure,
+        match=r"robot 0, step ending at t = 0.100 s: the physics diverged .*"
+        r"\(MuJoCo: Nan, Inf or huge value in QVEL at DOF 0\.",
     ):
         plant.step(np.array([0.1]), np.array([0.0]), DT)
 
@@ -223,7 +229,7 @@ def test_diverged_and_unstable_states_raise_plant_failure():
 def test_in_a_batch_a_failed_robot_stops_and_the_others_go_on():
     plant = MujocoPlant()
     plant.reset(np.zeros((3, 3)))
-    plant.data[1].qvel[0] = 1e3  # 1 km/s: blown up, not a robot any more
+    plant.batch.qvel[1, 0] = 1e3  # 1 km/s: blown up, not a robot any more
     plant.step(np.full(3, 0.2), np.zeros(3), DT)
     plant.step(np.array([0.2, 0.2, np.nan]), np.zeros(3), DT)
     assert set(plant.failures) == {1, 2}
@@ -303,13 +309,108 @@ def test_a_batch_of_robots_moves_like_single_robots():
     for i, start in enumerate(starts):
         alone = MujocoPlant()
         poses = drive(alone, [(v * abs(scale[i]), w * scale[i]) for v, w in commands], start)
-        np.testing.assert_allclose(batch.true_pose()[i], poses[-1], atol=1e-9)
-        np.testing.assert_allclose(batch.wheel_speeds()[i], alone.wheel_speeds()[0], atol=1e-9)
+        np.testing.assert_array_equal(batch.true_pose()[i], poses[-1])
+        np.testing.assert_array_equal(batch.wheel_speeds()[i], alone.wheel_speeds()[0])
     assert np.ptp(batch.true_pose()[:, 2] - starts[:, 2]) > 0.5  # the robots did differ
     # Same commands, same run: the physics is deterministic.
     once = drive(MujocoPlant(), [(v, w) for v, w in commands])
     again = drive(MujocoPlant(), [(v, w) for v, w in commands])
     np.testing.assert_array_equal(again, once)
+
+
+def one_mjdata_per_robot(
+    plant: MujocoPlant, starts: np.ndarray, v: np.ndarray, omega: np.ndarray
+) -> tuple[list[mujoco.MjData], np.ndarray, np.ndarray]:
+    """The reference for the batch: the plant as it was before it stepped its robots in C.
+
+    One MjData per robot, copied from the robot settled at rest and placed at its start
+    (mj_forward); each control period its servo targets (eq. 1) are set and mj_step is called
+    from Python, robot after robot. Returns the MjData after the K commands (v, ω) of shape
+    (K, M), the true poses (K + 1, M, 3) from the free joint (math.atan2, unwrapped) and the
+    wheel speeds (K, M, 2) as encoder increments over Δt.
+    """
+    model, robot = plant.model, plant.robot
+    rest = mujoco.MjData(model)
+    mujoco.mj_step(model, rest, nstep=round(SETTLE_TIME / plant.params.timestep))
+    root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, ROOT_JOINT)
+    q = int(model.jnt_qposadr[root])
+    wheels = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, w) for w in WHEELS]
+    encoder = model.jnt_qposadr[wheels]
+    servo = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, w) for w in WHEELS]
+
+    def yaw(quat: np.ndarray) -> float:
+        w, x, y, z = quat
+        return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+    def turned(theta: float, quat: np.ndarray) -> np.ndarray:
+        out = np.empty(4)
+        mujoco.mju_mulQuat(out, [math.cos(theta / 2), 0, 0, math.sin(theta / 2)], quat)
+        return out
+
+    tilt = turned(-yaw(rest.qpos[q + 3 : q + 7]), rest.qpos[q + 3 : q + 7])
+    robots = []
+    for x, y, theta in starts:
+        data = copy.copy(rest)
+        data.qpos[q : q + 2] = x, y
+        data.qpos[q + 3 : q + 7] = turned(theta, tilt)
+        data.qvel[:] = 0.0
+        data.ctrl[:] = 0.0
+        data.time = 0.0
+        mujoco.mj_forward(model, data)
+        robots.append(data)
+
+    def measured(previous: np.ndarray) -> np.ndarray:
+        pose = np.array([[*data.qpos[q : q + 2], yaw(data.qpos[q + 3 : q + 7])] for data in robots])
+        pose[:, 2] = previous[:, 2] + wrap_angle(pose[:, 2] - previous[:, 2])
+        return pose
+
+    poses, speeds = [measured(np.asarray(starts))], []
+    angles = np.array([data.qpos[encoder] for data in robots])
+    n = plant.substeps(DT)
+    for vk, wk in zip(v, omega, strict=True):
+        targets = robot.wheel_speeds(*robot.saturate(vk, wk))
+        for data, target in zip(robots, targets, strict=True):
+            data.ctrl[servo] = target
+            mujoco.mj_step(model, data, nstep=n)
+        now = np.array([data.qpos[encoder] for data in robots])
+        speeds.append((now - angles) / DT)
+        angles = now
+        poses.append(measured(poses[-1]))
+    return robots, np.array(poses), np.array(speeds)
+
+
+@pytest.mark.parametrize("scenario", ["nominal", "low_friction"])
+@pytest.mark.parametrize("n_robots", [1, 5])
+def test_the_batch_in_c_steps_bit_for_bit_as_one_mjdata_per_robot(scenario, n_robots):
+    """The batch (mujoco.batch, on every core) against the per-robot loop it replaced: the
+    state (mjSTATE_INTEGRATION: qpos, qvel, warm start, ...) goes in and out of the batch's rows
+    unchanged, so poses and wheel speeds are equal to the last bit, each robot with its own
+    start and commands (on low_friction the wheels slip)."""
+    rng = np.random.default_rng(11)
+    starts = np.column_stack(
+        [rng.uniform(-3, 3, (n_robots, 2)), rng.uniform(-math.pi, math.pi, n_robots)]
+    )
+    steps = 12
+    v = rng.uniform(-0.2, 0.6, (steps, n_robots))
+    omega = rng.uniform(-3, 3, (steps, n_robots))
+    plant = make_mujoco_plant(scenario)
+    plant.reset(starts)
+    poses, speeds = [plant.true_pose()], []
+    for vk, wk in zip(v, omega, strict=True):
+        plant.step(vk, wk, DT)
+        poses.append(plant.true_pose())
+        speeds.append(plant.wheel_speeds())
+    robots, ref_poses, ref_speeds = one_mjdata_per_robot(plant, starts, v, omega)
+    for i, data in enumerate(robots):
+        np.testing.assert_array_equal(plant.batch.qpos[i], data.qpos)
+        np.testing.assert_array_equal(plant.batch.qvel[i], data.qvel)
+        np.testing.assert_array_equal(plant.batch.qacc_warmstart[i], data.qacc_warmstart)
+        assert plant.batch.time[i] == data.time
+    np.testing.assert_array_equal(np.array(poses), ref_poses)
+    np.testing.assert_array_equal(np.array(speeds), ref_speeds)
+    assert not plant.failures and np.abs(ref_speeds).max() > 5  # the robots did drive
+    if n_robots > 1:
+        assert np.ptp(ref_poses[-1, :, 2] - starts[:, 2]) > 0.5  # each its own way
 
 
 def test_closed_loop_pid_tv_on_the_paper_path_within_ten_millimetres():

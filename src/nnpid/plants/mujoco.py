@@ -20,7 +20,6 @@ plant.
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -28,8 +27,10 @@ from dataclasses import replace
 
 import mujoco
 import numpy as np
+from mujoco.batch import Batch
 
 from nnpid.errors import wrap_angle
+from nnpid.parallel import available_cores, in_worker
 from nnpid.plants.base import Plant, PlantFailure, true_pose_of
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.plants.mjcf import ROOT_JOINT, WHEELS, PhysicsParams, build_mjcf
@@ -42,33 +43,37 @@ MAX_SPIN = 500.0  # rad/s: the same for any angular velocity, chassis or wheel
 MAX_TILT = 0.5  # rad (29°) of roll or pitch: the chassis has tipped over
 MAX_LIFT = 0.02  # m the axle may rise above or sink below its nominal height r
 _DT_TOLERANCE = 1e-6  # relative: dt must be this close to a whole number of physics steps
-_BAD_STATE = (
-    mujoco.mjtWarning.mjWARN_BADQPOS,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-    mujoco.mjtWarning.mjWARN_BADQACC,
-    mujoco.mjtWarning.mjWARN_BADCTRL,
+_BAD_STATE = np.array(
+    [
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQACC,
+        mujoco.mjtWarning.mjWARN_BADCTRL,
+    ],
+    dtype=int,
 )
 
 
 @contextmanager
-def _mujoco_warnings() -> Iterator[list[str]]:
-    """Collect MuJoCo's warnings instead of printing them and writing MUJOCO_LOG.TXT.
+def _quiet() -> Iterator[None]:
+    """Keep MuJoCo's warnings from being printed and written to MUJOCO_LOG.TXT.
 
-    The handler is process-wide in MuJoCo, so the previous one is restored on the way out.
+    Each robot's warning counters (``Batch.warning``) say what it raised. The handler is
+    process-wide in MuJoCo, so the previous one is restored on the way out.
     """
-    messages: list[str] = []
     previous = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(messages.append)
+    mujoco.set_mju_user_warning(lambda message: None)
     try:
-        yield messages
+        yield
     finally:
         mujoco.set_mju_user_warning(previous)
 
 
-def _yaw(quat: np.ndarray) -> float:
-    """Yaw of a unit quaternion (w, x, y, z), the z angle of its z-y-x Euler decomposition."""
-    w, x, y, z = quat
-    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+def _yaw(quat: np.ndarray) -> np.ndarray:
+    """Yaw of unit quaternions (..., 4) as (w, x, y, z): the z angle of the z-y-x Euler angles."""
+    w, x, y, z = np.moveaxis(quat, -1, 0)
+    yaw: np.ndarray = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return yaw
 
 
 def _yaw_quat(theta: float) -> np.ndarray:
@@ -138,103 +143,107 @@ class MujocoPlant:
         joints = [self._id(mujoco.mjtObj.mjOBJ_JOINT, w) for w in WHEELS]
         self._encoder = self.model.jnt_qposadr[joints].copy()
         self._servo = np.array([self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, w) for w in WHEELS])
-        self._rest = self._settle()
-        rest_quat = self._rest.qpos[self._root + 3 : self._root + 7]
-        self._tilt = _quat_mul(_yaw_quat(-_yaw(rest_quat)), rest_quat)
+        settled = self._settled()
+        self._rest = settled.state[0].copy()
+        rest_quat = settled.qpos[0, self._root + 3 : self._root + 7]
+        self._tilt = _quat_mul(_yaw_quat(-float(_yaw(rest_quat))), rest_quat)
         self.reset(np.zeros((n_robots, 3)))
 
     @property
-    def data(self) -> tuple[mujoco.MjData, ...]:
-        """The MuJoCo state of each robot (for inspection or rendering; stepping is ours)."""
-        return tuple(self._data)
+    def batch(self) -> Batch:
+        """The M robots' MuJoCo state (``batch.qpos[i]`` is robot i's; ``batch.get_data(i)``
+        its MjData, for inspection or rendering; stepping is the plant's). It runs on a copy of
+        ``model`` made at reset()."""
+        return self._batch
 
     def _id(self, kind: mujoco.mjtObj, name: str) -> int:
         return int(mujoco.mj_name2id(self.model, kind, name))
 
-    def _settle(self) -> mujoco.MjData:
-        """The robot at the origin after SETTLE_TIME at rest: contacts established."""
-        data = mujoco.MjData(self.model)
-        with _mujoco_warnings() as messages:
-            mujoco.mj_step(
-                self.model, data, nstep=max(1, round(SETTLE_TIME / self.params.timestep))
-            )
-        reason = self._step_failure(data, messages)
-        if reason is not None:
-            raise PlantFailure(f"MuJoCo plant, settling at rest, {reason}")
-        return data
-
-    def _placed(self, pose: np.ndarray) -> mujoco.MjData:
-        """A copy of the settled robot moved to (x, y, θ) exactly, at rest, at t = 0."""
-        data = copy.copy(self._rest)
-        q = self._root
-        data.qpos[q : q + 2] = pose[:2]
-        data.qpos[q + 3 : q + 7] = _quat_mul(_yaw_quat(float(pose[2])), self._tilt)
-        data.qvel[:] = 0.0
-        data.ctrl[:] = 0.0
-        data.time = 0.0
-        mujoco.mj_forward(self.model, data)
-        return data
+    def _settled(self) -> Batch:
+        """One robot at the origin after SETTLE_TIME at rest: contacts established."""
+        batch = Batch(self.model, 1, 1)
+        with _quiet():
+            batch.step(nstep=max(1, round(SETTLE_TIME / self.params.timestep)))
+        reasons = self._step_failures(batch, np.ones(1, dtype=bool))
+        if reasons:
+            raise PlantFailure(f"MuJoCo plant, settling at rest, {reasons[0]}")
+        return batch
 
     def reset(self, pose: np.ndarray, *, seed: int | None = None) -> None:
         """Place M robots at `pose` (M, 3), at rest on the floor (settled as in __init__).
 
-        The physics is deterministic, so `seed` is unused: the same commands give the same run.
+        Each robot starts from the settled robot's state moved to (x, y, θ) exactly, at rest, at
+        t = 0. The physics is deterministic, so `seed` is unused: the same commands give the
+        same run. The robots are stepped in C on the cores this process may use (one in a pool
+        worker).
         """
         pose = np.array(pose, dtype=float).reshape(-1, 3)
         if not np.isfinite(pose).all():
             raise ValueError(f"initial pose must be finite, got {pose.tolist()}")
-        self._data = [self._placed(p) for p in pose]
+        m = len(pose)
+        threads = 1 if in_worker() else min(m, available_cores())
+        self._batch = batch = Batch(self.model, m, threads)
+        batch.state[:] = self._rest
+        q = self._root
+        qpos = batch.qpos
+        qpos[:, q : q + 2] = pose[:, :2]
+        qpos[:, q + 3 : q + 7] = [_quat_mul(_yaw_quat(theta), self._tilt) for theta in pose[:, 2]]
+        batch.qvel = 0.0
+        batch.ctrl = 0.0
+        batch.time = 0.0
+        self.failures: dict[int, str] = {}
         self._true = self._measured(pose)
         self._odom = self._true.copy()
-        self._angles = self._encoders()
-        self._wheels = np.zeros((len(pose), 2))
-        self._slip = np.zeros((len(pose), 2))
-        self.failures: dict[int, str] = {}
+        self._angles = qpos[:, self._encoder]
+        self._wheels = np.zeros((m, 2))
+        self._slip = np.zeros((m, 2))
 
     def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> None:
         """Hold the wheel-speed targets of eq. (1) for dt (a whole number of physics steps).
 
-        A robot fails on a non-finite command or state, or an unphysical one (the chassis too
-        fast, spinning, tipped over or off the floor). A single robot raises PlantFailure. In a
-        batch the failed robot stops, its pose becomes NaN and ``failures[i]`` says why, while
-        the others go on; PlantFailure is raised when every robot has failed. ValueError if dt
-        is not a whole multiple of the physics timestep.
+        The robots still running advance together, in C on the batch's threads. A robot fails
+        on a non-finite command or state, or an unphysical one (the chassis too fast, spinning,
+        tipped over or off the floor). A single robot raises PlantFailure. In a batch the failed
+        robot stops, its pose becomes NaN and ``failures[i]`` says why, while the others go on;
+        PlantFailure is raised when every robot has failed. ValueError if dt is not a whole
+        multiple of the physics timestep.
         """
-        m = len(self._data)
+        batch = self._batch
+        m = batch.nsim
         v = np.broadcast_to(np.asarray(v, dtype=float), (m,))
         omega = np.broadcast_to(np.asarray(omega, dtype=float), (m,))
         n = self.substeps(dt)
         targets = self.robot.wheel_speeds(*self.robot.saturate(v, omega))
-        for i, data in enumerate(self._data):
-            if i in self.failures:
-                continue
-            if not (np.isfinite(v[i]) and np.isfinite(omega[i])):
-                self._fail(
-                    i, f"t = {data.time:.3f} s: non-finite command V = {v[i]}, Ω = {omega[i]}"
-                )
-                continue
-            data.ctrl[self._servo] = targets[i]
-            with _mujoco_warnings() as messages:
-                mujoco.mj_step(self.model, data, nstep=n)
-            reason = self._step_failure(data, messages)
-            if reason is not None:
-                self._fail(i, reason)
+        time = batch.time
+        for i in np.flatnonzero(~(np.isfinite(v) & np.isfinite(omega))).tolist():
+            if i not in self.failures:
+                self._fail(i, f"t = {time[i]:.3f} s: non-finite command V = {v[i]}, Ω = {omega[i]}")
+        running = self._running()
+        batch.ctrl[np.ix_(running, self._servo)] = targets[running]
+        with _quiet():
+            batch.step(running, nstep=n)
+        for robot, reason in self._step_failures(batch, running).items():
+            self._fail(robot, reason)
+        running = self._running()
         before = self._true
-        angles = self._encoders()
+        angles = np.where(running[:, None], batch.qpos[:, self._encoder], np.nan)
         turns = angles - self._angles
         self._angles = angles
         self._wheels = turns / dt
         self._true = self._measured(before)
         self._slip = wheel_slip(before, self._true, turns, self.robot, dt)
         self._odom = unicycle_step(self._odom, *self.robot.body_velocity(self._wheels), dt)
-        for i in self.failures:
-            for state in (self._true, self._odom, self._wheels, self._slip):
-                state[i] = np.nan
+
+    def _running(self) -> np.ndarray:
+        """(M,) True for the robots that have not failed."""
+        running = np.ones(self._batch.nsim, dtype=bool)
+        running[list(self.failures)] = False
+        return running
 
     def _fail(self, i: int, reason: str) -> None:
         """Stop robot i; raise PlantFailure for a single robot or when none is left."""
         self.failures[i] = f"MuJoCo plant, robot {i}, {reason}"
-        if len(self.failures) == len(self._data):
+        if len(self.failures) == self._batch.nsim:
             raise PlantFailure(self.failures[min(self.failures)])
 
     def substeps(self, dt: float) -> int:
@@ -250,44 +259,55 @@ class MujocoPlant:
             )
         return n
 
-    def _step_failure(self, data: mujoco.MjData, messages: list[str]) -> str | None:
-        """Why the step just taken left the state non-finite or unphysical (None: it did not)."""
-        reason = self._failure(data)
-        if reason is None:
-            return None
-        detail = f" (MuJoCo: {messages[0]})" if messages else ""
-        return f"step ending at t = {data.time:.3f} s: {reason}{detail}"
-
-    def _failure(self, data: mujoco.MjData) -> str | None:
-        if any(data.warning[w].number for w in _BAD_STATE) or not (
-            np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()
-        ):
-            return "the physics diverged (NaN or huge state); try a smaller timestep"
+    def _step_failures(self, batch: Batch, stepped: np.ndarray) -> dict[int, str]:
+        """Why each robot of the `stepped` mask was left non-finite or unphysical by the step
+        just taken: robot -> reason, for those it was."""
+        qpos, qvel = batch.qpos, batch.qvel
+        counts = batch.warning[:, _BAD_STATE, 1]  # (M, 4): how often each was raised
+        warned = counts > 0
         d, q = self._root_dof, self._root
-        speed = float(np.linalg.norm(data.qvel[d : d + 3]))
-        if speed > MAX_SPEED:
-            return f"unstable step, chassis speed {speed:.3g} m/s"
-        spin = float(np.abs(data.qvel[d + 3 :]).max())
-        if spin > MAX_SPIN:
-            return f"unstable step, angular speed {spin:.3g} rad/s"
-        x, y = data.qpos[q + 4 : q + 6]
-        tilt = math.acos(max(-1.0, 1.0 - 2.0 * (x * x + y * y)))  # chassis z axis vs vertical
-        if tilt > MAX_TILT:
-            return f"the chassis tipped over ({math.degrees(tilt):.0f}° of roll/pitch)"
-        lift = float(data.qpos[q + 2]) - self.robot.wheel_radius
-        if abs(lift) > MAX_LIFT:
-            return f"the chassis left the floor plane (axle {lift * 1e3:+.0f} mm off height r)"
-        return None
-
-    def _encoders(self) -> np.ndarray:
-        return np.array([data.qpos[self._encoder] for data in self._data])
+        with np.errstate(all="ignore"):  # a diverged state's inf and NaN are its failure
+            diverged = warned.any(axis=1) | ~(
+                np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1)
+            )
+            speed = np.linalg.norm(qvel[:, d : d + 3], axis=1)
+            spin = np.abs(qvel[:, d + 3 :]).max(axis=1)
+            x, y = qpos[:, q + 4], qpos[:, q + 5]
+            tilt = np.arccos(np.maximum(-1.0, 1.0 - 2.0 * (x * x + y * y)))  # body z vs vertical
+            lift = qpos[:, q + 2] - self.robot.wheel_radius
+            bad = diverged | (speed > MAX_SPEED) | (spin > MAX_SPIN) | (tilt > MAX_TILT)
+            bad |= np.abs(lift) > MAX_LIFT
+        reasons = {}
+        for i in np.flatnonzero(bad & stepped):
+            if diverged[i]:
+                reason = "the physics diverged (NaN or huge state); try a smaller timestep"
+            elif speed[i] > MAX_SPEED:
+                reason = f"unstable step, chassis speed {speed[i]:.3g} m/s"
+            elif spin[i] > MAX_SPIN:
+                reason = f"unstable step, angular speed {spin[i]:.3g} rad/s"
+            elif tilt[i] > MAX_TILT:
+                reason = f"the chassis tipped over ({math.degrees(tilt[i]):.0f}° of roll/pitch)"
+            else:
+                reason = (
+                    f"the chassis left the floor plane (axle {lift[i] * 1e3:+.0f} mm off height r)"
+                )
+            detail = ""
+            if warned[i].any():  # the one raised most often: first, as a bad state persists
+                warning = int(_BAD_STATE[np.argmax(counts[i])])
+                text = mujoco.mju_warningText(warning, int(batch.warning[i, warning, 0]))
+                detail = f" (MuJoCo: {text})"
+            reasons[int(i)] = f"step ending at t = {batch.time[i]:.3f} s: {reason}{detail}"
+        return reasons
 
     def _measured(self, previous: np.ndarray) -> np.ndarray:
-        """The free joints' (x, y, yaw), yaw unwrapped against the previous pose."""
+        """The free joints' (x, y, yaw), yaw unwrapped against the previous pose; NaN for the
+        robots that have failed."""
         q = self._root
-        pose = np.array(
-            [[*data.qpos[q : q + 2], _yaw(data.qpos[q + 3 : q + 7])] for data in self._data]
-        )
+        running = self._running()
+        pose = np.full((self._batch.nsim, 3), np.nan)
+        live = self._batch.qpos[running]
+        pose[running, :2] = live[:, q : q + 2]
+        pose[running, 2] = _yaw(live[:, q + 3 : q + 7])
         pose[:, 2] = previous[:, 2] + wrap_angle(pose[:, 2] - previous[:, 2])
         return pose
 
