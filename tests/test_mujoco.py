@@ -19,6 +19,7 @@ from nnpid.config import Config
 from nnpid.controllers.registry import make_controller
 from nnpid.errors import wrap_angle
 from nnpid.metrics import summarize
+from nnpid.parallel import available_cores, run_tasks
 from nnpid.plants.base import Plant, PlantFailure, true_pose_of
 from nnpid.plants.kinematic import KinematicPlant
 from nnpid.plants.mjcf import CHASSIS, ROOT_JOINT, WHEELS, PhysicsParams, build_mjcf
@@ -411,6 +412,34 @@ def test_the_batch_in_c_steps_bit_for_bit_as_one_mjdata_per_robot(scenario, n_ro
     assert not plant.failures and np.abs(ref_speeds).max() > 5  # the robots did drive
     if n_robots > 1:
         assert np.ptp(ref_poses[-1, :, 2] - starts[:, 2]) > 0.5  # each its own way
+
+
+def _step_the_inherited_plant(plant: MujocoPlant, tick) -> tuple[np.ndarray, np.ndarray, int]:
+    """In a pool worker (forked): one more period of the parent's plant, then a fresh run."""
+    plant.step(np.full(3, 0.2), np.array([0.0, 1.0, -1.0]), DT)
+    after = plant.true_pose()
+    threads = plant.batch.nthread
+    plant.reset(np.zeros((3, 3)))
+    plant.step(np.full(3, 0.2), np.zeros(3), DT)
+    return after, plant.true_pose(), threads
+
+
+def test_a_plant_inherited_by_forked_workers_goes_on_bit_for_bit():
+    """A batch's threads do not survive a fork (using or dropping the copy would hang): each
+    worker's copy of the plant goes on from the same state on one thread."""
+    if available_cores() < 2:
+        pytest.skip("one core: the plant's batch has no thread pool to lose in a fork")
+    plant = MujocoPlant(n_robots=3)
+    assert plant.batch.nthread == 2
+    plant.step(np.full(3, 0.2), np.zeros(3), DT)
+    results = run_tasks([_step_the_inherited_plant] * 2, 2, shared=plant)
+    plant.step(np.full(3, 0.2), np.array([0.0, 1.0, -1.0]), DT)
+    fresh = MujocoPlant(n_robots=3)
+    fresh.step(np.full(3, 0.2), np.zeros(3), DT)
+    for after, again, threads in results:
+        np.testing.assert_array_equal(after, plant.true_pose())
+        np.testing.assert_array_equal(again, fresh.true_pose())
+        assert threads == 1
 
 
 def test_closed_loop_pid_tv_on_the_paper_path_within_ten_millimetres():

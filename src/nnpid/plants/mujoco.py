@@ -20,7 +20,10 @@ plant.
 
 from __future__ import annotations
 
+import ctypes
 import math
+import os
+import weakref
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import replace
@@ -52,6 +55,28 @@ _BAD_STATE = np.array(
     ],
     dtype=int,
 )
+
+
+_PLANTS: weakref.WeakSet[MujocoPlant] = weakref.WeakSet()  # every plant of this process
+
+
+def _after_fork_in_child() -> None:
+    """Move the plants of a forked child off their parent's thread pools (os.register_at_fork).
+
+    A batch's threads do not survive a fork, and stepping or destroying the child's copy of a
+    batch that has them hangs. Each such plant goes on, bit for bit, on a new one-thread batch
+    holding the same state; the copy is leaked on purpose (its destructor must never run).
+    """
+    for plant in list(_PLANTS):
+        old = plant._batch
+        if old.nthread > 1:
+            ctypes.pythonapi.Py_IncRef(ctypes.py_object(old))
+            plant._batch = Batch(plant.model, old.nsim, 1)
+            plant._batch.state[:] = old.state
+            plant._batch.warning[:] = old.warning
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 @contextmanager
@@ -148,6 +173,7 @@ class MujocoPlant:
         rest_quat = settled.qpos[0, self._root + 3 : self._root + 7]
         self._tilt = _quat_mul(_yaw_quat(-float(_yaw(rest_quat))), rest_quat)
         self.reset(np.zeros((n_robots, 3)))
+        _PLANTS.add(self)
 
     @property
     def batch(self) -> Batch:
