@@ -8,8 +8,12 @@ with ``odometry=True`` it is dead reckoning from the wheel encoders instead (as 
 robot): the exact step of eq. (2) with the wheel speeds of eq. (1) measured as encoder
 increments over the period. true_pose() is always the free joint, for scoring.
 
-One MjModel is shared by all M robots, each with its own MjData (robots never meet, so there is
-nothing to exclude between them and robot i of a batch moves exactly as a single robot would).
+The M robots are one ``mujoco.batch.Batch`` of one MjModel: each robot's state is a row
+(mjSTATE_INTEGRATION: time, qpos, qvel, warm start, controls, ...), and each control period the
+robots still running advance their dt / timestep steps together in C, on the cores this process
+may use (nnpid.parallel.available_cores(); one in a pool worker). Robots never meet, so there is
+nothing to exclude between them: robot i of a batch moves to the bit as a single robot would,
+and as when each robot was an MjData stepped from Python in turn (tested).
 
     from nnpid.plants.mujoco import make_mujoco_plant
     plant = make_mujoco_plant("low_friction", robot, odometry=True)   # PHYSICS_SCENARIOS
@@ -68,12 +72,12 @@ def _after_fork_in_child() -> None:
     holding the same state; the copy is leaked on purpose (its destructor must never run).
     """
     for plant in list(_PLANTS):
-        old = plant._batch
+        old = plant.batch
         if old.nthread > 1:
             ctypes.pythonapi.Py_IncRef(ctypes.py_object(old))
-            plant._batch = Batch(plant.model, old.nsim, 1)
-            plant._batch.state[:] = old.state
-            plant._batch.warning[:] = old.warning
+            plant._use(Batch(plant.model, old.nsim, 1))
+            plant.batch.state[:] = old.state
+            plant.batch.warning[:] = old.warning
 
 
 os.register_at_fork(after_in_child=_after_fork_in_child)
@@ -96,7 +100,7 @@ def _quiet() -> Iterator[None]:
 
 def _yaw(quat: np.ndarray) -> np.ndarray:
     """Yaw of unit quaternions (..., 4) as (w, x, y, z): the z angle of the z-y-x Euler angles."""
-    w, x, y, z = np.moveaxis(quat, -1, 0)
+    w, x, y, z = quat.T
     yaw: np.ndarray = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return yaw
 
@@ -168,9 +172,14 @@ class MujocoPlant:
         joints = [self._id(mujoco.mjtObj.mjOBJ_JOINT, w) for w in WHEELS]
         self._encoder = self.model.jnt_qposadr[joints].copy()
         self._servo = np.array([self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, w) for w in WHEELS])
-        settled = self._settled()
-        self._rest = settled.state[0].copy()
-        rest_quat = settled.qpos[0, self._root + 3 : self._root + 7]
+        self._use(Batch(self.model, 1, 1))
+        with _quiet():
+            self._batch.step(nstep=max(1, round(SETTLE_TIME / self.params.timestep)))
+        reasons = self._step_failures(np.ones(1, dtype=bool))
+        if reasons:
+            raise PlantFailure(f"MuJoCo plant, settling at rest, {reasons[0]}")
+        self._rest = self._batch.state[0].copy()  # the robot at the origin, contacts established
+        rest_quat = self._qpos[0, self._root + 3 : self._root + 7]
         self._tilt = _quat_mul(_yaw_quat(-float(_yaw(rest_quat))), rest_quat)
         self.reset(np.zeros((n_robots, 3)))
         _PLANTS.add(self)
@@ -179,21 +188,21 @@ class MujocoPlant:
     def batch(self) -> Batch:
         """The M robots' MuJoCo state (``batch.qpos[i]`` is robot i's; ``batch.get_data(i)``
         its MjData, for inspection or rendering; stepping is the plant's). It runs on a copy of
-        ``model`` made at reset()."""
+        ``model`` made at reset(); a failed robot's state is NaN."""
         return self._batch
 
     def _id(self, kind: mujoco.mjtObj, name: str) -> int:
         return int(mujoco.mj_name2id(self.model, kind, name))
 
-    def _settled(self) -> Batch:
-        """One robot at the origin after SETTLE_TIME at rest: contacts established."""
-        batch = Batch(self.model, 1, 1)
-        with _quiet():
-            batch.step(nstep=max(1, round(SETTLE_TIME / self.params.timestep)))
-        reasons = self._step_failures(batch, np.ones(1, dtype=bool))
-        if reasons:
-            raise PlantFailure(f"MuJoCo plant, settling at rest, {reasons[0]}")
-        return batch
+    def _use(self, batch: Batch) -> None:
+        """Hold the robots in `batch`, with views of its state rows bound once."""
+        self._batch = batch
+        self._qpos, self._qvel, self._ctrl, self._time = (
+            batch.qpos,
+            batch.qvel,
+            batch.ctrl,
+            batch.time,
+        )
 
     def reset(self, pose: np.ndarray, *, seed: int | None = None) -> None:
         """Place M robots at `pose` (M, 3), at rest on the floor (settled as in __init__).
@@ -207,20 +216,19 @@ class MujocoPlant:
         if not np.isfinite(pose).all():
             raise ValueError(f"initial pose must be finite, got {pose.tolist()}")
         m = len(pose)
-        threads = 1 if in_worker() else min(m, available_cores())
-        self._batch = batch = Batch(self.model, m, threads)
-        batch.state[:] = self._rest
+        self._use(Batch(self.model, m, 1 if in_worker() else min(m, available_cores())))
+        self._batch.state[:] = self._rest
         q = self._root
-        qpos = batch.qpos
-        qpos[:, q : q + 2] = pose[:, :2]
-        qpos[:, q + 3 : q + 7] = [_quat_mul(_yaw_quat(theta), self._tilt) for theta in pose[:, 2]]
-        batch.qvel = 0.0
-        batch.ctrl = 0.0
-        batch.time = 0.0
+        self._qpos[:, q : q + 2] = pose[:, :2]
+        self._qpos[:, q + 3 : q + 7] = [_quat_mul(_yaw_quat(t), self._tilt) for t in pose[:, 2]]
+        self._qvel[:] = 0.0
+        self._ctrl[:] = 0.0
+        self._time[:] = 0.0
         self.failures: dict[int, str] = {}
+        self._live = np.ones(m, dtype=bool)
         self._true = self._measured(pose)
         self._odom = self._true.copy()
-        self._angles = qpos[:, self._encoder]
+        self._angles = self._qpos[:, self._encoder]
         self._wheels = np.zeros((m, 2))
         self._slip = np.zeros((m, 2))
 
@@ -234,25 +242,21 @@ class MujocoPlant:
         PlantFailure is raised when every robot has failed. ValueError if dt is not a whole
         multiple of the physics timestep.
         """
-        batch = self._batch
-        m = batch.nsim
+        m = len(self._live)
         v = np.broadcast_to(np.asarray(v, dtype=float), (m,))
         omega = np.broadcast_to(np.asarray(omega, dtype=float), (m,))
         n = self.substeps(dt)
-        targets = self.robot.wheel_speeds(*self.robot.saturate(v, omega))
-        time = batch.time
-        for i in np.flatnonzero(~(np.isfinite(v) & np.isfinite(omega))).tolist():
-            if i not in self.failures:
-                self._fail(i, f"t = {time[i]:.3f} s: non-finite command V = {v[i]}, Ω = {omega[i]}")
-        running = self._running()
-        batch.ctrl[np.ix_(running, self._servo)] = targets[running]
+        for i in np.flatnonzero(self._live & ~(np.isfinite(v) & np.isfinite(omega))).tolist():
+            t = self._time[i]
+            self._fail(i, f"t = {t:.3f} s: non-finite command V = {v[i]}, Ω = {omega[i]}")
+        self._ctrl[:, self._servo] = self.robot.wheel_speeds(*self.robot.saturate(v, omega))
+        stepped = self._live.copy()
         with _quiet():
-            batch.step(running, nstep=n)
-        for robot, reason in self._step_failures(batch, running).items():
+            self._batch.step(None if stepped.all() else stepped, nstep=n)
+        for robot, reason in self._step_failures(stepped).items():
             self._fail(robot, reason)
-        running = self._running()
         before = self._true
-        angles = np.where(running[:, None], batch.qpos[:, self._encoder], np.nan)
+        angles = self._qpos[:, self._encoder]
         turns = angles - self._angles
         self._angles = angles
         self._wheels = turns / dt
@@ -260,16 +264,13 @@ class MujocoPlant:
         self._slip = wheel_slip(before, self._true, turns, self.robot, dt)
         self._odom = unicycle_step(self._odom, *self.robot.body_velocity(self._wheels), dt)
 
-    def _running(self) -> np.ndarray:
-        """(M,) True for the robots that have not failed."""
-        running = np.ones(self._batch.nsim, dtype=bool)
-        running[list(self.failures)] = False
-        return running
-
     def _fail(self, i: int, reason: str) -> None:
-        """Stop robot i; raise PlantFailure for a single robot or when none is left."""
+        """Stop robot i (its state becomes NaN); raise PlantFailure for a single robot or when
+        none is left."""
         self.failures[i] = f"MuJoCo plant, robot {i}, {reason}"
-        if len(self.failures) == self._batch.nsim:
+        self._live[i] = False
+        self._batch.state[i] = np.nan
+        if not self._live.any():
             raise PlantFailure(self.failures[min(self.failures)])
 
     def substeps(self, dt: float) -> int:
@@ -285,17 +286,14 @@ class MujocoPlant:
             )
         return n
 
-    def _step_failures(self, batch: Batch, stepped: np.ndarray) -> dict[int, str]:
+    def _step_failures(self, stepped: np.ndarray) -> dict[int, str]:
         """Why each robot of the `stepped` mask was left non-finite or unphysical by the step
         just taken: robot -> reason, for those it was."""
-        qpos, qvel = batch.qpos, batch.qvel
-        counts = batch.warning[:, _BAD_STATE, 1]  # (M, 4): how often each was raised
-        warned = counts > 0
+        qpos, qvel, warning = self._qpos, self._qvel, self._batch.warning
+        counts = warning[:, _BAD_STATE, 1]  # (M, 4): how often each was raised
         d, q = self._root_dof, self._root
         with np.errstate(all="ignore"):  # a diverged state's inf and NaN are its failure
-            diverged = warned.any(axis=1) | ~(
-                np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1)
-            )
+            diverged = counts.any(axis=1) | ~np.isfinite(qpos.sum(axis=1) + qvel.sum(axis=1))
             speed = np.linalg.norm(qvel[:, d : d + 3], axis=1)
             spin = np.abs(qvel[:, d + 3 :]).max(axis=1)
             x, y = qpos[:, q + 4], qpos[:, q + 5]
@@ -304,7 +302,7 @@ class MujocoPlant:
             bad = diverged | (speed > MAX_SPEED) | (spin > MAX_SPIN) | (tilt > MAX_TILT)
             bad |= np.abs(lift) > MAX_LIFT
         reasons = {}
-        for i in np.flatnonzero(bad & stepped):
+        for i in np.flatnonzero(bad & stepped).tolist():
             if diverged[i]:
                 reason = "the physics diverged (NaN or huge state); try a smaller timestep"
             elif speed[i] > MAX_SPEED:
@@ -318,22 +316,18 @@ class MujocoPlant:
                     f"the chassis left the floor plane (axle {lift[i] * 1e3:+.0f} mm off height r)"
                 )
             detail = ""
-            if warned[i].any():  # the one raised most often: first, as a bad state persists
-                warning = int(_BAD_STATE[np.argmax(counts[i])])
-                text = mujoco.mju_warningText(warning, int(batch.warning[i, warning, 0]))
-                detail = f" (MuJoCo: {text})"
-            reasons[int(i)] = f"step ending at t = {batch.time[i]:.3f} s: {reason}{detail}"
+            if counts[i].any():  # the one raised most often: first, as a bad state persists
+                kind = int(_BAD_STATE[np.argmax(counts[i])])
+                detail = f" (MuJoCo: {mujoco.mju_warningText(kind, int(warning[i, kind, 0]))})"
+            reasons[i] = f"step ending at t = {self._time[i]:.3f} s: {reason}{detail}"
         return reasons
 
     def _measured(self, previous: np.ndarray) -> np.ndarray:
-        """The free joints' (x, y, yaw), yaw unwrapped against the previous pose; NaN for the
-        robots that have failed."""
+        """The free joints' (x, y, yaw), yaw unwrapped against the previous pose."""
         q = self._root
-        running = self._running()
-        pose = np.full((self._batch.nsim, 3), np.nan)
-        live = self._batch.qpos[running]
-        pose[running, :2] = live[:, q : q + 2]
-        pose[running, 2] = _yaw(live[:, q + 3 : q + 7])
+        pose = np.empty((len(self._qpos), 3))
+        pose[:, :2] = self._qpos[:, q : q + 2]
+        pose[:, 2] = _yaw(self._qpos[:, q + 3 : q + 7])
         pose[:, 2] = previous[:, 2] + wrap_angle(pose[:, 2] - previous[:, 2])
         return pose
 
