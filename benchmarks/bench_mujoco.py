@@ -13,9 +13,10 @@ three ways:
 
 then the closed loop (``simulate`` with PID-TV) on the plant with every core. Prints robot
 control steps per second and the real-time factor (simulated robot-seconds per wall second),
-both from wall time, beside the process' CPU time (all threads), best of --repeats, with the
-load average before and after. Wall time is what threads shorten, so on a shared machine the
-figures move with the others' load.
+both from wall time, beside the process' CPU time (all threads): the fastest of --repeats runs,
+the paths interleaved so that each sees the same load, with the load average before and after.
+Wall time is what threads shorten, so on a shared machine the figures move with the others'
+load; CPU time is the work done (the same physics on every path).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import argparse
 import os
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import replace
 
 import mujoco
@@ -78,14 +79,12 @@ def one_core() -> Iterator[None]:
         os.sched_setaffinity(0, cores)
 
 
-def timed(repeats: int, job: Callable[[], None]) -> tuple[float, float]:
-    """(wall, CPU) seconds of the fastest of `repeats` runs of job (best wall, its CPU)."""
-    runs = []
-    for _ in range(repeats):
+def timed(single: bool, job: Callable[[], None]) -> tuple[float, float]:
+    """(wall, CPU) seconds of one run of job, on one core if `single`."""
+    with one_core() if single else nullcontext():
         wall, cpu = time.perf_counter(), time.process_time()
         job()
-        runs.append((time.perf_counter() - wall, time.process_time() - cpu))
-    return min(runs)
+        return time.perf_counter() - wall, time.process_time() - cpu
 
 
 def load() -> str:
@@ -116,12 +115,12 @@ def main() -> None:
             (f"plant, {cores} cores", lambda m=m: plant_only(plant, ref, m), False),
             (f"closed, {cores} cores", lambda m=m: closed_loop(plant, ref, m), False),
         ]
-        for name, job, single in cases:
-            if single:
-                with one_core():
-                    wall, cpu = timed(args.repeats, job)
-            else:
-                wall, cpu = timed(args.repeats, job)
+        runs: list[list[tuple[float, float]]] = [[] for _ in cases]
+        for _ in range(args.repeats):  # interleaved, so that every path sees the same load
+            for times, (_, job, single) in zip(runs, cases, strict=True):
+                times.append(timed(single, job))
+        for times, (name, _, _) in zip(runs, cases, strict=True):
+            wall, cpu = min(times)
             steps = m * args.steps
             print(f"{m:>4} {name:<16} {steps / wall:>9.0f} {steps * ref.dt / wall:>6.0f}x "
                   f"{wall:>8.3f} {cpu:>7.3f}")  # fmt: skip
