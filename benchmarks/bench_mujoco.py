@@ -1,6 +1,7 @@
 """How fast the MuJoCo plant steps a batch of M robots (issue 9 §2), beside the per-robot loop.
 
     nice -n 19 .venv/bin/python benchmarks/bench_mujoco.py [--sizes 1 10 100] [--steps 50]
+        [--before OLD.py]   # e.g. git show 554d902:src/nnpid/plants/mujoco.py > OLD.py
 
 Every robot of a batch of M follows the paper path's feedforward (V_d, Ω_d) open loop from the
 path's start for --steps control periods (Δt = 0.1 s: 100 physics steps of 1 ms each), stepped
@@ -11,7 +12,8 @@ three ways:
 - ``plant, 1 core``: ``MujocoPlant.step`` with this process held to one core;
 - ``plant, N cores``: ``MujocoPlant.step`` on every core this process may use;
 
-then the closed loop (``simulate`` with PID-TV) on the plant with every core. Prints robot
+then the closed loop (``simulate`` with PID-TV) on the plant with every core, and with --before
+the ``MujocoPlant.step`` of that file (the plant module of an earlier commit). Prints robot
 control steps per second and the real-time factor (simulated robot-seconds per wall second),
 both from wall time, beside the process' CPU time (all threads): the fastest of --repeats runs,
 the paths interleaved so that each sees the same load, with the load average before and after.
@@ -22,6 +24,7 @@ load; CPU time is the work done (the same physics on every path).
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import time
 from collections.abc import Callable, Iterator
@@ -54,6 +57,16 @@ def per_robot(plant: MujocoPlant, ref: Reference, m: int) -> None:
         for d in data:
             d.ctrl[servo] = targets
             mujoco.mj_step(model, d, nstep=n)
+
+
+def earlier_plant(path: str) -> MujocoPlant:
+    """The MujocoPlant of the plant module in the file `path` (an earlier commit's)."""
+    spec = importlib.util.spec_from_file_location("earlier_mujoco_plant", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    plant: MujocoPlant = module.MujocoPlant(Config().robot)
+    return plant
 
 
 def plant_only(plant: MujocoPlant, ref: Reference, m: int) -> None:
@@ -96,6 +109,7 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 10, 100])
     parser.add_argument("--steps", type=int, default=50, help="control periods per run")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--before", help="an earlier commit's src/nnpid/plants/mujoco.py")
     args = parser.parse_args()
     config = Config()
     lap = config.reference(config.curve())
@@ -103,6 +117,7 @@ def main() -> None:
     ref = replace(lap, t=lap.t[:k], pose=lap.pose[:k], v=lap.v[:k], omega=lap.omega[:k],
                   kappa=lap.kappa[:k], s=lap.s[:k], lap=lap.lap[:k])  # fmt: skip
     plant = MujocoPlant(config.robot)
+    before = None if args.before is None else earlier_plant(args.before)
     cores = len(os.sched_getaffinity(0))
     print(f"{args.steps} control periods of {ref.dt} s, {plant.substeps(ref.dt)} physics steps "
           f"each; {cores} cores; best of {args.repeats}")  # fmt: skip
@@ -115,6 +130,8 @@ def main() -> None:
             (f"plant, {cores} cores", lambda m=m: plant_only(plant, ref, m), False),
             (f"closed, {cores} cores", lambda m=m: closed_loop(plant, ref, m), False),
         ]
+        if before is not None:
+            cases.insert(1, ("plant --before", lambda m=m: plant_only(before, ref, m), False))
         runs: list[list[tuple[float, float]]] = [[] for _ in cases]
         for _ in range(args.repeats):  # interleaved, so that every path sees the same load
             for times, (_, job, single) in zip(runs, cases, strict=True):
