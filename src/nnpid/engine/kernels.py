@@ -23,6 +23,8 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
+from nnpid.engine.simd import LANES, column_sums
+
 FEEDFORWARD, PID_TV, NN_PID, KANAYAMA, RPP = 0, 1, 2, 3, 4  # controller kinds
 # NnPidConfig.mode; NETWORK: the network alone, integrating on its own clipping (NnFrozen)
 ONLINE, TEACHER, FROZEN, NETWORK = 0, 1, 2, 3
@@ -78,28 +80,25 @@ def _bit_cast(typingctx: Any, bits: Any) -> Any:
 _float_of_bits: Any = intrinsic(_bit_cast)
 
 
+_C = [1.0 / math.factorial(k) for k in range(14)]  # exp's Taylor coefficients
+C0, C1, C2, C3, C4, C5, C6, C7, C8, C9, C10, C11, C12, C13 = _C
+
+
 @numba.njit(cache=True, error_model="numpy", inline="always")
 def _exp_neg(x: float) -> float:
     """exp(−x) for x >= 0 (NaN stays NaN) without a library call, so that a loop of them runs
     as SIMD: 2^−k · exp(r), |r| <= ln 2 / 2, exp(r) by its Taylor series to r¹³ (relative error
-    < 3e-16), 2^−k written into the exponent bits."""
+    < 3e-16) in Estrin's scheme (pairs, then pairs of pairs: a third of Horner's chain of
+    dependent operations), 2^−k written into the exponent bits."""
     x = 708.0 if x > 708.0 else x
     k: float = np.floor(x * _LOG2E + 0.5)
     r = (k * _LN2_HI - x) + k * _LN2_LO
-    p = 1.0 / 6227020800.0
-    p = p * r + 1.0 / 479001600.0
-    p = p * r + 1.0 / 39916800.0
-    p = p * r + 1.0 / 3628800.0
-    p = p * r + 1.0 / 362880.0
-    p = p * r + 1.0 / 40320.0
-    p = p * r + 1.0 / 5040.0
-    p = p * r + 1.0 / 720.0
-    p = p * r + 1.0 / 120.0
-    p = p * r + 1.0 / 24.0
-    p = p * r + 1.0 / 6.0
-    p = p * r + 0.5
-    p = p * r + 1.0
-    p = p * r + 1.0
+    r2 = r * r
+    r4 = r2 * r2
+    s0 = (C0 + C1 * r) + (C2 + C3 * r) * r2
+    s1 = (C4 + C5 * r) + (C6 + C7 * r) * r2
+    s2 = (C8 + C9 * r) + (C10 + C11 * r) * r2
+    p = (s0 + s1 * r4) + (s2 + (C12 + C13 * r) * r4) * (r4 * r4)
     k = k if k == k else 0.0  # NaN: p is NaN already; an integer conversion of NaN is undefined
     power: float = _float_of_bits((1023 - np.int64(k)) << 52)  # 2^−k
     return p * power
@@ -153,28 +152,18 @@ def _activate(code: int, a: Any, start: Any, stop: Any) -> None:
 @numba.njit(cache=True, error_model="numpy")
 def _forward(params: Any, sizes: Any, acts: Any, wo: Any, uo: Any, a: Any, nc_: Any) -> None:
     """Eq. (8) for the network `params` on the nc inputs (samples) in the columns of the
-    activations a (flat: neuron r, sample c at r * nc + c; the inputs in rows :sizes[0]).
-    Four samples at a time, each sum in a register of its own in the order of its terms;
+    activations a (flat: neuron r, sample c at r * nc + c; the inputs in rows :sizes[0]); each
+    sum in the order of its terms, four columns to a vector (simd.py), the rest scalar;
     unsigned indices (no wrap-around of negative ones)."""
-    nc, one, two, three, four = _U(nc_), _U(1), _U(2), _U(3), _U(4)
+    nc, one = _U(nc_), _U(1)
+    pa, pp = a.ctypes.data, params.ctypes.data
     for m in range(len(sizes) - 1):
         n_in, n_out, w = _U(sizes[m]), _U(sizes[m + 1]), _U(wo[m])
         b = w + n_in * n_out
         first, out = _U(uo[m]) * nc, _U(uo[m + 1]) * nc
         for i in range(n_out):
             bias, wi, row = params[b + i], w + i * n_in, out + i * nc
-            c = _U(0)
-            while c + four <= nc:
-                t0 = t1 = t2 = t3 = bias
-                for j in range(n_in):
-                    weight, src = params[wi + j], first + j * nc + c
-                    t0 += weight * a[src]
-                    t1 += weight * a[src + one]
-                    t2 += weight * a[src + two]
-                    t3 += weight * a[src + three]
-                dst = row + c
-                a[dst], a[dst + one], a[dst + two], a[dst + three] = t0, t1, t2, t3
-                c += four
+            c = column_sums(pa, row, bias, pp, wi, one, pa, first, nc, n_in, nc, False)
             while c < nc:
                 t0 = bias
                 for j in range(n_in):
@@ -186,67 +175,45 @@ def _forward(params: Any, sizes: Any, acts: Any, wo: Any, uo: Any, a: Any, nc_: 
 
 @numba.njit(cache=True, error_model="numpy")
 def _backward(
-    params: Any, sizes: Any, acts: Any, wo: Any, uo: Any, a: Any, at: Any, nc_: Any, g: Any,
-    grad: Any, s: Any, s_new: Any,
+    params: Any, sizes: Any, acts: Any, wo: Any, uo: Any, a: Any, at: Any, nc_: Any, n_: Any,
+    g: Any, grad: Any, s: Any, s_new: Any,
 ) -> None:  # fmt: skip
-    """Adds eq. (10)'s ∂L/∂W, ∂L/∂b summed over the nc samples (columns of a, flat as in
-    :func:`_forward`) with ∂L/∂a_N = g (flat (2, nc)) to `grad` (zero on entry); at: (nc,
-    neurons) scratch for a transposed; s, s_new: (width, nc) scratch. Four sums at a time,
-    each in a register of its own in the order of its terms; unsigned indices."""
-    nc, one, two, three, four = _U(nc_), _U(1), _U(2), _U(3), _U(4)
+    """Adds eq. (10)'s ∂L/∂W, ∂L/∂b summed over the first n of the nc columns of a (flat as in
+    :func:`_forward`; the others are padding) with ∂L/∂a_N = g (flat (2, nc)) to `grad` (zero
+    on entry); at: (n, neurons) scratch for a transposed; s, s_new: (width, nc) scratch. Each
+    sum in the order of its terms, four to a vector (simd.py), the rest scalar; unsigned
+    indices."""
+    nc, n, zero, one = _U(nc_), _U(n_), _U(0), _U(1)
+    pp, pat, pg = params.ctypes.data, at.ctypes.data, grad.ctypes.data
+    ps, psn = s.ctypes.data, s_new.ctypes.data
     last = len(sizes) - 1
     rows = _U(uo[last])
-    for c in range(nc):
+    for c in range(n):
         for r in range(rows):
             at[c * rows + r] = a[r * nc + c]
     out, code = rows * nc, acts[last - 1]
-    for i in range(two * nc):
+    for i in range(_U(2) * nc):
         s[i] = _slope(code, a[out + i]) * g[i]
     for m in range(last - 1, -1, -1):
         n_in, n_out, w, base = _U(sizes[m]), _U(sizes[m + 1]), _U(wo[m]), _U(uo[m])
         b = w + n_in * n_out
         for i in range(n_out):  # ∂L/∂W_ij = Σ_c s_ic a_jc, ∂L/∂b_i = Σ_c s_ic
             wi, si = w + i * n_in, i * nc
-            j = _U(0)
-            while j + four <= n_in:
-                t0 = t1 = t2 = t3 = 0.0
-                for c in range(nc):
-                    sc, src = s[si + c], c * rows + base + j
-                    t0 += sc * at[src]
-                    t1 += sc * at[src + one]
-                    t2 += sc * at[src + two]
-                    t3 += sc * at[src + three]
-                dst = wi + j
-                grad[dst], grad[dst + one] = grad[dst] + t0, grad[dst + one] + t1
-                grad[dst + two], grad[dst + three] = grad[dst + two] + t2, grad[dst + three] + t3
-                j += four
+            j = column_sums(pg, wi, 0.0, ps, si, one, pat, base, rows, n, n_in, True)
             while j < n_in:
                 t0 = 0.0
-                for c in range(nc):
+                for c in range(n):
                     t0 += s[si + c] * at[c * rows + base + j]
                 grad[wi + j] += t0
                 j += one
             t0 = 0.0
-            for c in range(nc):
+            for c in range(n):
                 t0 += s[si + c]
             grad[b + i] += t0
         if m:  # the sensitivities of the layer below: Σ_i s_ic W_ij, times f'
             code, first = acts[m - 1], base * nc
             for j in range(n_in):
-                c = _U(0)
-                while c + four <= nc:
-                    t0 = t1 = t2 = t3 = 0.0
-                    for i in range(n_out):
-                        weight, src = params[w + i * n_in + j], i * nc + c
-                        t0 += s[src] * weight
-                        t1 += s[src + one] * weight
-                        t2 += s[src + two] * weight
-                        t3 += s[src + three] * weight
-                    dst = j * nc + c
-                    s_new[dst], s_new[dst + one], s_new[dst + two], s_new[dst + three] = (
-                        t0, t1, t2, t3,
-                    )  # fmt: skip
-                    c += four
+                c = column_sums(psn, j * nc, 0.0, pp, w + j, n_in, ps, zero, nc, n_out, nc, False)
                 while c < nc:
                     t0 = 0.0
                     for i in range(n_out):
@@ -362,7 +329,9 @@ def _robot(
         if m + 1 < n_layers:
             wo[m + 1] = wo[m] + sizes[m] * sizes[m + 1] + sizes[m + 1]
     anchor = n_exc + 1
-    n_cols = n_exc + 1 + (ni[N_INPUTS] == MODEL)
+    n_real = n_exc + 1 + (ni[N_INPUTS] == MODEL)
+    # from one vector's worth of columns on, padded to whole vectors (simd.py)
+    n_cols = n_real if n_real < LANES else (n_real + LANES - 1) // LANES * LANES
     a = np.zeros((uo[n_layers] + (sizes[n_layers] if n_layers else 0)) * n_cols)
     at = np.zeros(uo[n_layers] * n_cols)
     n_in = sizes[0] if n_layers else 0
@@ -484,7 +453,7 @@ def _robot(
                         back0, back1 = back0 - g[b], back1 - g[n_cols + b]
                     if inputs == MODEL:
                         g[anchor], g[n_cols + anchor] = back0, back1
-                    _backward(p, sizes, acts, wo, uo, a, at, n_cols, g, grad, s, s_new)
+                    _backward(p, sizes, acts, wo, uo, a, at, n_cols, n_real, g, grad, s, s_new)
                     n_k = n_updates + k
                     tau = nf[F_HALF]
                     alpha = nf[F_LR] if tau <= 0 else nf[F_LR] * tau / (tau + n_k)
