@@ -11,7 +11,7 @@ from nnpid.engine.simd import column_sums
 
 
 @numba.njit(cache=True)
-def _vector(out, o, start, u, u0, us, x, x0, xs, count, n, accumulate):  # noqa: ANN001, ANN202
+def _vector(out, o, start, u, u0, us, x, x0, xs, count, n, accumulate):
     return column_sums(out.ctypes.data, np.uint64(o), start, u.ctypes.data, np.uint64(u0),
                        np.uint64(us), x.ctypes.data, np.uint64(x0), np.uint64(xs),
                        np.uint64(count), np.uint64(n), accumulate)  # fmt: skip
