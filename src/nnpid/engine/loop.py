@@ -312,7 +312,7 @@ def run(
         for k0 in range(0, n, chunk):
             k1 = min(n, k0 + chunk)
             if n_exc:
-                exc = ctl.rng_.normal(size=(k1 - k0, m, n_exc, 9))  # type: ignore[union-attr]
+                exc = ctl.rng_.standard_normal((k1 - k0, m, n_exc, 9))  # type: ignore[union-attr]
             else:
                 exc = np.zeros((0, m, 1, 9))
             advance(
