@@ -18,6 +18,7 @@ from nnpid.config import Config
 from nnpid.controllers.feedforward import Feedforward
 from nnpid.controllers.kanayama import Kanayama
 from nnpid.controllers.mlp import Mlp
+from nnpid.controllers.nn_adaptive import NnAdaptive, NnAdaptiveConfig
 from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.nn_pid import NnPid, NnPidConfig, online_variant, paper_variant
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
@@ -66,6 +67,10 @@ class OracleRpp(RegulatedPurePursuit):
     pass
 
 
+class OracleAdaptive(NnAdaptive):
+    pass
+
+
 def _model() -> Model:
     """A trained network's stand-in: random weights, biases and normalisation, two layers."""
     rng = np.random.default_rng(5)
@@ -95,6 +100,20 @@ NN_CONFIGS = {
     "no_integral": replace(NnPidConfig(trust_region=None), teacher=PidTvGains(t_i=None)),
 }
 
+ADAPTIVE_CONFIGS = {  # the default: one linear layer on the feedforward and one lookahead step
+    "adaptive": NnAdaptiveConfig(),
+    "adaptive_deep": NnAdaptiveConfig(  # tanh hidden layers, errors in, three lookahead steps,
+        hidden=(5, 4),
+        activations=("tanh", "logistic", "linear"),
+        lookahead=(1, 3, 8),
+        error_inputs=True,
+        init="glorot",
+        teacher_integral=True,
+        learning_rate_halflife=None,
+        trust_region=(0.005, 0.02),  # a narrow trust region: the supervisor clips
+    ),  # fmt: skip
+}
+
 
 def _pair(name: str) -> tuple[object, object]:
     if name == "feedforward":
@@ -107,6 +126,8 @@ def _pair(name: str) -> tuple[object, object]:
         return NnFrozen(MODEL), OracleFrozen(MODEL)
     if name == "rpp":
         return RegulatedPurePursuit(), OracleRpp()
+    if name in ADAPTIVE_CONFIGS:
+        return NnAdaptive(ADAPTIVE_CONFIGS[name]), OracleAdaptive(ADAPTIVE_CONFIGS[name])
     if name == "rpp_fixed":  # a fixed lookahead, no regulation, a window the path outruns
         params = RppParams(
             use_velocity_scaled_lookahead_dist=False,
@@ -156,8 +177,9 @@ def _both(name: str, disturbance: str, n_robots: int, seed: int = 7) -> tuple[Ru
 @pytest.mark.parametrize("disturbance", DISTURBANCES)
 @pytest.mark.parametrize(
     "name",
-    ["feedforward", "pid_tv", "kanayama", "rpp", "nn_pid", "nn_pid_paper", "nn_pid_frozen"],
-)
+    ["feedforward", "pid_tv", "kanayama", "rpp", "nn_pid", "nn_pid_paper", "nn_pid_frozen",
+     "adaptive"],
+)  # fmt: skip
 def test_engine_equals_the_oracle_for_every_disturbance(name: str, disturbance: str) -> None:
     _assert_equal(*_both(name, disturbance, 3))
 
@@ -172,14 +194,18 @@ closed loop (poses, commands, costs) stays within 3e-12 and the other configurat
 within 3e-12: so these four compare their weights to 1e-8, everything else to 1e-10."""
 
 
-@pytest.mark.parametrize("name", sorted(set(NN_CONFIGS) - {"nn_pid", "nn_pid_paper"}))
+@pytest.mark.parametrize(
+    "name", sorted(set(NN_CONFIGS) - {"nn_pid", "nn_pid_paper"}) + ["adaptive_deep"]
+)
 def test_engine_equals_the_oracle_for_every_network_configuration(name: str) -> None:
     """On the ideal plant, every network configuration (RUNAWAY: the weights to 1e-8)."""
     _assert_equal(*_both(name, "nominal", 2), params=1e-8 if name in RUNAWAY else 1e-10)
 
 
 @pytest.mark.parametrize("n_robots", [1, 63, 64, 65])
-@pytest.mark.parametrize("name", ["pid_tv", "kanayama", "rpp", "nn_pid_paper", "nn_pid_frozen"])
+@pytest.mark.parametrize(
+    "name", ["pid_tv", "kanayama", "rpp", "nn_pid_paper", "nn_pid_frozen", "adaptive"]
+)
 def test_engine_equals_the_oracle_at_every_batch_size(name: str, n_robots: int) -> None:
     _assert_equal(*_both(name, "combined", n_robots))
 
@@ -260,6 +286,24 @@ def test_learned_state_and_plant_state_are_the_oracles_after_a_run() -> None:
     np.testing.assert_allclose(plants[0].true_pose(), plants[1].true_pose(), atol=1e-10)
     np.testing.assert_allclose(plants[0].pose(), plants[1].pose(), atol=1e-10)
     np.testing.assert_allclose(plants[0].wheel_speeds(), plants[1].wheel_speeds(), atol=1e-10)
+
+
+def test_the_adaptive_networks_learned_state_is_the_oracles_after_a_run() -> None:
+    """The adaptive NN-PID's weights, update count and last command awaiting its error (what
+    keep_learned goes on from) equal the Python loop's, and so does a second episode."""
+    fast, slow = _pair("adaptive_deep")
+    for controller in (fast, slow):
+        simulate(controller, make_plant("combined"), REF, n_robots=2, seed=1)  # type: ignore[arg-type]
+        simulate(controller, make_plant("combined"), REF, n_robots=2, seed=2, keep_learned=True)  # type: ignore[arg-type]
+    assert isinstance(fast, NnAdaptive) and isinstance(slow, NnAdaptive)
+    assert fast.n_updates_ == slow.n_updates_ == 2 * (REF.n_samples - 1)
+    for a, b in zip([*fast.weights_, *fast.biases_], [*slow.weights_, *slow.biases_], strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
+    assert fast._last is not None and slow._last is not None
+    for a, b in zip(fast._last, slow._last, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
+    for key, value in slow.telemetry().items():
+        np.testing.assert_allclose(fast.telemetry()[key], value, rtol=1e-10, atol=1e-10)
 
 
 def test_the_same_seed_gives_the_same_run_bit_for_bit() -> None:

@@ -25,7 +25,7 @@ from numba.extending import intrinsic
 
 from nnpid.engine.simd import LANES, column_sums
 
-FEEDFORWARD, PID_TV, NN_PID, KANAYAMA, RPP = 0, 1, 2, 3, 4  # controller kinds
+FEEDFORWARD, PID_TV, NN_PID, KANAYAMA, RPP, ADAPTIVE = 0, 1, 2, 3, 4, 5  # controller kinds
 # NnPidConfig.mode; NETWORK: the network alone, integrating on its own clipping (NnFrozen)
 ONLINE, TEACHER, FROZEN, NETWORK = 0, 1, 2, 3
 PAPER, ROBOT, ROBOT_FF, MODEL = 0, 1, 2, 3  # NnPidConfig.inputs
@@ -48,6 +48,17 @@ R_SCALED, R_REGULATED, R_WINDOW = 5, 6, 7
 # RPP floats (`nf`): desired_linear_vel, lookahead_dist, its min, max, time, the regulated
 # speed's min radius and min speed, along_track_gain, max_angular_vel, max_linear_accel
 R_VMAX, R_LDIST, R_LMIN, R_LMAX, R_LTIME, R_RMIN, R_VMIN, R_KS, R_WMAX, R_ACCEL = range(10)
+# adaptive NN-PID ints (`ni`): layers, error inputs, number of lookahead steps, the steps h
+A_ERRORS, A_NLOOK, A_LOOK = 1, 2, 3
+# its floats (`nf`): α, half-life (0: none), output scale (2), trust region (2), v_scale,
+# omega_scale, dv_scale, domega_scale, error_scale (3), μ, λ, error weights (3), c
+A_OUT, A_TR, A_VS, A_OS, A_DVS, A_DOS, A_ES, A_MU, A_LAMBDA, A_W, A_C = (
+    2, 4, 6, 7, 8, 9, 10, 13, 14, 15, 18,
+)  # fmt: skip
+# its state (`pid` columns after the PID-TV's 9): updates so far, whether a command is waiting
+# to be learnt from, and that command's r (2), free components (2), error e_r (3), the steering
+# T's k_y / k_θ and inputs x
+S_COUNT, S_HAS, S_R, S_FREE, S_E, S_T, S_X = 9, 10, 11, 13, 15, 18, 19
 
 # Every kernel is cached on disk (engine/cache.py). No fastmath: reassociated sums changed a
 # runaway network's last bits enough to leave the oracle's 1e-10 (tests/test_engine.py).
@@ -301,6 +312,78 @@ def _rpp(k: Any, x: Any, y: Any, th: Any, pose_d: Any, v_d: Any, s_d: Any, dt: A
     return v, om, not valid
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _adaptive(
+    k: Any, e: Any, um0: Any, um1: Any, v_d: Any, om_d: Any, dt: Any, gp: Any, ni: Any, nf: Any,
+    sizes: Any, acts: Any, wo: Any, uo: Any, a: Any, at: Any, g: Any, grad: Any, s: Any,
+    s_new: Any, p: Any, st: Any,
+) -> tuple[float, float, float, float, bool]:  # fmt: skip
+    """The adaptive NN-PID (controllers/nn_adaptive.py) of one robot at step k, its error e_r
+    `e` measured and its teacher's output (um0, um1) computed: first the gradient step on the
+    previous command's loss (`command_gradient`, back-propagated by eq. 10), then the
+    correction r = s_u N(x) (eq. 8) of this step's inputs x and the supervised command
+    u = u_m + clip(r, -ε, ε). Returns (u, u_m + r, whether the supervisor clipped); st: the
+    robot's state (S_*) in place, p: its weights."""
+    n_in, e0, e1, e2 = sizes[0], e[0], e[1], e[2]
+    if st[S_HAS]:  # learn from the last command, now that its error is measured
+        ep0, ep1, t21 = st[S_E], st[S_E + 1], st[S_T]
+        b01, b11, b21 = dt * -ep1, dt * ep0, dt * 1.0  # Δt B at e_prev (eqs. 5-6)
+        j21 = (0.0 * b01 + t21 * b11) + 1.0 * b21  # (T Δt B)[2, 1], summed as einsum does
+        z0, z1, z2 = e0, e1, (0.0 * e0 + t21 * e1) + 1.0 * e2  # z = T e
+        w0, w1, w2 = nf[A_W] * z0, nf[A_W + 1] * z1, nf[A_W + 2] * z2
+        robust = 1.0 / (1.0 + ((w0 * z0 + w1 * z1) + w2 * z2) / nf[A_C] ** 2)
+        lam = nf[A_LAMBDA] * robust
+        tr0 = lam * ((dt * w0 + 0.0 * w1) + 0.0 * w2)
+        tr1 = lam * ((b01 * w0 + b11 * w1) + j21 * w2)
+        r0, r1 = st[S_R], st[S_R + 1]
+        keep0 = st[S_FREE] > 0 or np.sign(tr0) == np.sign(r0)  # anti-windup where clipped
+        keep1 = st[S_FREE + 1] > 0 or np.sign(tr1) == np.sign(r1)
+        gr0 = nf[A_MU] * r0 + (tr0 if keep0 else 0.0)
+        gr1 = nf[A_MU] * r1 + (tr1 if keep1 else 0.0)
+        norm = 0.0
+        for j in range(n_in):
+            a[j] = st[S_X + j]
+            norm += st[S_X + j] ** 2
+        _forward(p, sizes, acts, wo, uo, a, 1)  # the activations of that command
+        g[0], g[1] = gr0 * nf[A_OUT], gr1 * nf[A_OUT + 1]  # r = s_u ⊙ a_N
+        grad[:] = 0.0
+        _backward(p, sizes, acts, wo, uo, a, at, 1, 1, g, grad, s, s_new)
+        tau = nf[F_HALF]
+        n_k = st[S_COUNT]
+        alpha = nf[F_LR] if tau <= 0 else nf[F_LR] * tau / (tau + n_k)
+        step = alpha / (1.0 + norm)
+        for j in range(_U(len(p))):
+            p[j] -= step * grad[j]
+        st[S_COUNT] = n_k + 1
+    last = v_d.shape[0] - 1
+    a[0], a[1] = v_d[k] / nf[A_VS], om_d[k] / nf[A_OS]  # the inputs x (features)
+    for h in range(ni[A_NLOOK]):
+        j = min(k + ni[A_LOOK + h], last)
+        a[2 + 2 * h] = (v_d[j] - v_d[k]) / nf[A_DVS]
+        a[3 + 2 * h] = (om_d[j] - om_d[k]) / nf[A_DOS]
+    if ni[A_ERRORS]:
+        base = 2 + 2 * ni[A_NLOOK]
+        a[base], a[base + 1], a[base + 2] = e0 / nf[A_ES], e1 / nf[A_ES + 1], e2 / nf[A_ES + 2]
+    for j in range(n_in):
+        st[S_X + j] = a[j]
+    _forward(p, sizes, acts, wo, uo, a, 1)
+    out = uo[len(sizes) - 1]
+    r0, r1 = a[out] * nf[A_OUT], a[out + 1] * nf[A_OUT + 1]
+    eps0, eps1 = nf[A_TR], nf[A_TR + 1]
+    ok0, ok1 = math.isfinite(r0), math.isfinite(r1)
+    free0, free1 = ok0 and abs(r0) <= eps0, ok1 and abs(r1) <= eps1
+    u0 = um0 + (_clip(r0, eps0) if ok0 else 0.0)
+    u1 = um1 + (_clip(r1, eps1) if ok1 else 0.0)
+    v, om = v_d[k], om_d[k]  # the steering T's k_y / k_θ (steering)
+    scheduled = max(math.sqrt(om**2 + gp[G_G] * v**2), gp[G_AMIN])
+    st[S_T] = (gp[G_G] * v) / (2 * gp[G_ZETA] * scheduled)
+    st[S_R], st[S_R + 1] = (r0 if ok0 else 0.0), (r1 if ok1 else 0.0)
+    st[S_FREE], st[S_FREE + 1] = (1.0 if free0 else 0.0), (1.0 if free1 else 0.0)
+    st[S_E], st[S_E + 1], st[S_E + 2] = e0, e1, e2
+    st[S_HAS] = 1.0
+    return u0, u1, um0 + r0, um1 + r1, not (free0 and free1)
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _robot(
     i: Any, k0: Any, k1: Any, pose_d: Any, v_d: Any, om_d: Any, s_d: Any, dt: Any, periods: Any,
@@ -319,7 +402,8 @@ def _robot(
     # the network's scratch: activations (one row per neuron, one column per sample: the
     # visited state, the excited ones, the anchor of "model" inputs last)
     n_layers = ni[N_LAYERS]
-    n_exc = ni[N_EXC] if ni[N_INPUTS] == MODEL and ni[N_MODE] < FROZEN else 0
+    model = kind == NN_PID and ni[N_INPUTS] == MODEL
+    n_exc = ni[N_EXC] if model and ni[N_MODE] < FROZEN else 0
     wo = np.zeros(max(n_layers, 1), np.int64)
     uo = np.zeros(n_layers + 1, np.int64)
     width = 2
@@ -329,7 +413,7 @@ def _robot(
         if m + 1 < n_layers:
             wo[m + 1] = wo[m] + sizes[m] * sizes[m + 1] + sizes[m + 1]
     anchor = n_exc + 1
-    n_real = n_exc + 1 + (ni[N_INPUTS] == MODEL)
+    n_real = n_exc + 1 + model
     # from one vector's worth of columns on, padded to whole vectors (simd.py)
     n_cols = n_real if n_real < LANES else (n_real + LANES - 1) // LANES * LANES
     a = np.zeros((uo[n_layers] + (sizes[n_layers] if n_layers else 0)) * n_cols)
@@ -468,6 +552,18 @@ def _robot(
                 if record and par_rec.shape[1] > 0:  # a learning network's inputs and weights
                     for j in range(n_in):
                         x_rec[i, k, j] = raw[0, j]
+                    row = par_rec[i, k]
+                    for j in range(_U(len(p))):
+                        row[j] = p[j]
+            elif kind == ADAPTIVE:
+                u0, u1, un0, un1, clipped = _adaptive(
+                    k, (e0, e1, e2), um0, um1, v_d, om_d, dt, gp, ni, nf, sizes, acts, wo, uo, a,
+                    at, g, grad, s, s_new, p, pid[i],
+                )  # fmt: skip
+                if record:
+                    un_rec[i, k, 0], un_rec[i, k, 1] = un0, un1
+                    u_rec[i, k, 0], u_rec[i, k, 1] = u0, u1
+                    clip_rec[i, k] = clipped
                     row = par_rec[i, k]
                     for j in range(_U(len(p))):
                         row[j] = p[j]

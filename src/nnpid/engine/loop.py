@@ -9,8 +9,8 @@ the controller's learned state (weights, update count, teacher states) is writte
 
 Supported: the controllers :class:`Feedforward`, :class:`PidTv`, :class:`Kanayama`,
 :class:`NnPid` (any configuration: every mode, input kind, activation, depth, warm start and
-excitation), :class:`NnFrozen` (a trained model driving alone) and
-:class:`RegulatedPurePursuit`, exactly those classes; the
+excitation), :class:`NnFrozen` (a trained model driving alone), :class:`NnAdaptive` (any
+configuration) and :class:`RegulatedPurePursuit`, exactly those classes; the
 :class:`KinematicPlant` inside any of the standard disturbances of plants/disturbances.py, each
 at most once and nested in the order of ``COMBINED_ORDER``.
 """
@@ -27,6 +27,7 @@ import numpy as np
 from nnpid.controllers.feedforward import Feedforward
 from nnpid.controllers.kanayama import Kanayama
 from nnpid.controllers.mlp import flatten
+from nnpid.controllers.nn_adaptive import NnAdaptive
 from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.nn_pid import NnPid
 from nnpid.controllers.pid_tv import PidTv, PidTvGains
@@ -141,11 +142,14 @@ def _draws(plant: CompiledPlant, n_steps: int, dt: float) -> tuple[np.ndarray, .
     return np.ascontiguousarray(noise), np.ascontiguousarray(slip), periods
 
 
+Compiled = Feedforward | PidTv | Kanayama | NnPid | NnFrozen | NnAdaptive | RegulatedPurePursuit
+
+
 @dataclass
 class CompiledController:
     """A reset controller as the kernels' arrays (the NN ones empty for the others)."""
 
-    controller: Feedforward | PidTv | Kanayama | NnPid | NnFrozen | RegulatedPurePursuit
+    controller: Compiled
     kind: int
     gains: np.ndarray
     ints: np.ndarray
@@ -161,7 +165,7 @@ def _gains(g: PidTvGains) -> np.ndarray:
     return np.array([g.zeta, g.g, g.a_min, g.t_i or 0.0, g.t_d, g.tau_d, *g.u_max, g.i_max])
 
 
-COMPILED = (Feedforward, PidTv, Kanayama, NnPid, NnFrozen, RegulatedPurePursuit)
+COMPILED = (Feedforward, PidTv, Kanayama, NnPid, NnFrozen, NnAdaptive, RegulatedPurePursuit)
 
 
 def compiles(controller: object) -> bool:
@@ -193,6 +197,8 @@ def compile_controller(controller: object, n_robots: int) -> CompiledController 
         return _frozen(controller, n_robots)
     if type(controller) is RegulatedPurePursuit:
         return _rpp(controller, n_robots)
+    if type(controller) is NnAdaptive:
+        return _adaptive(controller, n_robots)
     assert isinstance(controller, NnPid)
     c = controller.config
     ints = np.array([len(c.hidden) + 1, _MODES[c.mode], _INPUTS[c.inputs],
@@ -232,6 +238,23 @@ def _frozen(controller: NnFrozen, n_robots: int) -> CompiledController:
         np.ascontiguousarray(model.input_offset, dtype=float),
         np.ascontiguousarray(model.input_scale, dtype=float),
         np.ascontiguousarray(np.repeat(params, n_robots, axis=0), dtype=float),
+    )  # fmt: skip
+
+
+def _adaptive(controller: NnAdaptive, n_robots: int) -> CompiledController:
+    """The adaptive NN-PID: its layers, switches and lookahead steps as ints, its scales and
+    loss weights as floats (kernels.A_*)."""
+    c = controller.config
+    ints = np.array([len(c.hidden) + 1, c.error_inputs, len(c.lookahead), *c.lookahead], np.int64)
+    floats = np.array([c.learning_rate, c.learning_rate_halflife or 0.0, *c.output_scale,
+                       *c.trust_region, c.v_scale, c.omega_scale, c.dv_scale, c.domega_scale,
+                       *c.error_scale, c.imitation, c.tracking, *c.error_weights,
+                       c.robust_scale])  # fmt: skip
+    return CompiledController(
+        controller, K.ADAPTIVE, _gains(c.teacher_gains), ints, floats,
+        np.asarray(controller.network.sizes, np.int64),
+        np.array([_ACTIVATIONS[a] for a in c.activations], np.int64), np.zeros(1), np.zeros(1),
+        np.ascontiguousarray(flatten(controller.weights_, controller.biases_)),
     )  # fmt: skip
 
 
@@ -281,14 +304,16 @@ def run(
     pose_d, v_d, omega_d, s_d = (np.ascontiguousarray(a, dtype=float)
                                  for a in (pose_d, v_d, omega_d, s_d))  # fmt: skip
     noise, slip, periods = _draws(plant, n, dt)
-    nn = controller.kind == K.NN_PID
-    kt = n if telemetry and controller.kind in (K.PID_TV, K.NN_PID, K.RPP) else 0
+    nn = controller.kind in (K.NN_PID, K.ADAPTIVE)
+    kt = n if telemetry and controller.kind in (K.PID_TV, K.NN_PID, K.RPP, K.ADAPTIVE) else 0
     kn = kt if nn else 0
-    kp = kn if isinstance(controller.controller, NnPid) else 0  # a frozen network's never change
+    # a frozen network's weights never change; the adaptive one records no inputs
+    kp = kn if isinstance(controller.controller, NnPid | NnAdaptive) else 0
     kr = kt if controller.kind == K.RPP else 0
-    n_in = int(controller.sizes[0]) if nn else 0
+    nn_pid = controller.kind == K.NN_PID
+    n_in = int(controller.sizes[0]) if nn_pid else 0
     ints = controller.ints
-    learns = nn and ints[K.N_INPUTS] == K.MODEL and ints[K.N_MODE] < K.FROZEN
+    learns = nn_pid and ints[K.N_INPUTS] == K.MODEL and ints[K.N_MODE] < K.FROZEN
     n_exc = int(ints[K.N_EXC]) if learns else 0
     ctl = controller.controller
     pose = np.ascontiguousarray(plant.start, dtype=float)
@@ -331,7 +356,17 @@ def run(
 
 def _controller_state(ctl: object, m: int) -> np.ndarray:
     """The kernels' per-robot controller state (M, 9): the PID-TV states (previous error, rate,
-    integral; zero after a reset) or RPP's closest sample, last V, last Ω, whether commanded."""
+    integral; zero after a reset) or RPP's closest sample, last V, last Ω, whether commanded;
+    the adaptive NN-PID's own after those (kernels.S_*)."""
+    if isinstance(ctl, NnAdaptive):
+        state = np.zeros((m, K.S_X + ctl.network.sizes[0]))
+        state[:, K.S_COUNT] = ctl.n_updates_
+        if ctl._last is not None:
+            x, r, free, e_r, transform = ctl._last
+            state[:, K.S_HAS], state[:, K.S_T] = 1.0, transform[2, 1]
+            state[:, K.S_R : K.S_R + 2], state[:, K.S_FREE : K.S_FREE + 2] = r, free
+            state[:, K.S_E : K.S_E + 3], state[:, K.S_X :] = e_r, x
+        return state
     state = np.zeros((m, 9))
     if isinstance(ctl, RegulatedPurePursuit):
         state[:, 0] = ctl._index
@@ -349,6 +384,8 @@ def _telemetry(controller: CompiledController, rec: dict[str, np.ndarray]) -> di
         return {"u_m": rec["u_m"]}
     if isinstance(ctl, NnFrozen):
         return {"u_n": rec["u"]}
+    if isinstance(ctl, NnAdaptive):
+        return {k: rec[k] for k in ("u_m", "u_n", "u", "clipped", "params")}
     if isinstance(ctl, RegulatedPurePursuit):
         tel = rec["rpp"]
         return {"index": rec["index"], "lookahead": tel[..., 0], "curvature": tel[..., 1],
@@ -392,7 +429,7 @@ def _write_back(
         if extra:
             ctl._telemetry = {k: v[:, -1].copy() for k, v in extra.items()}
         return
-    states = ctl.teacher.states if isinstance(ctl, NnPid) else ctl.states
+    states = ctl.teacher.states if isinstance(ctl, NnPid | NnAdaptive) else ctl.states
     states.integral = pid[:, 6:9].copy()
     states.derivative = pid[:, 3:6].copy()
     states._previous = pid[:, 0:3].copy()
@@ -400,7 +437,9 @@ def _write_back(
         if extra:
             ctl._u = extra["u_n"][:, -1].copy()
         return
-    if not isinstance(ctl, NnPid):
+    if isinstance(ctl, NnAdaptive):
+        _adaptive_back(ctl, pid, extra)
+    elif not isinstance(ctl, NnPid):
         return
     column = 0
     for w, b in zip(ctl.weights_, ctl.biases_, strict=True):
@@ -408,5 +447,18 @@ def _write_back(
         column += w[0].size
         b[...] = controller.params[:, column : column + b.shape[1]]
         column += b.shape[1]
-    if ctl.config.mode != "frozen":
+    if isinstance(ctl, NnPid) and ctl.config.mode != "frozen":
         ctl.n_updates_ += n_steps
+
+
+def _adaptive_back(ctl: NnAdaptive, state: np.ndarray, extra: dict[str, np.ndarray]) -> None:
+    """The adaptive NN-PID's update count, last command awaiting its error and telemetry."""
+    ctl.n_updates_ = int(state[0, K.S_COUNT])
+    if state[0, K.S_HAS]:
+        transform = np.eye(3)
+        transform[2, 1] = state[0, K.S_T]
+        ctl._last = (state[:, K.S_X :].copy(), state[:, K.S_R : K.S_R + 2].copy(),
+                     state[:, K.S_FREE : K.S_FREE + 2] > 0, state[:, K.S_E : K.S_E + 3].copy(),
+                     transform)  # fmt: skip
+    if extra:
+        ctl._telemetry = {k: v[:, -1].copy() for k, v in extra.items()}
