@@ -13,7 +13,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import expit
 
 Activation = tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]
 
@@ -22,10 +21,17 @@ def _bipolar(n: np.ndarray) -> np.ndarray:
     return np.tanh(0.5 * n)
 
 
+def _logistic(n: np.ndarray) -> np.ndarray:
+    """1 / (1 + e^−n), through e^−|n| so that nothing overflows (the kernels' formula)."""
+    e = np.exp(-np.abs(n))
+    logistic: np.ndarray = np.where(n >= 0, 1.0, e) / (1.0 + e)
+    return logistic
+
+
 # Each entry: (f, f') with f' written in terms of the output a = f(n), as back-propagation uses it.
 ACTIVATIONS: dict[str, Activation] = {
     "bipolar": (_bipolar, lambda a: 0.5 * (1.0 - a * a)),
-    "logistic": (expit, lambda a: a * (1.0 - a)),
+    "logistic": (_logistic, lambda a: a * (1.0 - a)),
     "linear": (lambda n: n, np.ones_like),
     "tanh": (np.tanh, lambda a: 1.0 - a * a),
 }
