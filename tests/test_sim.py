@@ -395,3 +395,17 @@ def test_a_mismatched_plants_robot_is_the_nominal_one(circle) -> None:
     taken = simulate(PidTv(), make_plant("mismatch", nominal), circle, n_robots=2, seed=3)
     for f in ("pose", "v", "omega", "wheel", "wheel_d"):
         np.testing.assert_array_equal(getattr(taken, f), getattr(given, f), err_msg=f)
+
+
+def test_without_telemetry_the_compiled_path_records_the_same_run_and_no_telemetry() -> None:
+    """simulate(telemetry=False) (the bench's): the same closed loop, Run.extra left empty."""
+    from conftest import circle_reference
+
+    from nnpid.controllers.nn_pid import NnPid, online_variant
+
+    ref = circle_reference(radius=0.8, laps=0.1)
+    runs = [simulate(NnPid(online_variant()), make_plant("combined"), ref, n_robots=3, seed=2,
+                     telemetry=telemetry) for telemetry in (True, False)]  # fmt: skip
+    assert set(runs[0].extra) >= {"u_m", "u_n", "params"} and runs[1].extra == {}
+    for field in ("pose", "v", "omega", "wheel", "e"):
+        np.testing.assert_array_equal(getattr(runs[0], field), getattr(runs[1], field))

@@ -167,6 +167,7 @@ def simulate(
     keep_learned: bool = False,
     name: str | None = None,
     progress: Progress | None = None,
+    telemetry: bool = True,
 ) -> Run:
     """Run the closed loop over every sample of `ref` for `n_robots` robots.
 
@@ -175,6 +176,9 @@ def simulate(
     initial_pose: (3,) or (M, 3); default the first desired pose (the robot starts on the path).
     The run is a new episode of the controller (controllers/base.py): reset for n_robots with
     `seed`; keep_learned: a learning controller continues from what it has learned so far.
+    telemetry=False lets the compiled path skip the controller's telemetry (Run.extra empty: a
+    learning network's weights at every step are 4.6 MB per robot-episode of the paper's path);
+    the Python path records it anyway (a solver's failure flags are in it).
     Returns a Run with (K, ...) arrays when n_robots == 1, (M, K, ...) otherwise.
     """
     robot = robot_of(plant) if robot is None else robot
@@ -188,7 +192,8 @@ def simulate(
     compiled_plant = loop.compile_plant(plant) if compiled is not None else None
     if compiled is not None and compiled_plant is not None:
         # the compiled path: the built-in laws and plants (engine/loop.py says which)
-        signals = loop.run(compiled, compiled_plant, ref.pose, ref.v, ref.omega, ref.dt, ref.s)
+        signals = loop.run(compiled, compiled_plant, ref.pose, ref.v, ref.omega, ref.dt, ref.s,
+                           telemetry=telemetry)  # fmt: skip
         pose, cmd, wheel, extra = signals.pose, signals.command, signals.wheel, signals.extra
         if progress is not None:
             for k in range(ref.n_samples):

@@ -112,7 +112,7 @@ def run_unit(bench: Bench, unit: Unit, ref: Reference) -> UnitResult:
     start = time.perf_counter()
     try:
         with np.errstate(all="ignore"):
-            run = _simulate(bench, unit, ref, plant)
+            run = _simulate(bench, unit, ref, plant, telemetry=False)
         metrics, reasons = score(run, config.robot, bench.suite)
         for i, why in run.failures.items():  # robots a batch plant stopped
             reasons[i] = why
@@ -140,12 +140,15 @@ def run_unit(bench: Bench, unit: Unit, ref: Reference) -> UnitResult:
     return UnitResult(rows, seconds, unit.count * ref.n_samples)
 
 
-def _simulate(bench: Bench, unit: Unit, ref: Reference, plant: Plant) -> Run:
-    """The batch of one unit: its controller on `plant`, seeded by the unit's batch seed."""
+def _simulate(
+    bench: Bench, unit: Unit, ref: Reference, plant: Plant, telemetry: bool = True
+) -> Run:
+    """The batch of one unit: its controller on `plant`, seeded by the unit's batch seed (the
+    scores need no telemetry but a solver's failure flags, which the Python path records)."""
     controller = make_controller(unit.controller, bench.config)
     seed = batch_seed(bench.seed, unit.path, unit.disturbance, unit.chunk)
     return simulate(controller, plant, ref, robot=bench.config.robot, n_robots=unit.count,
-                    seed=seed)  # fmt: skip
+                    seed=seed, telemetry=telemetry)  # fmt: skip
 
 
 def first_run(bench: Bench) -> Run:
