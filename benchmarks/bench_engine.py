@@ -1,6 +1,7 @@
 """How fast the compiled engine is (issue 9 §2), side by side with the numpy oracle.
 
     nice -n 10 python benchmarks/bench_engine.py [--sizes 1 10 100 1000 10000] [--budget 60]
+        [--before OLD_KERNELS.py]
 
 On the paper path (two laps, 1 167 samples) and the ideal kinematic plant, prints
 1. NN-PID closed-loop robot-steps/s at each M (engine, telemetry off: what a batch costs),
@@ -11,6 +12,9 @@ On the paper path (two laps, 1 167 samples) and the ideal kinematic plant, print
    controller;
 3. one robot's two paper laps in the engine (ms);
 4. the machine's peak FLOP/s estimate and the share of it each NN-PID figure reaches.
+--before FILE (an earlier commit's kernels, `git show REV:src/nnpid/engine/kernels.py > FILE`;
+its drivers must take the same arguments) measures that engine beside this one in 1., size by
+size, interleaved: both see the same load.
 CPU-time figures by default (--clock cpu: the machine is shared, so wall time mostly measures
 the others' load), best of a few repeats; the load average is printed with them.
 """
@@ -18,12 +22,15 @@ the others' load), best of a few repeats; the load average is printed with them.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import re
 import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -77,6 +84,21 @@ def _model(config: Config) -> Model:
 
 
 CLOCK = time.process_time  # CPU seconds of this process (all its threads): --clock wall changes
+DRIVERS = (loop.K.advance_serial, loop.K.advance_parallel)  # this version's
+
+
+def _load(path: str) -> tuple[Any, Any]:
+    """The serial and parallel drivers of the kernels module in `path` (--before)."""
+    spec = importlib.util.spec_from_file_location("kernels_before", path)
+    assert spec is not None and spec.loader is not None
+    module: ModuleType = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.advance_serial, module.advance_parallel
+
+
+def _use(drivers: tuple[Any, Any]) -> None:
+    """engine/loop.py runs these drivers from now on."""
+    loop.K.advance_serial, loop.K.advance_parallel = drivers
 
 
 def best(repeats: int, job: Callable[[], object]) -> float:
@@ -128,7 +150,9 @@ def main() -> None:
         help="cpu: process CPU time (a shared machine's load does not count; "
         "for M >= 256 it is the sum over both cores), wall: elapsed time",
     )
+    parser.add_argument("--before", metavar="FILE", help="an earlier kernels.py, measured beside")
     args = parser.parse_args()
+    versions = {"this": DRIVERS} | ({"before": _load(args.before)} if args.before else {})
     global CLOCK
     CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
     print(f"clock: {args.clock}")
@@ -159,14 +183,19 @@ def main() -> None:
                 loop.run(compiled, found, ref.pose, ref.v, ref.omega, ref.dt, ref.s,
                          telemetry=False)
 
-            job()  # compile or load
-            seconds = best(2 if m * n < 2e6 else 1, job)
-            per_step = seconds / (m * n)
-            rate = m * n / seconds
-            print(f"  M = {m:>6}: {rate:.3g} robot-steps/s ({100 * rate * flops / peak:.1f} % "
-                  f"of peak), {seconds * 1e3:.2f} ms")  # fmt: skip
-            if m == 1:
-                print(f"  M = 1, two paper laps: {seconds * 1e3:.3f} ms")
+            for label, drivers in versions.items():
+                _use(drivers)
+                job()  # compile or load
+                seconds = best(2 if m * n < 2e6 else 1, job)
+                per_step = seconds / (m * n) if label == "this" else per_step
+                rate = m * n / seconds
+                tag = f" [{label}]" if len(versions) > 1 else ""
+                share = 100 * rate * flops / peak
+                print(f"  M = {m:>6}{tag}: {rate:.3g} robot-steps/s ({share:.1f} % of peak), "
+                      f"{seconds * 1e3:.2f} ms")  # fmt: skip
+                if m == 1:
+                    print(f"  M = 1, two paper laps{tag}: {seconds * 1e3:.3f} ms")
+            _use(DRIVERS)
     print("\nµs per robot-step through simulate, M = 1 (engine | numpy oracle)")
     model = _model(config)
     cases = [
