@@ -180,8 +180,9 @@ def main() -> None:
                 compiled = loop.compile_controller(controller, m)
                 found = loop.compile_plant(plant)
                 assert compiled is not None and found is not None
-                loop.run(compiled, found, ref.pose, ref.v, ref.omega, ref.dt, ref.s,
-                         telemetry=False)
+                loop.run(
+                    compiled, found, ref.pose, ref.v, ref.omega, ref.dt, ref.s, telemetry=False
+                )
 
             for label, drivers in versions.items():
                 _use(drivers)
@@ -223,8 +224,10 @@ def main() -> None:
     short = replace(ref, t=ref.t[first], pose=ref.pose[first], v=ref.v[first],
                     omega=ref.omega[first], kappa=ref.kappa[first], s=ref.s[first],
                     lap=ref.lap[first])  # fmt: skip
-    print("\nLTV-MPC (the Python path only; one OSQP solve per robot and step, default threads; "
-          "benchmarks/bench_mpc.py has more), first 200 samples, µs per robot-step")
+    print(
+        "\nLTV-MPC (the Python path only; one OSQP solve per robot and step, default threads; "
+        "benchmarks/bench_mpc.py has more), first 200 samples, µs per robot-step"
+    )
     for m in (1, 10):
 
         def mpc(m: int = m) -> None:
