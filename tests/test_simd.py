@@ -1,4 +1,4 @@
-"""engine/simd.py's vector column sums equal the scalar sums they replace, bit for bit."""
+"""The kernels' vector column sums equal the scalar sums they replace, bit for bit."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nnpid.engine.simd import column_sums
+from nnpid.engine.kernels import column_sums
 
 
-@numba.njit(cache=True)
+@numba.njit  # not cached: numba would key the cache by this file alone
 def _vector(out, o, start, u, u0, us, x, x0, xs, count, n, accumulate):
     return column_sums(out.ctypes.data, np.uint64(o), start, u.ctypes.data, np.uint64(u0),
                        np.uint64(us), x.ctypes.data, np.uint64(x0), np.uint64(xs),

@@ -20,10 +20,8 @@ from typing import Any
 import numba
 import numpy as np
 from llvmlite import ir
-from numba.core import types
+from numba.core import cgutils, types
 from numba.extending import intrinsic
-
-from nnpid.engine.simd import LANES, column_sums
 
 FEEDFORWARD, PID_TV, NN_PID, KANAYAMA, RPP, ADAPTIVE = 0, 1, 2, 3, 4, 5  # controller kinds
 # NnPidConfig.mode; NETWORK: the network alone, integrating on its own clipping (NnFrozen)
@@ -50,8 +48,9 @@ R_SCALED, R_REGULATED, R_WINDOW = 5, 6, 7
 R_VMAX, R_LDIST, R_LMIN, R_LMAX, R_LTIME, R_RMIN, R_VMIN, R_KS, R_WMAX, R_ACCEL = range(10)
 # adaptive NN-PID ints (`ni`): layers, error inputs, number of lookahead steps, the steps h
 A_ERRORS, A_NLOOK, A_LOOK = 1, 2, 3
-# its floats (`nf`): α, half-life (0: none), output scale (2), trust region (2), v_scale,
-# omega_scale, dv_scale, domega_scale, error_scale (3), μ, λ, error weights (3), c
+# its floats (`nf`): α and half-life as the NN-PID's (F_LR, F_HALF), output scale (2), trust
+# region (2), v_scale, omega_scale, dv_scale, domega_scale, error_scale (3), μ, λ, error weights
+# (3), c
 A_OUT, A_TR, A_VS, A_OS, A_DVS, A_DOS, A_ES, A_MU, A_LAMBDA, A_W, A_C = (
     2, 4, 6, 7, 8, 9, 10, 13, 14, 15, 18,
 )  # fmt: skip
@@ -65,6 +64,102 @@ S_COUNT, S_HAS, S_R, S_FREE, S_E, S_T, S_X = 9, 10, 11, 13, 15, 18, 19
 _LOG2E = 1.4426950408889634
 _LN2_HI, _LN2_LO = 6.93145751953125e-1, 1.42860682030941723212e-6
 _U: Any = np.uint64  # indices that numba does not check for wrap-around (negative ones)
+
+
+LANES = 4  # float64 lanes of an AVX2 register
+
+# Vector column sums. The perceptron's layers (eq. 8) and their back-propagation (eq. 10) are
+# sums of the form Σ_k u_k · x_k,c over the samples' columns c: numba compiles those as scalar
+# code (LLVM does not vectorise a register accumulator carried across a loop). `column_sums`
+# writes them as 4-wide vector instructions: for each group of four columns a vector
+# accumulator, a multiply then an add per term, in the order of the terms — the very rounding of
+# the scalar sum `t += u * x`, bit for bit (tests/test_simd.py). They live in this file because
+# numba keys the kernels' cache by this file alone: code in another module would not be
+# recompiled when it changed.
+
+
+def _sums(groups: int) -> Any:
+    """An intrinsic f(out, o, start, u, u0, us, x, x0, xs, count, accumulate): for g < `groups`,
+        acc = start + Σ_{k < count} u[u0 + k·us] · x[x0 + k·xs + 4g : + 4],
+    summed in the order of k, stored to out[o + 4g : + 4] (or added to it: `accumulate`).
+    out, u and x are the addresses of float64 data (`array.ctypes.data`: plain integers, so
+    that a call costs no reference counting); no index is checked."""
+
+    def typer(typingctx: Any, out: Any, o: Any, start: Any, u: Any, u0: Any, us: Any, x: Any,
+              x0: Any, xs: Any, count: Any, accumulate: Any) -> Any:  # fmt: skip
+        signature = types.void(out, o, start, u, u0, us, x, x0, xs, count, accumulate)
+
+        def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+            kinds = sig.args
+            double = ir.DoubleType().as_pointer()
+            out_p, u_p, x_p = (builder.inttoptr(context.cast(builder, args[i], kinds[i],
+                                                             types.int64), double)
+                               for i in (0, 3, 6))  # fmt: skip
+            o_, u0_, us_, x0_, xs_, n_ = (context.cast(builder, args[i], kinds[i], types.int64)
+                                          for i in (1, 4, 5, 7, 8, 9))  # fmt: skip
+            vector = ir.VectorType(ir.DoubleType(), LANES)
+            i64, i32 = ir.IntType(64), ir.IntType(32)
+
+            def splat(value: Any) -> Any:
+                first = builder.insert_element(ir.Constant(vector, ir.Undefined), value,
+                                               ir.Constant(i32, 0))  # fmt: skip
+                return builder.shuffle_vector(
+                    first,
+                    ir.Constant(vector, ir.Undefined),
+                    ir.Constant(ir.VectorType(i32, LANES), [0] * LANES),
+                )
+
+            def at(base: Any, index: Any, group: int) -> Any:
+                element = builder.gep(base, [builder.add(index, ir.Constant(i64, LANES * group))])
+                return builder.bitcast(element, vector.as_pointer())
+
+            start_ = splat(context.cast(builder, args[2], kinds[2], types.float64))
+            once: Any = cgutils.alloca_once_value  # in the entry block: kept in registers
+            accs = [once(builder, start_) for _ in range(groups)]
+            with cgutils.for_range(builder, n_) as loop:
+                k = loop.index
+                weight = builder.load(builder.gep(u_p, [builder.add(u0_, builder.mul(k, us_))]))
+                weight = splat(weight)
+                row = builder.add(x0_, builder.mul(k, xs_))
+                for g, acc in enumerate(accs):
+                    term = builder.fmul(weight, builder.load(at(x_p, row, g), align=8))
+                    builder.store(builder.fadd(builder.load(acc), term), acc)
+            add = context.cast(builder, args[10], kinds[10], types.boolean)
+            for g, acc in enumerate(accs):
+                total, dst = builder.load(acc), at(out_p, o_, g)
+                added = builder.fadd(builder.load(dst, align=8), total)
+                builder.store(builder.select(add, added, total), dst, align=8)
+            return context.get_dummy_value()
+
+        return signature, codegen
+
+    return intrinsic(typer)
+
+
+_SUM4, _SUM8, _SUM12 = _sums(1), _sums(2), _sums(3)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def column_sums(
+    out: Any, o: Any, start: Any, u: Any, u0: Any, us: Any, x: Any, x0: Any, xs: Any, count: Any,
+    n: Any, accumulate: Any,
+) -> Any:  # fmt: skip
+    """For every column c < n − n % 4 (the rest is the caller's):
+        out[o + c] (+)= start + Σ_{k < count} u[u0 + k·us] · x[x0 + k·xs + c],
+    twelve columns at a time, then eight or four; `accumulate` adds to out instead of storing.
+    out, u, x: addresses (`array.ctypes.data`); the offsets and counts unsigned (uint64).
+    Returns the number of columns done (uint64)."""
+    c, four, eight, twelve = _U(0), _U(4), _U(8), _U(12)
+    while c + twelve <= n:
+        _SUM12(out, o + c, start, u, u0, us, x, x0 + c, xs, count, accumulate)
+        c += twelve
+    if c + eight <= n:
+        _SUM8(out, o + c, start, u, u0, us, x, x0 + c, xs, count, accumulate)
+        c += eight
+    elif c + four <= n:
+        _SUM4(out, o + c, start, u, u0, us, x, x0 + c, xs, count, accumulate)
+        c += four
+    return c
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -98,21 +193,31 @@ C0, C1, C2, C3, C4, C5, C6, C7, C8, C9, C10, C11, C12, C13 = _C
 @numba.njit(cache=True, error_model="numpy", inline="always")
 def _exp_neg(x: float) -> float:
     """exp(−x) for x >= 0 (NaN stays NaN) without a library call, so that a loop of them runs
-    as SIMD: 2^−k · exp(r), |r| <= ln 2 / 2, exp(r) by its Taylor series to r¹³ (relative error
-    < 3e-16) in Estrin's scheme (pairs, then pairs of pairs: a third of Horner's chain of
-    dependent operations), 2^−k written into the exponent bits."""
+    as SIMD: 2^−k · exp(r), |r| <= ln 2 / 2, exp(r) by its Taylor series to r¹³, the terms from
+    r² on in Estrin's scheme (pairs, then pairs of pairs: a shorter chain of dependent
+    operations than Horner's), the last two steps as Horner's; 2^−k written into the exponent
+    bits; x above 708 taken as 708. Against np.exp over 3·10⁶ points of [0, 700]: relative
+    error at most 2.2e-16 (Horner's alone: the same), a loop of tanh 1.4× as fast."""
     x = 708.0 if x > 708.0 else x
     k: float = np.floor(x * _LOG2E + 0.5)
     r = (k * _LN2_HI - x) + k * _LN2_LO
     r2 = r * r
     r4 = r2 * r2
-    s0 = (C0 + C1 * r) + (C2 + C3 * r) * r2
-    s1 = (C4 + C5 * r) + (C6 + C7 * r) * r2
-    s2 = (C8 + C9 * r) + (C10 + C11 * r) * r2
-    p = (s0 + s1 * r4) + (s2 + (C12 + C13 * r) * r4) * (r4 * r4)
+    s0 = (C2 + C3 * r) + (C4 + C5 * r) * r2
+    s1 = (C6 + C7 * r) + (C8 + C9 * r) * r2
+    s2 = (C10 + C11 * r) + (C12 + C13 * r) * r2
+    q = (s0 + s1 * r4) + s2 * (r4 * r4)  # Σ_{j >= 2} C_j r^(j - 2)
+    p = C0 + r * (C1 + r * q)  # the last two steps as Horner's: one rounding at size 1
     k = k if k == k else 0.0  # NaN: p is NaN already; an integer conversion of NaN is undefined
     power: float = _float_of_bits((1023 - np.int64(k)) << 52)  # 2^−k
     return p * power
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _rate(nf: Any, n_k: Any) -> Any:
+    """α of the n_k-th update: α τ / (τ + n_k) with a half-life τ (nf[F_HALF] > 0), else α."""
+    tau = nf[F_HALF]
+    return nf[F_LR] if tau <= 0 else nf[F_LR] * tau / (tau + n_k)
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -164,7 +269,7 @@ def _activate(code: int, a: Any, start: Any, stop: Any) -> None:
 def _forward(params: Any, sizes: Any, acts: Any, wo: Any, uo: Any, a: Any, nc_: Any) -> None:
     """Eq. (8) for the network `params` on the nc inputs (samples) in the columns of the
     activations a (flat: neuron r, sample c at r * nc + c; the inputs in rows :sizes[0]); each
-    sum in the order of its terms, four columns to a vector (simd.py), the rest scalar;
+    sum in the order of its terms, four columns to a vector (column_sums), the rest scalar;
     unsigned indices (no wrap-around of negative ones)."""
     nc, one = _U(nc_), _U(1)
     pa, pp = a.ctypes.data, params.ctypes.data
@@ -192,7 +297,7 @@ def _backward(
     """Adds eq. (10)'s ∂L/∂W, ∂L/∂b summed over the first n of the nc columns of a (flat as in
     :func:`_forward`; the others are padding) with ∂L/∂a_N = g (flat (2, nc)) to `grad` (zero
     on entry); at: (n, neurons) scratch for a transposed; s, s_new: (width, nc) scratch. Each
-    sum in the order of its terms, four to a vector (simd.py), the rest scalar; unsigned
+    sum in the order of its terms, four to a vector (column_sums), the rest scalar; unsigned
     indices."""
     nc, n, zero, one = _U(nc_), _U(n_), _U(0), _U(1)
     pp, pat, pg = params.ctypes.data, at.ctypes.data, grad.ctypes.data
@@ -348,10 +453,8 @@ def _adaptive(
         g[0], g[1] = gr0 * nf[A_OUT], gr1 * nf[A_OUT + 1]  # r = s_u ⊙ a_N
         grad[:] = 0.0
         _backward(p, sizes, acts, wo, uo, a, at, 1, 1, g, grad, s, s_new)
-        tau = nf[F_HALF]
         n_k = st[S_COUNT]
-        alpha = nf[F_LR] if tau <= 0 else nf[F_LR] * tau / (tau + n_k)
-        step = alpha / (1.0 + norm)
+        step = _rate(nf, n_k) / (1.0 + norm)
         for j in range(_U(len(p))):
             p[j] -= step * grad[j]
         st[S_COUNT] = n_k + 1
@@ -414,7 +517,7 @@ def _robot(
             wo[m + 1] = wo[m] + sizes[m] * sizes[m + 1] + sizes[m + 1]
     anchor = n_exc + 1
     n_real = n_exc + 1 + model
-    # from one vector's worth of columns on, padded to whole vectors (simd.py)
+    # from one vector's worth of columns on, padded to whole vectors (column_sums)
     n_cols = n_real if n_real < LANES else (n_real + LANES - 1) // LANES * LANES
     a = np.zeros((uo[n_layers] + (sizes[n_layers] if n_layers else 0)) * n_cols)
     at = np.zeros(uo[n_layers] * n_cols)
@@ -538,10 +641,7 @@ def _robot(
                     if inputs == MODEL:
                         g[anchor], g[n_cols + anchor] = back0, back1
                     _backward(p, sizes, acts, wo, uo, a, at, n_cols, n_real, g, grad, s, s_new)
-                    n_k = n_updates + k
-                    tau = nf[F_HALF]
-                    alpha = nf[F_LR] if tau <= 0 else nf[F_LR] * tau / (tau + n_k)
-                    scale = alpha / (n_exc + 1)
+                    scale = _rate(nf, n_updates + k) / (n_exc + 1)
                     for j in range(_U(len(p))):
                         p[j] -= scale * grad[j]
                 if record:

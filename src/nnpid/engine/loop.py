@@ -357,15 +357,10 @@ def run(
 def _controller_state(ctl: object, m: int) -> np.ndarray:
     """The kernels' per-robot controller state (M, 9): the PID-TV states (previous error, rate,
     integral; zero after a reset) or RPP's closest sample, last V, last Ω, whether commanded;
-    the adaptive NN-PID's own after those (kernels.S_*)."""
-    if isinstance(ctl, NnAdaptive):
+    the adaptive NN-PID's own after those (kernels.S_*). Every episode starts reset (sim.py)."""
+    if isinstance(ctl, NnAdaptive):  # reset: no command awaits its error yet
         state = np.zeros((m, K.S_X + ctl.network.sizes[0]))
         state[:, K.S_COUNT] = ctl.n_updates_
-        if ctl._last is not None:
-            x, r, free, e_r, transform = ctl._last
-            state[:, K.S_HAS], state[:, K.S_T] = 1.0, transform[2, 1]
-            state[:, K.S_R : K.S_R + 2], state[:, K.S_FREE : K.S_FREE + 2] = r, free
-            state[:, K.S_E : K.S_E + 3], state[:, K.S_X :] = e_r, x
         return state
     state = np.zeros((m, 9))
     if isinstance(ctl, RegulatedPurePursuit):
