@@ -357,8 +357,32 @@ def test_threads_default_to_the_cores_and_to_one_in_a_pool_worker(
     monkeypatch.setattr(mpc_module, "in_worker", lambda: True)
     mpc.reset(10)
     assert mpc._n_threads == 1
-    with pytest.raises(ValueError, match="threads: got 0"):
-        LtvMpc(threads=0)
+
+
+@pytest.mark.parametrize("threads", [0, -1, 2.5, True, "2"])
+def test_a_bad_thread_count_fails_at_construction(threads: object) -> None:
+    with pytest.raises(ValueError, match=r"threads: got .*; expected an integer >= 1 or None"):
+        LtvMpc(threads=threads)  # type: ignore[arg-type]
+
+
+def _simulate_three(mpc: LtvMpc) -> None:
+    simulate(mpc, KinematicPlant(), circle_reference(radius=0.8, laps=0.05), n_robots=3, seed=0)
+
+
+def test_a_forked_child_does_not_use_the_parents_thread_pool() -> None:
+    """A pool's threads are not forked: the child of a process whose MPC ran on threads makes
+    its own (it waited forever on the inherited pool)."""
+    import multiprocessing
+
+    mpc = LtvMpc(threads=2)
+    _simulate_three(mpc)
+    assert mpc._pool is not None
+    child = multiprocessing.get_context("fork").Process(target=_simulate_three, args=(mpc,))
+    child.start()
+    child.join(60)
+    if child.exitcode is None:
+        child.kill()
+    assert child.exitcode == 0
 
 
 # Main's commands and OSQP iterations (recorded on 554d902, whose LtvMpc went through osqp.OSQP

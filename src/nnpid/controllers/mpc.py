@@ -47,6 +47,7 @@ defaults, measurements and timings.
 
 from __future__ import annotations
 
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Annotated, Any
@@ -375,7 +376,8 @@ class LtvMpc:
     name = "mpc"
 
     def __init__(self, params: MpcParams | None = None, *, threads: int | None = None) -> None:
-        if threads is not None and threads < 1:
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
+                                    or threads < 1):  # fmt: skip
             raise ValueError(f"threads: got {threads!r}; expected an integer >= 1 or None")
         self.params = params or MpcParams()
         self.threads = threads
@@ -387,7 +389,7 @@ class LtvMpc:
         self._model: _ReferenceModel | None = None
         self._step_dt, self._step = np.nan, np.full(2, np.nan)
         self._pool: ThreadPoolExecutor | None = None  # threads for a batch, grown as needed
-        self._pool_threads = 1
+        self._pool_threads, self._pool_pid = 1, os.getpid()
         self.reset()
 
     def reset(
@@ -397,6 +399,8 @@ class LtvMpc:
         horizon, lay = self.params.horizon, self._layout
         wanted = self.threads or (1 if in_worker() else available_cores())
         self._n_threads = max(1, min(wanted, n_robots))
+        if self._pool_pid != os.getpid():  # a forked child: the pool's threads are the parent's
+            self._pool, self._pool_threads, self._pool_pid = None, 1, os.getpid()
         if self._n_threads > self._pool_threads:
             if self._pool is not None:
                 self._pool.shutdown(wait=False)
