@@ -39,6 +39,7 @@ from nnpid.controllers.feedforward import Feedforward
 from nnpid.controllers.kanayama import Kanayama
 from nnpid.controllers.mlp import Mlp
 from nnpid.controllers.mpc import LtvMpc
+from nnpid.controllers.nn_adaptive import NnAdaptive
 from nnpid.controllers.nn_frozen import NnFrozen
 from nnpid.controllers.nn_pid import NnPid, NnPidConfig
 from nnpid.controllers.pid_tv import PidTv
@@ -70,6 +71,10 @@ class _OracleRpp(RegulatedPurePursuit):
 
 
 class _OracleFrozen(NnFrozen):
+    pass
+
+
+class _OracleAdaptive(NnAdaptive):
     pass
 
 
@@ -209,6 +214,11 @@ def main() -> None:
         ("nn_pid_paper", lambda: NnPid(config.nn_pid_paper),
          lambda: _OracleNn(config.nn_pid_paper)),
         ("nn_pid", lambda: NnPid(config.nn_pid), lambda: _OracleNn(config.nn_pid)),
+        (
+            "nn_pid_adaptive",
+            lambda: NnAdaptive(config.nn_pid_adaptive),
+            lambda: _OracleAdaptive(config.nn_pid_adaptive),
+        ),
     ]  # fmt: skip
     for name, fast, slow in cases:
         times = []
@@ -218,7 +228,7 @@ def main() -> None:
                 make(), KinematicPlant(config.robot), ref, robot=config.robot, seed=0))  # fmt: skip
             times.append(seconds / n * 1e6)
         print(
-            f"  {name:>13}: {times[0]:8.2f} µs | {times[1]:8.2f} µs  ({times[1] / times[0]:.0f}×)"
+            f"  {name:>15}: {times[0]:8.2f} µs | {times[1]:8.2f} µs  ({times[1] / times[0]:.0f}×)"
         )
     first = slice(0, 200)
     short = replace(ref, t=ref.t[first], pose=ref.pose[first], v=ref.v[first],

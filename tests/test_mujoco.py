@@ -430,7 +430,7 @@ def test_a_plant_inherited_by_forked_workers_goes_on_bit_for_bit():
     if available_cores() < 2:
         pytest.skip("one core: the plant's batch has no thread pool to lose in a fork")
     plant = MujocoPlant(n_robots=3)
-    assert plant.batch.nthread == 2
+    assert plant.batch.nthread == min(3, available_cores()) > 1
     plant.step(np.full(3, 0.2), np.zeros(3), DT)
     results = run_tasks([_step_the_inherited_plant] * 2, 2, shared=plant)
     plant.step(np.full(3, 0.2), np.array([0.0, 1.0, -1.0]), DT)

@@ -34,8 +34,9 @@ def score(run: Run, robot: Robot, suite: Suite) -> tuple[dict[str, np.ndarray], 
     """Each metric of METRICS as an (M,) array, and each robot's failure reason ('' if none).
 
     A run fails when δ ever exceeds suite.failure_threshold, any signal is not finite, or the
-    controller reports a solver failure (telemetry ``solver_failed``). A run that never settles
-    has NaN settling time and NaN RMS δ after settling.
+    controller reports a solver failure (telemetry ``solver_failed``; the bench simulates
+    without telemetry, which only the Python path records then: runner.run_unit). A run that
+    never settles has NaN settling time and NaN RMS δ after settling.
     """
     if run.n_robots == 1:
         run = _as_batch(run)

@@ -528,8 +528,9 @@ FIGURES: dict[str, Maker] = {
     "fig12_wheel_speeds": fig12,
 }
 
-# FIGURES' stems from the costliest to draw to the cheapest (CPU seconds on `reproduce`'s data,
-# benchmarks/bench_figures.py): a pool handed them in this order ends sooner.
+# FIGURES' stems from the costliest to draw to the cheapest, as measured at bfc8bc8 (CPU seconds
+# on `reproduce`'s data, benchmarks/bench_figures.py; later changes moved some): a pool handed
+# them in this order ends sooner.
 COSTLIEST_FIRST = (
     "fig05_biases",
     "fig09_errors",

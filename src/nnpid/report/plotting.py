@@ -6,9 +6,8 @@ and draws it once (``savefig`` on a figure with a layout engine, even the placeh
 ``set_layout_engine("none")`` leaves, draws it twice: once to lay it out, once to render), with
 no metadata, so the same data gives byte-identical files; :func:`png_bytes` gives the same PNG
 in memory. The PNG is RGB where the figure is opaque (every pixel's alpha 255: the same decoded
-colours, a quarter less to compress) and zlib level PNG_COMPRESS_LEVEL: writing the eleven
-report figures took 0.69 s of CPU at Pillow's default level 6 as RGBA, 0.37 s so (1.72 MB RGB at
-level 6, 1.85 MB at level 1; docs/outputs.md).
+colours, a quarter less to compress) and zlib level PNG_COMPRESS_LEVEL, as measured in
+docs/outputs.md ("The figures": the time and the sizes).
 """
 
 from __future__ import annotations
