@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
-from nnpid.metrics import settling_time
+from nnpid.metrics import settling_index, settling_time
 
 T = 0.5 * np.arange(10)  # 0, 0.5, ..., 4.5 s
 
@@ -32,3 +35,13 @@ def test_settling_time_is_read_on_the_given_clock() -> None:
     signal = np.array([5, 4, 3, 0.5, 0.2, 2, 0.1, 0.1, 0.1, 0.1])
     assert settling_time(T + 100.0, signal, 1.0) == 103.0
     assert settling_time(T, signal, 10.0) == 0.0 and settling_time(T, signal, 0.05) is None
+
+
+@given(arrays(np.float64, st.tuples(st.integers(1, 4), st.integers(1, 12)),
+              elements=st.sampled_from([0.0, 0.5, -0.5, 1.0, -2.0, 3.0, np.nan])))  # fmt: skip
+def test_settling_index_of_each_row_is_one_after_its_last_sample_above(signal: np.ndarray) -> None:
+    """The batched index (the bench's settling time, and the cost's) row by row: NaN is not
+    above the threshold, |signal| equal to it is."""
+    for row, start in zip(signal, settling_index(signal, 1.0), strict=True):
+        above = [k for k, value in enumerate(row) if abs(value) >= 1.0]
+        assert start == (above[-1] + 1 if above else 0)

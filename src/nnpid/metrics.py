@@ -62,11 +62,17 @@ def direction_change_table(run: Run, indices: np.ndarray) -> np.ndarray:
     return np.column_stack([idx, run.t[idx], ex, ey, np.hypot(ex, ey)])
 
 
+def settling_index(signal: np.ndarray, threshold: float) -> np.ndarray:
+    """Per row of `signal` (..., K): the first sample after which |signal| stays below
+    `threshold`, the last one above it plus one (0 if none is above; K if the last is)."""
+    above = np.abs(signal) >= threshold
+    k = above.shape[-1]
+    last_above = np.where(above.any(axis=-1), k - 1 - np.argmax(above[..., ::-1], axis=-1), -1)
+    start: np.ndarray = last_above + 1
+    return start
+
+
 def settling_time(t: np.ndarray, signal: np.ndarray, threshold: float) -> float | None:
     """First time after which |signal| stays below `threshold` (None if it never settles)."""
-    above = np.flatnonzero(np.abs(signal) >= threshold)
-    if len(above) == 0:
-        return float(t[0])
-    if above[-1] == len(t) - 1:
-        return None
-    return float(t[above[-1] + 1])
+    start = int(settling_index(signal, threshold))
+    return float(t[start]) if start < len(t) else None

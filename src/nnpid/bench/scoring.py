@@ -15,7 +15,7 @@ from dataclasses import fields, replace
 import numpy as np
 
 from nnpid.bench.suite import Suite
-from nnpid.metrics import Metrics, core_metrics
+from nnpid.metrics import Metrics, core_metrics, settling_index
 from nnpid.robot import Robot
 from nnpid.sim import Run
 
@@ -43,11 +43,8 @@ def score(run: Run, robot: Robot, suite: Suite) -> tuple[dict[str, np.ndarray], 
     with np.errstate(invalid="ignore", over="ignore"):
         delta = np.hypot(run.e[..., 0], run.e[..., 1])  # (M, K)
         wheel_cmd = robot.wheel_speeds(run.v, run.omega)  # (M, K, 2)
-        above = delta >= suite.settle_threshold
         k = delta.shape[1]
-        # First sample after the last one above the threshold (0 if none is above).
-        last_above = np.where(above.any(axis=1), k - 1 - np.argmax(above[:, ::-1], axis=1), -1)
-        start = last_above + 1
+        start = settling_index(delta, suite.settle_threshold)
         settled = start < k
         after = np.arange(k)[None, :] >= start[:, None]
         nan = np.full(len(delta), np.nan)
