@@ -42,7 +42,8 @@ def png_bytes(fig: Figure) -> bytes:
         with rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
             fig.set_layout_engine(None)
     canvas = fig.canvas
-    assert isinstance(canvas, FigureCanvasAgg), "a figure of new_figure draws on Agg"
+    if not isinstance(canvas, FigureCanvasAgg):  # not an assert: it must hold under -O too
+        raise TypeError(f"png_bytes draws on Agg (new_figure's), not {type(canvas).__name__}")
     canvas.draw()
     image = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw",
                              "RGBA", 0, 1)  # fmt: skip
