@@ -369,6 +369,36 @@ def _simulate_three(mpc: LtvMpc) -> None:
     simulate(mpc, KinematicPlant(), circle_reference(radius=0.8, laps=0.05), n_robots=3, seed=0)
 
 
+def test_sigint_reaches_python_after_solves_in_threads() -> None:
+    """OSQP's solve swaps in a SIGINT listener of its own; solves at once in threads left it
+    installed (Ctrl-C then reached nothing). Python's handler is back after every step, and a
+    SIGINT OSQP caught during a solve is raised again."""
+    import ctypes
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("signal handlers are set in the main thread only")
+    seen: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda number, frame: seen.append(number))
+    try:
+        simulate(LtvMpc(threads=2), KinematicPlant(), circle_reference(radius=0.8, laps=0.2),
+                 n_robots=8, seed=0)  # fmt: skip
+        signal.raise_signal(signal.SIGINT)
+        assert seen == [signal.SIGINT]
+        libc = ctypes.CDLL(None)
+        libc.signal.argtypes, libc.signal.restype = (ctypes.c_int, ctypes.c_void_p), ctypes.c_void_p
+        with mpc_module._python_sigint(lambda: False):
+            libc.signal(signal.SIGINT, 1)  # SIG_IGN in C, as a racing listener leaves it
+        signal.raise_signal(signal.SIGINT)
+        assert seen == [signal.SIGINT] * 2
+        with mpc_module._python_sigint(lambda: True):  # OSQP caught one: raised again
+            pass
+        assert seen == [signal.SIGINT] * 3
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def test_a_forked_child_does_not_use_the_parents_thread_pool() -> None:
     """A pool's threads are not forked: the child of a process whose MPC ran on threads makes
     its own (it waited forever on the inherited pool)."""

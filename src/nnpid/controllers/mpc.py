@@ -48,8 +48,12 @@ defaults, measurements and timings.
 from __future__ import annotations
 
 import os
+import signal
+import threading
 import time
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
@@ -315,6 +319,7 @@ class _Problem:
         # Statuses whose solution is used. SOLVED_INACCURATE: max_iter was reached with every
         # residual within 10 eps; the solution is projected onto the limits like any other.
         self.usable = (int(ext.OSQP_SOLVED.value), int(ext.OSQP_SOLVED_INACCURATE.value))
+        self.interrupted = int(ext.OSQP_SIGINT.value)  # a SIGINT OSQP's listener caught
 
     def _set_rows(self, rows: tuple[np.ndarray, ...]) -> None:
         lay = self._layout
@@ -359,6 +364,24 @@ class _Problem:
         solution = solver.solution
         out[: lay.n_x], out[lay.n_x :] = solution.x, solution.y
         return status, iterations
+
+
+@contextmanager
+def _python_sigint(caught: Callable[[], bool]) -> Iterator[None]:
+    """Around a batch's solves, in the main thread: Python's SIGINT handler put back after them,
+    and raised if OSQP caught a SIGINT (caught()). OSQP's solve installs a listener of its own
+    and puts back the handler it found, kept in one global: two solves at once in threads leave
+    its listener installed for good (Ctrl-C then reached nothing), and a SIGINT during a solve
+    only ended that solve (status OSQP_SIGINT, the robot falling back)."""
+    main = threading.current_thread() is threading.main_thread()
+    handler = signal.getsignal(signal.SIGINT) if main else None
+    try:
+        yield
+    finally:
+        if handler is not None:
+            signal.signal(signal.SIGINT, handler)
+    if handler is not None and caught():
+        signal.raise_signal(signal.SIGINT)
 
 
 class LtvMpc:
@@ -502,12 +525,13 @@ class LtvMpc:
                 self._solve_us[i] = 1e6 * (time.perf_counter() - begin)
 
         robots, n = np.flatnonzero(valid), len(self._problems)
-        if self._pool is None or n == 1:
-            solve(self._problems[0], robots)
-        else:  # contiguous chunks, one per problem (and thread)
-            bounds = [len(robots) * t // n for t in range(n + 1)]
-            chunks = [robots[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-            list(self._pool.map(solve, self._problems, chunks))
+        with _python_sigint(lambda: bool(np.any(self._status == self._problems[0].interrupted))):
+            if self._pool is None or n == 1:
+                solve(self._problems[0], robots)
+            else:  # contiguous chunks, one per problem (and thread)
+                bounds = [len(robots) * t // n for t in range(n + 1)]
+                chunks = [robots[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+                list(self._pool.map(solve, self._problems, chunks))
         return xy
 
     def _inputs(
