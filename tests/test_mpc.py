@@ -371,8 +371,8 @@ def _simulate_three(mpc: LtvMpc) -> None:
 
 def test_sigint_reaches_python_after_solves_in_threads() -> None:
     """OSQP's solve swaps in a SIGINT listener of its own; solves at once in threads left it
-    installed (Ctrl-C then reached nothing). Python's handler is back after every step, and a
-    SIGINT OSQP caught during a solve is raised again."""
+    installed (Ctrl-C then reached nothing). Python's handler is back after every step, a
+    SIGINT during the solves is held back until they end, one OSQP caught is raised again."""
     import ctypes
     import signal
     import threading
@@ -395,6 +395,10 @@ def test_sigint_reaches_python_after_solves_in_threads() -> None:
         with mpc_module._python_sigint(lambda: True):  # OSQP caught one: raised again
             pass
         assert seen == [signal.SIGINT] * 3
+        with mpc_module._python_sigint(lambda: False):  # one during the solves: held back...
+            signal.raise_signal(signal.SIGINT)
+            assert seen == [signal.SIGINT] * 3
+        assert seen == [signal.SIGINT] * 4  # ... and delivered to Python's handler after them
     finally:
         signal.signal(signal.SIGINT, previous)
 
@@ -407,12 +411,15 @@ def test_a_forked_child_does_not_use_the_parents_thread_pool() -> None:
     mpc = LtvMpc(threads=2)
     _simulate_three(mpc)
     assert mpc._pool is not None
-    child = multiprocessing.get_context("fork").Process(target=_simulate_three, args=(mpc,))
-    child.start()
-    child.join(60)
-    if child.exitcode is None:
-        child.kill()
-    assert child.exitcode == 0
+    ref = circle_reference(radius=0.8, laps=0.05)
+    mpc.command(0, np.tile(ref.pose[0], (3, 1)), ref)  # forked mid-episode, too
+    for target, args in ((_simulate_three, (mpc,)), (mpc.command, (1, ref.pose[[1] * 3], ref))):
+        child = multiprocessing.get_context("fork").Process(target=target, args=args)
+        child.start()
+        child.join(60)
+        if child.exitcode is None:
+            child.kill()
+        assert child.exitcode == 0
 
 
 # Main's commands and OSQP iterations (recorded on 554d902, whose LtvMpc went through osqp.OSQP

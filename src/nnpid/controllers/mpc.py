@@ -368,20 +368,34 @@ class _Problem:
 
 @contextmanager
 def _python_sigint(caught: Callable[[], bool]) -> Iterator[None]:
-    """Around a batch's solves, in the main thread: Python's SIGINT handler put back after them,
-    and raised if OSQP caught a SIGINT (caught()). OSQP's solve installs a listener of its own
-    and puts back the handler it found, kept in one global: two solves at once in threads leave
-    its listener installed for good (Ctrl-C then reached nothing), and a SIGINT during a solve
-    only ended that solve (status OSQP_SIGINT, the robot falling back)."""
+    """Around a batch's solves, in the main thread: SIGINT blocked (the pool's threads block it
+    for good, _block_sigint), then Python's handler put back and SIGINT unblocked, so that one
+    that came meanwhile reaches Python at the end of the step; and raised if OSQP caught one
+    anyway (caught(): a thread of someone else's took it). OSQP's solve installs a listener of
+    its own and puts back the handler it found, kept in one global: two solves at once in
+    threads left its listener installed for good (Ctrl-C then reached nothing), a SIGINT during
+    a solve only ended that solve (status OSQP_SIGINT), and one between two solves could be
+    cleared by the next."""
     main = threading.current_thread() is threading.main_thread()
     handler = signal.getsignal(signal.SIGINT) if main else None
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGINT) if main else None
     try:
         yield
     finally:
-        if handler is not None:
-            signal.signal(signal.SIGINT, handler)
+        if handler is not None and signal.getsignal(signal.SIGINT) is handler:  # not changed
+            signal.signal(signal.SIGINT, handler)  # by a handler meanwhile (interrupts.py's)
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
     if handler is not None and caught():
         signal.raise_signal(signal.SIGINT)
+
+
+_SIGINT = {signal.SIGINT}
+
+
+def _block_sigint() -> None:
+    """A pool thread's initializer: SIGINT is the main thread's (_python_sigint)."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, _SIGINT)
 
 
 class LtvMpc:
@@ -422,12 +436,12 @@ class LtvMpc:
         horizon, lay = self.params.horizon, self._layout
         wanted = self.threads or (1 if in_worker() else available_cores())
         self._n_threads = max(1, min(wanted, n_robots))
-        if self._pool_pid != os.getpid():  # a forked child: the pool's threads are the parent's
-            self._pool, self._pool_threads, self._pool_pid = None, 1, os.getpid()
+        self._forget_a_forked_pool()
         if self._n_threads > self._pool_threads:
             if self._pool is not None:
                 self._pool.shutdown(wait=False)
-            self._pool = ThreadPoolExecutor(self._n_threads, thread_name_prefix="nnpid-mpc")
+            self._pool = ThreadPoolExecutor(self._n_threads, thread_name_prefix="nnpid-mpc",
+                                            initializer=_block_sigint)  # fmt: skip
             self._pool_threads = self._n_threads
         self._problems: list[_Problem] = []
         self._last_cmd = np.zeros((n_robots, 2))  # applied (V, Ω) at k - 1
@@ -443,6 +457,12 @@ class LtvMpc:
         self._status = np.zeros(n_robots, dtype=np.int64)
         self._iterations = np.zeros(n_robots, dtype=np.int64)
         self._solve_us = np.zeros(n_robots)
+
+    def _forget_a_forked_pool(self) -> None:
+        """In a forked child the pool's threads are the parent's (using it would wait forever):
+        the child solves on this thread until its next reset makes it a pool of its own."""
+        if self._pool_pid != os.getpid():
+            self._pool, self._pool_threads, self._pool_pid = None, 1, os.getpid()
 
     def command(self, k: int, pose: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
         ff = np.array([ref.v[k], ref.omega[k]])
@@ -525,6 +545,7 @@ class LtvMpc:
                 self._solve_us[i] = 1e6 * (time.perf_counter() - begin)
 
         robots, n = np.flatnonzero(valid), len(self._problems)
+        self._forget_a_forked_pool()
         with _python_sigint(lambda: bool(np.any(self._status == self._problems[0].interrupted))):
             if self._pool is None or n == 1:
                 solve(self._problems[0], robots)
