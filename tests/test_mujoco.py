@@ -242,6 +242,30 @@ def test_in_a_batch_a_failed_robot_stops_and_the_others_go_on():
         plant.step(np.array([np.nan, 0.2, 0.2]), np.zeros(3), DT)
 
 
+def test_a_mujoco_error_in_one_robot_fails_that_robot_only(monkeypatch: pytest.MonkeyPatch):
+    """mujoco.batch raises SimulationError when MuJoCo errs in some simulations (they keep their
+    state, the others ran): those robots fail, the others go on, as with a diverged robot."""
+    from mujoco.batch import SimulationError
+
+    plant = MujocoPlant()
+    plant.reset(np.zeros((3, 3)))
+    batch, step = plant.batch, plant.batch.step
+    before = batch.state[1].copy()
+
+    def erring(*args: object, **kwargs: object) -> None:
+        step(*args, **kwargs)
+        batch.state[1] = before  # as MuJoCo leaves a simulation that raised
+        raise SimulationError(np.array([1]), "mj_stackAlloc: insufficient memory", 3)
+
+    monkeypatch.setattr(batch, "step", erring)
+    monkeypatch.setattr(batch, "error", lambda i: "mj_stackAlloc: insufficient memory")
+    plant.step(np.full(3, 0.2), np.zeros(3), DT)
+    assert set(plant.failures) == {1}
+    assert "robot 1, t = 0.000 s: MuJoCo error: mj_stackAlloc" in plant.failures[1]
+    pose = plant.true_pose()
+    assert np.isnan(pose[1]).all() and np.isfinite(pose[[0, 2]]).all() and pose[0, 0] > 0.0
+
+
 def test_control_period_must_be_a_multiple_of_the_timestep():
     plant = MujocoPlant()
     with pytest.raises(ValueError, match="whole multiple of the physics timestep"):

@@ -34,7 +34,7 @@ from dataclasses import replace
 
 import mujoco
 import numpy as np
-from mujoco.batch import Batch
+from mujoco.batch import Batch, SimulationError
 
 from nnpid.errors import wrap_angle
 from nnpid.parallel import available_cores, in_worker
@@ -252,7 +252,13 @@ class MujocoPlant:
         self._ctrl[:, self._servo] = self.robot.wheel_speeds(*self.robot.saturate(v, omega))
         stepped = self._live.copy()
         with _quiet():
-            self._batch.step(None if stepped.all() else stepped, nstep=n)
+            try:
+                self._batch.step(None if stepped.all() else stepped, nstep=n)
+            except SimulationError as error:  # those robots kept their state, the others ran
+                for i in error.ids.tolist():
+                    stepped[i] = False
+                    t = self._time[i]
+                    self._fail(i, f"t = {t:.3f} s: MuJoCo error: {self._batch.error(i)}")
         for robot, reason in self._step_failures(stepped).items():
             self._fail(robot, reason)
         before = self._true
