@@ -533,3 +533,28 @@ def test_bad_parameters_name_the_field(field: str, value: object, message: str) 
     with pytest.raises(ValueError) as info:
         MpcParams(**{field: value})  # type: ignore[arg-type]
     assert describe(info.value).startswith(message)
+
+
+def test_a_refused_osqp_update_makes_the_robot_fall_back(paper_reference: Reference) -> None:
+    """OSQP's update calls return an exit flag instead of raising; a refused update would leave
+    the last robot's data in the solver, so the robot falls back instead of using that solve."""
+    mpc = LtvMpc(threads=1)
+    mpc.reset(2)
+    pose = paper_reference.pose[[0, 0]] + np.array([[0.05, 0.0, 0.0], [0.0, 0.05, 0.0]])
+    mpc.command(0, pose, paper_reference)
+    solver = mpc._problems[0]._solver
+    real = solver.warm_start
+    calls = iter([7, 0])  # robot 0's warm start refused (OSQP_DATA_VALIDATION_ERROR-like)
+
+    class Refusing:
+        def __getattr__(self, name: str) -> object:
+            return getattr(solver, name)
+
+        def warm_start(self, *args: object) -> int:
+            real(*args)
+            return next(calls)
+
+    mpc._problems[0]._solver = Refusing()
+    mpc.command(1, pose, paper_reference)
+    fallback = mpc.telemetry()["fallback"]
+    assert fallback[0] != FALLBACK_NONE and fallback[1] == FALLBACK_NONE

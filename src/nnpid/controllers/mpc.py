@@ -315,6 +315,7 @@ class _Problem:
             self._lower, self._upper, layout.n_rows, layout.n_x, settings,
         )  # fmt: skip
         self._solver.update_rho(p.rho)  # as osqp.OSQP.setup does
+        self._refused = False  # whether OSQP refused this step's matrices (set_step)
         self._rho = float(settings.rho)
         # Statuses whose solution is used. SOLVED_INACCURATE: max_iter was reached with every
         # residual within 10 eps; the solution is projected onto the limits like any other.
@@ -334,8 +335,9 @@ class _Problem:
         """This step's constraint values (q = 0 while OSQP re-scales: the same for every robot)
         and the rows of l, u the robots share."""
         self._q[:] = 0.0
-        self._solver.update_data_vec(q=self._q, l=None, u=None)
-        self._solver.update_data_mat(P_x=None, P_i=None, A_x=ax, A_i=None)
+        refused = self._solver.update_data_vec(q=self._q, l=None, u=None)
+        refused = self._solver.update_data_mat(P_x=None, P_i=None, A_x=ax, A_i=None) or refused
+        self._refused = bool(refused)  # OSQP returns its exit flag: this step's robots fall back
         self._set_rows(rows)
 
     def solve(self, e: np.ndarray, rate_lower: np.ndarray, rate_upper: np.ndarray,
@@ -344,18 +346,21 @@ class _Problem:
         solution (x, y) is written to out.
 
         rate_lower, rate_upper: l, u of its first rate row; grad: q's entries on u_0. Raises
-        what OSQP raises; ρ is restored if the solve adapted it.
+        what OSQP raises, and ValueError where OSQP refused an update (its exit flag: the solve
+        would run on the last robot's data); ρ is restored if the solve adapted it.
         """
         lay, solver = self._layout, self._solver
         self._lower[:3] = self._upper[:3] = e
         self._lower[lay.row_rates : lay.row_rates + 2] = rate_lower
         self._upper[lay.row_rates : lay.row_rates + 2] = rate_upper
         self._q[lay.n_e : lay.n_e + 2] = grad
-        solver.update_data_vec(q=self._q, l=self._lower, u=self._upper)
+        refused = solver.update_data_vec(q=self._q, l=self._lower, u=self._upper)
         # C-contiguous: a strided array reaches osqp 1.1.3's solver as garbage (measured: wrong
         # warm starts; the bindings' converted copy does not outlive their call)
         start = np.ascontiguousarray(start)
-        solver.warm_start(start[: lay.n_x], start[lay.n_x :])
+        refused = solver.warm_start(start[: lay.n_x], start[lay.n_x :]) or refused
+        if refused or self._refused:  # a solve on the last robot's data: not this one's
+            raise ValueError(f"OSQP refused this robot's data (exit flag {refused})")
         solver.solve()
         info = solver.info
         status, iterations = int(info.status_val), int(info.iter)
