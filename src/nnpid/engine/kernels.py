@@ -645,25 +645,20 @@ def _robot(
                     for j in range(_U(len(p))):
                         p[j] -= scale * grad[j]
                 if record:
-                    un_rec[i, k, 0], un_rec[i, k, 1] = un0, un1
-                    u_rec[i, k, 0], u_rec[i, k, 1] = u0, u1
                     cost_rec[i, k] = 0.5 * ((um0 - un0) ** 2 + (um1 - un1) ** 2)
-                    clip_rec[i, k] = clipped
-                if record and par_rec.shape[1] > 0:  # a learning network's inputs and weights
+                if record and par_rec.shape[1] > 0:  # a learning network's inputs
                     for j in range(n_in):
                         x_rec[i, k, j] = raw[0, j]
-                    row = par_rec[i, k]
-                    for j in range(_U(len(p))):
-                        row[j] = p[j]
             elif kind == ADAPTIVE:
                 u0, u1, un0, un1, clipped = _adaptive(
                     k, (e0, e1, e2), um0, um1, v_d, om_d, dt, gp, ni, nf, sizes, acts, wo, uo, a,
                     at, g, grad, s, s_new, p, pid[i],
                 )  # fmt: skip
-                if record:
-                    un_rec[i, k, 0], un_rec[i, k, 1] = un0, un1
-                    u_rec[i, k, 0], u_rec[i, k, 1] = u0, u1
-                    clip_rec[i, k] = clipped
+            if record and (kind == NN_PID or kind == ADAPTIVE):  # the network's telemetry
+                un_rec[i, k, 0], un_rec[i, k, 1] = un0, un1
+                u_rec[i, k, 0], u_rec[i, k, 1] = u0, u1
+                clip_rec[i, k] = clipped
+                if par_rec.shape[1] > 0:  # a learning network's weights after this step
                     row = par_rec[i, k]
                     for j in range(_U(len(p))):
                         row[j] = p[j]
