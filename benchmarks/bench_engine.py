@@ -22,17 +22,16 @@ the others' load), best of a few repeats; the load average is printed with them.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import re
 import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from types import ModuleType
 from typing import Any
 
 import numpy as np
+from earlier import load_module  # benchmarks/earlier.py, beside this script
 
 from nnpid.config import Config
 from nnpid.controllers.feedforward import Feedforward
@@ -94,10 +93,7 @@ DRIVERS = (loop.K.advance_serial, loop.K.advance_parallel)  # this version's
 
 def _load(path: str) -> tuple[Any, Any]:
     """The serial and parallel drivers of the kernels module in `path` (--before)."""
-    spec = importlib.util.spec_from_file_location("kernels_before", path)
-    assert spec is not None and spec.loader is not None
-    module: ModuleType = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_module(path, "kernels_before")
     return module.advance_serial, module.advance_parallel
 
 

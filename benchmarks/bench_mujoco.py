@@ -24,7 +24,6 @@ load; CPU time is the work done (the same physics on every path).
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import time
 from collections.abc import Callable, Iterator
@@ -33,6 +32,7 @@ from dataclasses import replace
 
 import mujoco
 import numpy as np
+from earlier import load_module  # benchmarks/earlier.py, beside this script
 
 from nnpid.config import Config
 from nnpid.controllers.registry import make_controller
@@ -61,10 +61,7 @@ def per_robot(plant: MujocoPlant, ref: Reference, m: int) -> None:
 
 def earlier_plant(path: str) -> MujocoPlant:
     """The MujocoPlant of the plant module in the file `path` (an earlier commit's)."""
-    spec = importlib.util.spec_from_file_location("earlier_mujoco_plant", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_module(path, "earlier_mujoco_plant")
     plant: MujocoPlant = module.MujocoPlant(Config().robot)
     return plant
 
